@@ -1,0 +1,5 @@
+# WGAN-GP critic on frozen-encoder transition features (§4.3, eq. 12-13), per role.
+hidden: [64, 32, 16]
+prey: {lr: 5.0e-4, lambda_gp: 5.0, noise: 0.005, balance: 2}
+predator: {lr: 2.0e-4, lambda_gp: 10.0, noise: 0.005, balance: 2}
+batch_size: 64

@@ -1,0 +1,33 @@
+# @package _global_
+# Tiny sizes for tests: seconds, not minutes.
+threads: 1
+expert:
+  n_prey: 6
+  episodes: 2
+  max_steps: 40
+train:
+  num_generations: 3
+  performance_eval: 1
+  checkpoint_every: 2
+  init_steps: 5
+  pert_steps: 6
+  episodes: 2
+  eval_batch: 16
+  baseline_mc: 3
+windows:
+  length: 4
+es:
+  num_perturbations: 4
+encoder:
+  epochs: 2
+  embed_dim: 8
+  z_dim: 4
+  hidden: 16
+  projector: [16, 16]
+bc:
+  max_epochs: 3
+policy:
+  hidden: [16, 8, 4]
+critic:
+  hidden: [16, 8, 4]
+  batch_size: 8

@@ -1,0 +1,2 @@
+# One critic per role (the thesis design, §4.3).
+mode: per_role

@@ -1,0 +1,3 @@
+# Modular policy (§4.1.1-4.1.2, fig. 6): PIN and AN, three hidden layers of decreasing width.
+hidden: [64, 32, 16]
+sigma_min: 1.0e-3         # small constant added after softplus
