@@ -48,8 +48,46 @@ def active_stabilisers(cfg: DictConfig) -> list[str]:
     return sorted(node.keys())
 
 
+class ConfigError(ValueError):
+    """An impossible config value; the message names the field and what was expected."""
+
+
+def _check(cfg: DictConfig, key: str, ok, expected: str) -> None:
+    value = OmegaConf.select(cfg, key)
+    if value is None:
+        return
+    try:
+        good = ok(value)
+    except TypeError:
+        good = False
+    if not good:
+        raise ConfigError(f"config field {key} = {value!r}: expected {expected}")
+
+
+def validate_config(cfg: DictConfig) -> None:
+    """Fail early, naming the field, on values no job can run with."""
+    pos = "a number > 0"
+    for key in ("width", "height", "prey_speed", "pred_speed", "step_size", "max_turn",
+                "max_speed"):
+        _check(cfg, f"env.{key}", lambda v: float(v) > 0, pos)
+    _check(cfg, "env.boundary", lambda v: v in ("reflect", "periodic", "none"),
+           "one of reflect, periodic, none")
+    _check(cfg, "expert.n_predators", lambda v: int(v) in (0, 1), "0 or 1")
+    n_pred = int(OmegaConf.select(cfg, "expert.n_predators") or 0)
+    _check(cfg, "expert.n_prey", lambda v: int(v) >= (1 if n_pred else 2),
+           "at least 1 prey with a predator, 2 without")
+    _check(cfg, "windows.length", lambda v: int(v) >= 2, "an integer >= 2 (one transition)")
+    _check(cfg, "windows.min_present", lambda v: 0 < float(v) <= 1, "a fraction in (0, 1]")
+    for key in ("num_generations", "performance_eval", "checkpoint_every", "pert_steps",
+                "episodes"):
+        _check(cfg, f"train.{key}", lambda v: int(v) >= 1, "an integer >= 1")
+    _check(cfg, "es.num_perturbations", lambda v: int(v) >= 1, "an integer >= 1")
+    _check(cfg, "threads", lambda v: int(v) >= 1, "an integer >= 1")
+
+
 def setup_job(cfg: DictConfig) -> torch.device:
-    """Set threads and seeds deliberately; return the torch device (``device=cuda`` checked)."""
+    """Validate the config, set threads and seeds deliberately; return the torch device."""
+    validate_config(cfg)
     torch.set_num_threads(int(cfg.threads))
     seed = int(cfg.seed)
     random.seed(seed)
@@ -68,6 +106,8 @@ def resolve_device(name: str) -> torch.device:
 
 def to_container(cfg: DictConfig) -> dict:
     """The resolved config as plain Python (without the ``hydra`` node)."""
-    c = OmegaConf.to_container(cfg, resolve=True)
-    c.pop("hydra", None)
-    return c
+    return {
+        k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
+        for k in cfg.keys()
+        if k != "hydra"
+    }

@@ -1,0 +1,70 @@
+import torch
+
+from ppgail.train import es
+from ppgail.train.stabilisers import es_clip
+
+
+def test_ask_returns_mirrored_pairs():
+    st = es.init_state(torch.zeros(5) + 1.0, lr=0.1, sigma=0.3, num_perturbations=4)
+    st, cand = es.ask(st, torch.Generator().manual_seed(0))
+    assert cand.shape == (8, 5)
+    # rows i and i+n are theta +/- sigma*eps_i: their mean is theta
+    torch.testing.assert_close((cand[:4] + cand[4:]) / 2, torch.ones(4, 5))
+    torch.testing.assert_close(cand[:4] - 1.0, 0.3 * st.eps)
+
+
+def test_eq9_step_without_rank_normalisation():
+    st = es.init_state(torch.zeros(3), lr=0.5, sigma=0.1, num_perturbations=2, rank_normalise=False)
+    st, cand = es.ask(st, torch.Generator().manual_seed(1))
+    fit = torch.tensor([1.0, 2.0, 0.0, -1.0])  # R+ = [1, 2], R- = [0, -1]
+    new, info = es.tell(st, fit)
+    expected = 0.5 / (2 * 0.1 * 2) * (torch.tensor([1.0, 3.0]) @ st.eps)
+    torch.testing.assert_close(new.theta, expected)
+    assert abs(info.step_norm - float(expected.norm())) < 1e-6
+    assert abs(info.reward_diff_std - float(torch.tensor([1.0, 3.0]).std(unbiased=False))) < 1e-6
+
+
+def test_centred_ranks():
+    r = es.centred_ranks(torch.tensor([10.0, -3.0, 5.0]))
+    torch.testing.assert_close(r, torch.tensor([0.5, -0.5, 0.0]))
+
+
+def test_es_converges_on_quadratic():
+    target = torch.tensor([1.0, -2.0, 0.5, 3.0])
+    st = es.init_state(torch.zeros(4), lr=0.02, sigma=0.1, num_perturbations=16)
+    g = torch.Generator().manual_seed(0)
+    start = float(target.norm())
+    for _ in range(300):
+        st, cand = es.ask(st, g)
+        st, _ = es.tell(st, -((cand - target) ** 2).sum(1))
+        st = es.decay(st, 0.995)
+    assert float((st.theta - target).norm()) < 0.05 * start
+
+
+def test_es_clip_bounds_the_step():
+    theta = torch.ones(4)
+    step = torch.full((4,), 10.0)
+    out = es_clip(step, theta, alpha=0.05)
+    assert abs(float(out.norm()) - 0.05 * 2.0) < 1e-6
+    torch.testing.assert_close(out / out.norm(), step / step.norm())
+    small = torch.full((4,), 1e-3)
+    torch.testing.assert_close(es_clip(small, theta, 0.05), small)
+    st = es.init_state(theta, lr=100.0, sigma=0.01, num_perturbations=3)
+    st, cand = es.ask(st, torch.Generator().manual_seed(0))
+    new, info = es.tell(st, cand.sum(1), clip=lambda s, t: es_clip(s, t, 0.05))
+    assert info.step_norm <= 0.05 * 2.0 + 1e-6 < info.raw_step_norm
+
+
+def test_tell_rejects_nan_and_state_roundtrip():
+    st = es.init_state(torch.zeros(2), lr=0.1, sigma=0.1, num_perturbations=1)
+    st, _ = es.ask(st)
+    back = es.ESState.from_state_dict(st.state_dict())
+    torch.testing.assert_close(back.eps, st.eps)
+    try:
+        es.tell(st, torch.tensor([float("nan"), 0.0]))
+    except FloatingPointError as e:
+        assert "non-finite" in str(e)
+    else:
+        raise AssertionError("NaN fitness accepted")
+    d = es.decay(st, 0.5)
+    assert d.lr == 0.05 and d.sigma == 0.05
