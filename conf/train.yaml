@@ -18,11 +18,12 @@ defaults:
   - detector: threshold
   - mot: deepsort
   - tracker: mlflow
+  - evaluate: default
+  - _self_                 # before experiment/ablation/debug so their `# @package _global_` values win
   - experiment: null
   - ablation: null
   - debug: null
   - override hydra/job_logging: default
-  - _self_
 
 seed: 0
 device: cpu                  # cpu | cuda (must work where CUDA exists)
@@ -34,15 +35,22 @@ stabiliser: {}               # scaffold: `stabiliser=[]` leaves an empty node (n
 
 
 train:
-  num_generations: 150       # thesis tables 3-5: 3000-4000; the embedded default is sized for <=15 min
+  # The embedded default (`python train.py`) is sized for <= 15 min on 2 CPU cores; the thesis
+  # values (appendix C) are in conf/experiment/thesis_*.yaml. See docs/sections/train.md.
+  num_generations: 150       # thesis tables 3-5: 3000-4000
   performance_eval: 5        # evaluate MMD / Sinkhorn every k generations (table 3)
-  checkpoint_every: 10
-  gamma: 0.999               # decay factor of lr and sigma (param_decay)
-  init_steps: 500            # table 3; capped by the expert episode length
-  pert_steps: 100            # table 3
-  episodes: 4                # initial states (expert windows) per perturbation
-  eval_batch: 256            # windows per distribution-metric evaluation
+  checkpoint_every: 10       # last.pt every k generations (metrics are flushed with it)
+  gamma: 0.999               # decay factor of ES lr and sigma (param_decay, table 3)
+  init_steps: 100            # EMA rollout length (Algorithm 1 line 5); table 3: 500
+  init_episodes: 8           # expert initial states of that rollout
+  pert_steps: 20             # perturbation rollout length; table 3: 100
+  episodes: 2                # expert initial states per perturbation (shared by all members)
+  eval_batch: 256            # windows per distribution-metric evaluation (capped, see docs)
   baseline_mc: 20            # Monte-Carlo repeats of the expert-vs-expert baseline (§4.6)
+  mmd_bandwidth: null        # RBF bandwidth; null = median heuristic
+  sinkhorn_blur: 0.05        # geomloss blur (entropic regularisation scale)
+  score_chunk: 256           # windows per encoder/critic call (memory bound of the ES rollout)
+  run_dir: null              # checkpoints; null = ${paths.gail}/<run_name or expert-confighash>
 
 hydra:
   run:

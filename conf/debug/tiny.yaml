@@ -16,6 +16,7 @@ train:
   baseline_mc: 3
 windows:
   length: 4
+  stride: 1
 es:
   num_perturbations: 4
 encoder:

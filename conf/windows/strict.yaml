@@ -1,7 +1,12 @@
-# The thesis rule (§3.2.1): exactly 1 predator and N prey present in every frame of the window.
+# The thesis rule (§3.2.1): exactly 1 predator and N prey usable in every frame of the window,
+# with the same track ids throughout. A window frame t needs the raw frames t-1, t, t+1.
 mode: strict
 length: 10
 stride: 1
-min_present: 1.0
+min_present: 1.0          # (masked mode only)
+require_predator: true
+n_prey: null              # N: null = expert.n_prey (Couzin), else the largest prey group (video: set 32 like the thesis)
 split: recording
 val_fraction: 0.2
+block_frames: null
+report_max_length: 15

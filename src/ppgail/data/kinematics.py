@@ -168,27 +168,23 @@ def assign_slots(tracks: pd.DataFrame, recording: str, n_predators: int) -> dict
 
 
 def _fill_in_runs(values: np.ndarray, defined: np.ndarray, run: np.ndarray) -> np.ndarray:
-    """Forward- then backward-fill ``values [F, S]`` where ``defined``, inside runs of ``run``
-    (True frames, contiguous along axis 0); NaN stays where a run has no defined value."""
-    f = values.shape[0]
+    """Fill ``values [F, S]`` where not ``defined`` inside runs of ``run`` (True frames,
+    contiguous along axis 0): from the last defined frame of the run, else (the leading
+    frames of a run) from its first defined frame; NaN where a run has no defined value."""
+    f, s = values.shape
     t = np.arange(f)[:, None]
-    starts = run & ~np.vstack([np.zeros_like(run[:1]), run[:-1]])
-    ends = run & ~np.vstack([run[1:], np.zeros_like(run[:1])])
-    out = np.where(defined, values, np.nan)
-    # forward fill: last defined frame, if it is inside the current run
+    cols = np.broadcast_to(np.arange(s), (f, s))
+    none = np.zeros((1, s), bool)
+    prev_run = np.vstack([none, run[:-1]])
+    next_run = np.vstack([run[1:], none])
+    start = np.maximum.accumulate(np.where(run & ~prev_run, t, -1), axis=0)
+    end = np.minimum.accumulate(np.where(run & ~next_run, t, f)[::-1], axis=0)[::-1]
     last_def = np.maximum.accumulate(np.where(defined, t, -1), axis=0)
-    run_start = np.maximum.accumulate(np.where(starts, t, -1), axis=0)
-    ok = run & ~defined & (last_def >= run_start) & (last_def >= 0)
-    cols = np.broadcast_to(np.arange(values.shape[1]), values.shape)
-    out[ok] = values[last_def[ok], cols[ok]]
-    # backward fill for the leading frames of a run
-    rt = (f - 1 - t)
-    rdef = defined[::-1]
-    next_def = (f - 1) - np.maximum.accumulate(np.where(rdef, rt, -1), axis=0)[::-1]
-    next_def = np.where(np.maximum.accumulate(np.where(rdef, rt, -1), axis=0)[::-1] < 0, f, next_def)
-    run_end = (f - 1) - np.maximum.accumulate(np.where(ends[::-1], rt, -1), axis=0)[::-1]
-    need = run & np.isnan(out) & (next_def <= run_end) & (next_def < f)
-    out[need] = values[next_def[need], cols[need]]
+    next_def = np.minimum.accumulate(np.where(defined, t, f)[::-1], axis=0)[::-1]
+    src = np.where(last_def >= start, last_def, np.where(next_def <= end, next_def, -1))
+    ok = run & (src >= 0)
+    out = np.full(values.shape, np.nan)
+    out[ok] = values[src[ok], cols[ok]]
     return out
 
 
@@ -241,8 +237,6 @@ def recording_kinematics(
     f0 = int(frame.min())
     n_frames = int(frame.max()) - f0 + 1
     fi = frame - f0
-    si = np.array([slots[int(t)] for t in track], dtype=np.int64) if len(track) else np.zeros(0, int)
-    # the mapping through a dict is per row; do it vectorised
     tid_sorted = np.array(sorted(slots), dtype=np.int64)
     slot_sorted = np.array([slots[t] for t in tid_sorted], dtype=np.int64)
     si = slot_sorted[np.searchsorted(tid_sorted, track)]
@@ -449,21 +443,27 @@ def kinematics_figure(kin: Kinematics, units: str = "units"):
     })
     if len(turns):
         sns.histplot(turns, x="turn_deg", hue="role", bins=90, ax=ax[0], element="step",
-                     stat="count", common_norm=False)
+                     stat="percent", common_norm=False)
         ax[0].set_yscale("log")
     for s in (-1, 1):
         ax[0].axvline(s * math.degrees(kin.max_turn), color="k", ls="--", lw=1)
     ax[0].set_xlabel("heading change Δθ per frame [deg]")
-    ax[0].set_ylabel("count (log)")
+    ax[0].set_ylabel("frames of the role [%] (log)")
     ax[0].set_title(f"Δθ (dashed: ±env.max_turn = {math.degrees(kin.max_turn):.1f}°)")
     pt = kin.per_track
+    top = 1.15 * max(kin.max_speed, float(pt["max_speed"].max()) if len(pt) else 0.0)
     if len(pt):
-        sns.histplot(pt, x="max_speed", hue="role", bins=40, ax=ax[1], element="step")
+        sns.histplot(pt, x="max_speed", hue="role", bins=np.linspace(0, top, 41), ax=ax[1],
+                     element="step", stat="percent", common_norm=False)
         sns.boxplot(pt, x="role", y="max_speed", ax=ax[2])
     ax[1].axvline(kin.max_speed, color="k", ls="--", lw=1)
     ax[2].axhline(kin.max_speed, color="k", ls="--", lw=1)
+    ax[1].set_xlim(0, top)
+    ax[2].set_ylim(0, top)
+    for a in ax[1:]:
+        a.ticklabel_format(axis="both", useOffset=False, style="plain")
     ax[1].set_xlabel(f"max speed per track [{units}]")
-    ax[1].set_ylabel("tracks")
+    ax[1].set_ylabel("tracks of the role [%]")
     ax[1].set_title(f"max speed per track (dashed: env.max_speed = {kin.max_speed:g})")
     ax[2].set_xlabel("role")
     ax[2].set_ylabel(f"max speed per track [{units}]")

@@ -176,6 +176,12 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None):
     return _AtomicPath(Path(path), suffix)
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 class _AtomicPath:
     def __init__(self, path: Path, suffix: str | None):
         self.path = path
@@ -192,6 +198,7 @@ class _AtomicPath:
 
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:
+            os.chmod(self.tmp, 0o666 & ~_umask())  # mkstemp creates 0600; use the usual mode
             os.replace(self.tmp, self.path)
         else:
             self.tmp.unlink(missing_ok=True)

@@ -102,14 +102,14 @@ def square_state(
     headings in [-pi, pi) (the Couzin 2002 start; also the simulate stage's)."""
     if side <= 0:
         raise ValueError(f"init_side must be > 0, got {side}")
-    device = torch.device(device) if device is not None else (
-        generator.device if generator is not None else torch.device("cpu")
-    )
+    g_dev = generator.device if generator is not None else torch.device("cpu")
+    device = torch.device(device) if device is not None else g_dev
     shape = (*batch_shape, n_agents)
-    u = torch.rand((*shape, 2), generator=generator, device=device)
+    # drawn on the generator's device: a CPU generator gives the same start on any device
+    u = torch.rand((*shape, 2), generator=generator, device=g_dev).to(device)
     c = torch.tensor(center, dtype=torch.float32, device=device)
     pos = c + (u - 0.5) * side
-    heading = (torch.rand(shape, generator=generator, device=device) * 2 - 1) * math.pi
+    heading = (torch.rand(shape, generator=generator, device=g_dev).to(device) * 2 - 1) * math.pi
     return ArenaState.from_positions(pos, heading)
 
 

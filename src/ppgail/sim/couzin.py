@@ -193,10 +193,11 @@ class CouzinModel:
         st = square_state(batch_shape, self.n_agents, center, side, generator, self.device)
         if self.predator is None:
             return st
-        g_dev = self.device
-        bearing = (torch.rand(tuple(batch_shape), generator=generator, device=g_dev) * 2 - 1) * math.pi
+        g_dev = generator.device if generator is not None else torch.device("cpu")
+        u = torch.rand(tuple(batch_shape), generator=generator, device=g_dev).to(self.device)
+        bearing = (u * 2 - 1) * math.pi
         r = self.predator.init_distance
-        c = torch.tensor(center, dtype=torch.float32, device=g_dev)
+        c = torch.tensor(center, dtype=torch.float32, device=self.device)
         p0 = c + r * torch.stack([torch.cos(bearing), torch.sin(bearing)], dim=-1)
         if self.boundary != "none":
             p0 = torch.stack([p0[..., 0].clamp(0, self.width), p0[..., 1].clamp(0, self.height)], -1)
@@ -280,7 +281,8 @@ class CouzinModel:
         norm = torch.linalg.vector_norm(desired, dim=-1)
         target = torch.where(norm > 1e-9, torch.atan2(desired[..., 1], desired[..., 0]), heading)
         if self.noise_std > 0 or bool((self.noise > 0).any()):
-            eps = torch.randn(heading.shape, generator=generator, device=heading.device)
+            g_dev = generator.device if generator is not None else heading.device
+            eps = torch.randn(heading.shape, generator=generator, device=g_dev).to(heading.device)
             target = target + self.noise * eps
         delta = wrap_angle(target - heading)
         return torch.maximum(torch.minimum(delta, self.turn), -self.turn)

@@ -88,16 +88,24 @@ def act(
     params: dict | None,
     generator: torch.Generator | None = None,
     deterministic: bool = False,
+    shared_noise: bool = False,
 ) -> tuple[torch.Tensor, dict]:
     """One decision of every agent of ``state [P, E, A]``: returns ``action [P, E, A]`` and
-    the observations (``{role: RoleFeatures}``)."""
+    the observations (``{role: RoleFeatures}``). ``shared_noise``: every population member
+    draws the same standard-normal action noise (common random numbers: the candidates of a
+    generation then differ only by their parameters, which lowers the ES variance)."""
     obs = arena.observe(state)
     acts = []
     for role in roles_of(arena.n_predators):
         pin, an = (params or {}).get(role, (None, None))
         f = obs[role]
+        noise = None
+        if shared_noise and not deterministic:
+            shape = f.mask.shape
+            noise = torch.randn((1, *shape[1:]), generator=generator, device=f.x.device,
+                                dtype=f.x.dtype).expand(shape)
         a = policies[role].population_forward(
-            pin, an, f.x, f.mask, deterministic=deterministic, generator=generator
+            pin, an, f.x, f.mask, deterministic=deterministic, generator=generator, noise=noise
         )
         acts.append(a)
     return torch.cat(acts, dim=-1), obs
@@ -174,9 +182,11 @@ def evaluate_population(
     score_fn: ScoreFn,
     population: int,
     generator: torch.Generator | None = None,
+    shared_noise: bool = True,
 ) -> PopulationResult:
     """Roll the ``population`` members (``params = {role: (pin [P, Dp] | None, an [P, Da] | None)}``)
-    from the shared initial states ``init [E, A]`` for ``steps`` steps. Each complete block of
+    from the shared initial states ``init [E, A]`` for ``steps`` steps (with common action
+    noise across members when ``shared_noise``). Each complete block of
     ``length`` generated frames is passed to ``score_fn(windows, P) -> {role: (sum [P], count [P])}``
     as ``{role: Windows}`` with ``B = P * E`` (member-major)."""
     if steps < length:
@@ -194,7 +204,7 @@ def evaluate_population(
     pos, heading, present = [state.pos], [state.heading], [state.present]
     with torch.no_grad():
         for _ in range(steps):
-            a, _ = act(arena, state, policies, params, generator)
+            a, _ = act(arena, state, policies, params, generator, shared_noise=shared_noise)
             state = arena.step(state, a)
             obs = arena.observe(state)
             for r in roles:

@@ -77,19 +77,26 @@ def es_clip(step: torch.Tensor, theta: torch.Tensor, alpha: float) -> torch.Tens
 # --- disc_noise -----------------------------------------------------------------------------
 def disc_noise_std(base: float, generation: int, num_generations: int, until_fraction: float = 0.5) -> float:
     """Critic input-noise std at ``generation``: ``base`` linearly decayed to 0 at
-    ``until_fraction * num_generations`` and 0 afterwards (§4.5, §4.3.1)."""
-    horizon = until_fraction * max(num_generations, 1)
-    if horizon <= 0:
-        return 0.0
-    return float(base) * max(0.0, 1.0 - generation / horizon)
+    ``until_fraction * num_generations`` and 0 afterwards (§4.5, §4.3.1;
+    ``ppgail.models.critic.decayed_noise``)."""
+    from ppgail.models.critic import decayed_noise
+
+    return decayed_noise(generation, num_generations, base, until_fraction)
 
 
-def add_state_noise(x: torch.Tensor, std: float, generator: torch.Generator | None = None) -> torch.Tensor:
-    """Gaussian noise on the state channels ``x [..., F_state]`` (the action channel is never
-    passed here; callers strip it). ``std == 0`` returns ``x`` unchanged."""
-    if std <= 0:
-        return x
-    return x + std * torch.randn(x.shape, generator=generator, device=x.device, dtype=x.dtype)
+def add_state_noise(
+    x: torch.Tensor,
+    std: float,
+    mask: torch.Tensor | None = None,
+    flag_channel: int | None = None,
+    generator: torch.Generator | None = None,
+) -> torch.Tensor:
+    """Gaussian noise on the state channels ``x [..., N, F_state]`` of present neighbours
+    (never the predator flag; the action channel is stripped by the caller);
+    ``std == 0`` returns ``x`` unchanged (``ppgail.train.augment.add_state_noise``)."""
+    from ppgail.train.augment import add_state_noise as _add
+
+    return _add(x, std, mask, flag_channel, generator)
 
 
 # --- ema ------------------------------------------------------------------------------------

@@ -330,7 +330,7 @@ class AquariumRenderer:
         n = s.blur_samples if s.motion_blur else 1
         self.acc.fill(0)
         for k in range(n):
-            f = (k / max(n - 1, 1)) * s.exposure if n > 1 else 0.0
+            f = (k / (n - 1) - 0.5) * s.exposure if n > 1 else 0.0  # centred on the frame time
             p = pos - vel * f
             self.ink.fill(0)
             polys = self.polygons(p, heading, present, is_pred)

@@ -1,0 +1,142 @@
+"""Population-batched policy forward: throughput against the machine's matmul peak.
+
+Evaluates ``ModularPolicy.population_forward`` (PIN + AN, thesis §4.1) for ``P`` ES
+population members at once, each on ``worlds`` worlds of ``agents`` focal agents x
+``neighbours`` neighbours (defaults: P = 128, 4 worlds, 33 x 32, prey features F = 5,
+hidden 64/32/16), under ``torch.no_grad`` as in an ES rollout step. Reports
+
+* agent-steps/s: focal actions produced per second (P x worlds x agents / time);
+* achieved GFLOP/s: the matmul FLOPs of PIN + AN (2 per multiply-add, biases and the
+  element-wise aggregation not counted) / time;
+* the peak: a 2048 x 2048 fp32 matmul in the same process and thread count;
+* the ratio achieved / peak (goal on CPU: >= 0.30),
+
+for every thread count in ``--threads``, for the default cache-blocked evaluation and for
+one unblocked call over the whole population (``block = P``) for comparison.
+
+    .venv/bin/python benchmarks/bench_policy.py [--threads 1 2] [--population 128]
+        [--worlds 4] [--agents 33] [--neighbours 32] [--repeats 5] [--device cpu]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import torch
+
+from ppgail.models.policy import ModularPolicy
+
+
+def _timeit(fn, repeats: int, device: torch.device) -> float:
+    def sync():
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+
+    fn()
+    sync()
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        sync()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def matmul_peak(device: torch.device, n: int = 2048, repeats: int = 5) -> float:
+    """GFLOP/s of an ``n x n`` fp32 matmul (the reference peak)."""
+    a = torch.randn(n, n, device=device)
+    b = torch.randn(n, n, device=device)
+    c = torch.empty(n, n, device=device)
+    t = _timeit(lambda: torch.mm(a, b, out=c), repeats, device)
+    return 2 * n**3 / t / 1e9
+
+
+def policy_throughput(
+    population: int = 128,
+    worlds: int = 4,
+    agents: int = 33,
+    neighbours: int = 32,
+    features: int = 5,
+    hidden=(64, 32, 16),
+    repeats: int = 5,
+    device: str = "cpu",
+    block: int | None = None,
+    deterministic: bool = False,
+    seed: int = 0,
+) -> dict:
+    dev = torch.device(device)
+    gen = torch.Generator(device=dev).manual_seed(seed)
+    pol = ModularPolicy(features, hidden).to(dev)
+    pin = pol.get_flat("pin") + 0.1 * torch.randn(population, pol.flat_dim("pin"), device=dev,
+                                                  generator=gen)
+    an = pol.get_flat("an") + 0.1 * torch.randn(population, pol.flat_dim("an"), device=dev,
+                                                generator=gen)
+    x = torch.rand(population, worlds, agents, neighbours, features, device=dev, generator=gen)
+    x = x * 2 - 1
+    mask = torch.rand(population, worlds, agents, neighbours, device=dev, generator=gen) > 0.05
+
+    def step():
+        with torch.no_grad():
+            pol.population_forward(pin, an, x, mask, deterministic=deterministic,
+                                   generator=gen, block=block)
+
+    t = _timeit(step, repeats, dev)
+    rows = population * worlds * agents * neighbours
+    flops = pol.matmul_flops(rows)
+    used_block = block if block is not None else pol.block_size(worlds * agents * neighbours, dev)
+    return {
+        "seconds": t,
+        "agent_steps_per_s": population * worlds * agents / t,
+        "gflops": flops / t / 1e9,
+        "gflop_per_call": flops / 1e9,
+        "block": min(used_block, population),
+    }
+
+
+def main(argv=None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--population", type=int, default=128)
+    ap.add_argument("--worlds", type=int, default=4)
+    ap.add_argument("--agents", type=int, default=33)
+    ap.add_argument("--neighbours", type=int, default=32)
+    ap.add_argument("--features", type=int, default=5)
+    ap.add_argument("--hidden", type=int, nargs="+", default=[64, 32, 16])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--deterministic", action="store_true")
+    ap.add_argument("--blocks", type=int, nargs="*", default=[],
+                    help="extra fixed block sizes (members per matmul block) to measure")
+    ap.add_argument("--json", default=None, help="also write the results to this file")
+    args = ap.parse_args(argv)
+    dev = torch.device(args.device)
+    results = []
+    threads = args.threads if dev.type == "cpu" else [torch.get_num_threads()]
+    for th in threads:
+        torch.set_num_threads(th)
+        peak = matmul_peak(dev, repeats=args.repeats)
+        variants = [("blocked", None), ("unblocked", args.population)]
+        variants += [(f"block={b}", b) for b in args.blocks]
+        for label, block in variants:
+            r = policy_throughput(args.population, args.worlds, args.agents, args.neighbours,
+                                  args.features, tuple(args.hidden), args.repeats, args.device,
+                                  block, args.deterministic)
+            r.update(threads=th, peak_gflops=peak, ratio=r["gflops"] / peak, variant=label,
+                     device=args.device)
+            results.append(r)
+            print(f"threads={th} {label:9s} block={r['block']:3d}  "
+                  f"{r['seconds'] * 1e3:7.1f} ms/step  "
+                  f"{r['agent_steps_per_s'] / 1e6:6.2f} M agent-steps/s  "
+                  f"{r['gflops']:6.1f} GFLOP/s  peak {peak:6.1f} GFLOP/s  "
+                  f"ratio {r['ratio']:.2f}", flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=2)
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,7 @@
+# @package _global_
+# Stabiliser ablation (thesis §4.5): every stabiliser of the thesis runs (the reference).
+# Run them all with `python train.py -m 'ablation=glob(*)'` (`make ablation`).
+defaults:
+  - override /stabiliser: [ema, es_clip, disc_noise, param_decay]
+sweep: ablation
+run_name: ablation-full-s${seed}

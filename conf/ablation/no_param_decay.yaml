@@ -1,0 +1,7 @@
+# @package _global_
+# Stabiliser ablation (thesis §4.5): without lr / sigma decay.
+# Run them all with `python train.py -m 'ablation=glob(*)'` (`make ablation`).
+defaults:
+  - override /stabiliser: [ema, es_clip, disc_noise]
+sweep: ablation
+run_name: ablation-no_param_decay-s${seed}

@@ -1,0 +1,7 @@
+# @package _global_
+# Stabiliser ablation (thesis §4.5): no stabiliser at all.
+# Run them all with `python train.py -m 'ablation=glob(*)'` (`make ablation`).
+defaults:
+  - override /stabiliser: []
+sweep: ablation
+run_name: ablation-none-s${seed}

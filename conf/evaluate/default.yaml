@@ -1,0 +1,38 @@
+# @package _global_
+# Stage `python -m ppgail.stages.evaluate` (thesis ch. 6; docs/sections/evaluate.md).
+# Which trained policies: `run_id=<MLflow run id>` (the GAIL run; results are logged into it)
+# or `checkpoint=<best.pt | last.pt | GAIL run dir>`; with neither, the latest finished GAIL run
+# of this expert under paths.gail. Both keys are top-level so the short forms work.
+run_id: null
+checkpoint: null
+
+evaluate:
+  which: best               # best (by Sinkhorn) or last checkpoint of a GAIL run dir
+  episodes: 16              # expert windows whose frame 0 starts the comparison rollouts (§6.1)
+  compare_steps: null       # steps of the comparison rollouts; null = train.pert_steps
+  mc_samples: 500           # Monte-Carlo rollouts of the trajectory prediction (§6.3)
+  mc_window: 0              # index (into the val split, else all windows) of the MC expert window
+  map_grid: 41              # grid points per axis of the policy maps (§6.2)
+  map_dirs: 16              # neighbour velocity directions averaged per grid point
+  map_extent: null          # half width of the map grid in arena units; null = a quarter of the arena
+  leadership_steps: 40      # frames of the attention-graph movie (§6.4)
+  importance_power: 0.5     # power scaling of the importances for display
+  movie_steps: 200          # frames of the expert-vs-policy movie (at most the chained expert clip)
+  fps: 10
+  clusters: 4               # KMeans / GMM components (§5.4, appendix D)
+  cluster_points: 3000      # transitions used for the silhouette score
+  # Couzin baseline for experts without a `couzin` node (video): radii in arena units (px),
+  # a plain rule-based model, not fitted to the recordings.
+  couzin:
+    r_repulsion: 20.0
+    r_orientation: 80.0
+    r_attraction: 300.0
+    blind_angle_deg: 90.0
+    noise_std: 0.05
+    turn_rate: ${env.max_turn}
+    boundary: ${env.boundary}
+  predator:
+    threat_radius: 150.0
+    chase_radius: 300.0
+    fov_deg: 270.0
+    turn_rate: ${env.max_turn}

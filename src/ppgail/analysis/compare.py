@@ -1,0 +1,206 @@
+"""Model comparison on swarm and predator metrics (thesis §6.1, figures 23-24).
+
+The trained policies and the Couzin model are rolled out from the *same* expert initial
+states (frame 0 of expert windows) and compared with the expert windows themselves on the
+metrics of :mod:`ppgail.metrics.swarm`: polarization, angular momentum, degree of sparsity
+and, with a predator, mean predator-prey distance, predator -> nearest-prey distance and
+escape alignment.
+
+**The expert band** of a metric is the mean ± one standard deviation of the metric pooled over
+all expert windows and frames (the thesis quotes e.g. "polarization 0.68 ± 0.28"); it is drawn
+as a horizontal band. For each source the table gives the mean and std pooled over its
+episodes and steps, and ``in_band``: the fraction of time steps at which the source's mean
+curve (mean over episodes at that step, the line drawn in the figure) lies inside the band.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+
+import numpy as np
+import pandas as pd
+import torch
+
+from ppgail.analysis.style import save_figure, source_color, use_style
+from ppgail.data.features import turn_from_action
+from ppgail.metrics import swarm
+from ppgail.sim.arena import Arena, ArenaState, Rollout
+from ppgail.train.rollout import act, broadcast
+
+# name: (title, y-label; "{u}" becomes the arena unit)
+METRICS: dict[str, tuple[str, str]] = {
+    "polarization": ("Polarization", "polarization [0, 1]"),
+    "angular_momentum": ("Angular momentum", "|mean r × v̂| [{u}]"),
+    "sparsity": ("Degree of sparsity", "mean distance to centre [{u}]"),
+    "predator_prey_distance": ("Mean predator-prey distance", "distance [{u}]"),
+    "nearest_prey_distance": ("Predator → nearest prey", "distance [{u}]"),
+    "escape_alignment": ("Escape alignment", "cos(heading, away) [-1, 1]"),
+}
+SWARM_METRICS = ("polarization", "angular_momentum", "sparsity")
+PREDATOR_METRICS = ("predator_prey_distance", "nearest_prey_distance", "escape_alignment")
+
+
+def metric_names(n_predators: int) -> tuple[str, ...]:
+    return SWARM_METRICS + (PREDATOR_METRICS if n_predators else ())
+
+
+def metric_series(
+    pos: torch.Tensor, heading: torch.Tensor, present: torch.Tensor | None, n_predators: int
+) -> dict[str, np.ndarray]:
+    """The comparison metrics of trajectories ``pos [E, T, A, 2]``, ``heading [E, T, A]``:
+    ``{metric: [E, T]}`` (NaN where undefined, e.g. no prey present)."""
+    if pos.dim() != 4:
+        raise ValueError(f"expected pos [E, T, A, 2], got {tuple(pos.shape)}")
+    allm = swarm.swarm_metrics(pos.float(), heading.float(), present, n_predators)
+    return {k: allm[k].detach().cpu().double().numpy() for k in metric_names(n_predators)}
+
+
+@torch.no_grad()
+def policy_rollout(
+    arena: Arena,
+    policies: Mapping[str, torch.nn.Module],
+    init: ArenaState,
+    steps: int,
+    generator: torch.Generator | None = None,
+    deterministic: bool = False,
+) -> Rollout:
+    """Roll ``policies`` ({role: ModularPolicy}) from ``init [E, A]`` for ``steps`` steps in one
+    batched arena rollout; ``pos [E, steps+1, A, 2]`` etc. (``turn``/``action`` ``[E, steps, A]``)."""
+    if steps < 0:
+        raise ValueError(f"steps must be >= 0, got {steps}")
+    state = broadcast(init, 1)  # [1, E, A]: act() wants a leading population axis
+    pos, heading, actions = [init.pos], [init.heading], []
+    for _ in range(steps):
+        a, _ = act(arena, state, dict(policies), None, generator, deterministic)
+        a = a.clamp(0.0, 1.0)
+        state = arena.step(state, a)
+        pos.append(state.pos[0])
+        heading.append(state.heading[0])
+        actions.append(a[0])
+    t = init.pos.dim() - 2  # time axis goes before the agent axis
+    action = torch.stack(actions, t) if actions else init.heading.new_zeros(
+        (*init.batch_shape, 0, init.n_agents))
+    return Rollout(
+        pos=torch.stack(pos, t),
+        heading=torch.stack(heading, t),
+        present=init.present.unsqueeze(t).expand(*init.batch_shape, steps + 1, init.n_agents),
+        turn=turn_from_action(action, arena.max_turn),
+        action=action,
+    )
+
+
+@torch.no_grad()
+def couzin_rollout(model, init: ArenaState, steps: int, generator: torch.Generator | None = None):
+    """The Couzin model (``ppgail.sim.couzin.CouzinModel``) from the same states ``[E, A]``."""
+    return model.simulate(init, steps, generator=generator)
+
+
+def nanmean0(v: np.ndarray) -> np.ndarray:
+    """Mean over episodes (axis 0) ignoring NaN/inf; NaN where a step has no finite value."""
+    v = np.where(np.isfinite(v), v, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmean(v, axis=0)
+
+
+def expert_band(expert: Mapping[str, np.ndarray]) -> dict[str, tuple[float, float]]:
+    """``{metric: (mean, std)}`` pooled over all expert windows and frames (NaNs ignored)."""
+    out = {}
+    for k, v in expert.items():
+        v = np.asarray(v, dtype=float)
+        v = v[np.isfinite(v)]
+        out[k] = (float(v.mean()), float(v.std())) if v.size else (float("nan"), float("nan"))
+    return out
+
+
+def compare_table(
+    series: Mapping[str, Mapping[str, np.ndarray]], band: Mapping[str, tuple[float, float]]
+) -> pd.DataFrame:
+    """Rows (source, metric) with ``mean``, ``std`` (pooled over episodes and steps) and
+    ``in_band`` (fraction of steps whose episode-mean lies in the expert mean ± std)."""
+    rows = []
+    for source, by_metric in series.items():
+        for metric, v in by_metric.items():
+            v = np.asarray(v, dtype=float)
+            finite = v[np.isfinite(v)]
+            m, s = band.get(metric, (float("nan"), float("nan")))
+            curve = nanmean0(v)
+            ok = np.isfinite(curve)
+            inside = (curve >= m - s) & (curve <= m + s) & ok
+            rows.append({
+                "source": source,
+                "metric": metric,
+                "mean": float(finite.mean()) if finite.size else float("nan"),
+                "std": float(finite.std()) if finite.size else float("nan"),
+                "in_band": float(inside.sum() / ok.sum()) if ok.any() else float("nan"),
+                "expert_mean": m,
+                "expert_std": s,
+            })
+    return pd.DataFrame(rows)
+
+
+def table_metrics(table: pd.DataFrame, prefix: str = "eval_final") -> dict[str, float]:
+    """MLflow metrics ``<prefix>/<source>/<metric>_mean|_std|_in_band`` of a comparison table."""
+    out = {}
+    for r in table.itertuples():
+        for field in ("mean", "std", "in_band"):
+            v = float(getattr(r, field))
+            if np.isfinite(v):
+                out[f"{prefix}/{r.source}/{r.metric}_{field}"] = v
+    return out
+
+
+def plot_comparison(
+    series: Mapping[str, Mapping[str, np.ndarray]],
+    band: Mapping[str, tuple[float, float]],
+    metrics: tuple[str, ...],
+    units: str = "arena units",
+    title: str | None = None,
+):
+    """One panel per metric: each source's mean over episodes against the time step, the
+    expert band (pooled mean ± std, shaded) and the pooled expert mean (dotted)."""
+    import matplotlib.pyplot as plt
+
+    use_style()
+    n = len(metrics)
+    cols = min(3, n)
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.8 * rows), squeeze=False)
+    for ax, metric in zip(axes.flat, metrics, strict=False):
+        m, s = band[metric]
+        ax.axhspan(m - s, m + s, color="#c0392b", alpha=0.12, lw=0, label="expert band (mean ± std)")
+        ax.axhline(m, color="#c0392b", ls=":", lw=1.2, label="expert pooled mean")
+        for source, by_metric in series.items():
+            v = np.asarray(by_metric[metric], dtype=float)
+            mu = nanmean0(v)
+            t = np.arange(mu.shape[0])
+            ax.plot(t, mu, color=source_color(source), lw=1.8,
+                    ls="-" if source != "expert" else (0, (4, 1.5)), label=f"{source} (mean)")
+        name, ylabel = METRICS[metric]
+        ax.set_title(name)
+        ax.set_xlabel("time step")
+        ax.set_ylabel(ylabel.format(u=units))
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), frameon=False,
+               bbox_to_anchor=(0.5, -0.02))
+    if title:
+        fig.suptitle(title, fontsize=14, fontweight="bold")
+    fig.tight_layout(rect=(0, 0.05, 1, 0.97 if title else 1))
+    return fig
+
+
+def write_comparison(table: pd.DataFrame, fig, out_dir, name: str = "compare"):
+    """``<name>.csv`` and ``<name>.png`` under ``out_dir`` (atomically); returns both paths."""
+    from pathlib import Path
+
+    from ppgail.data.schema import atomic_path
+
+    out_dir = Path(out_dir)
+    csv = out_dir / f"{name}.csv"
+    with atomic_path(csv) as tmp:
+        table.to_csv(tmp, index=False, float_format="%.6g")
+    png = save_figure(fig, out_dir / f"{name}.png")
+    return csv, png

@@ -1,0 +1,490 @@
+"""The expert dataset: windows of features, masks and arena states (thesis §3.2.2, eq. 5).
+
+``build_dataset(tracks_df, meta, cfg)`` turns any tracks table (simulated or tracked from
+video) into an :class:`ExpertDataset`; ``save_dataset`` / ``load_dataset`` store it as one
+``torch.save`` file of plain tensors and dicts (``paths.tensors``).
+
+Per role ``r`` in ``{"predator", "prey"}`` (no predator for prey-only experts)::
+
+    roles[r].x           [B, T, A_r, N_r, F_r + 1] float32, the LAST channel is the action
+    roles[r].mask        [B, T, A_r, N_r] bool     neighbour present (and focal present)
+    roles[r].agent_mask  [B, T, A_r] bool          focal present
+    roles[r].channels    names of the F_r + 1 channels
+
+plus the arena state of every window frame ``pos [B, T, A, 2]``, ``heading [B, T, A]``,
+``present [B, T, A]`` (and ``vel``), ``split`` ({"train", "val"} -> window indices),
+``weight [B]`` (attack oversampling), ``attack [B]``, ``scaling`` (width, height,
+dist_scale, max_speed, max_turn, dt, prey_speed, pred_speed, step_size) and ``meta``.
+State channels come from :func:`ppgail.data.features.scene_features` only (the arena's
+observation code); the action channel is the focal agent's action at that frame, zero where
+the neighbour (or the focal agent) is masked. Absent agents have zero position/heading.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+
+from ppgail.data.features import arena_dist_scale, channel_names, scene_features
+from ppgail.data.kinematics import Kinematics, derive_kinematics
+from ppgail.data.schema import atomic_path, coerce_tracks, validate_tracks
+from ppgail.data.windows import (
+    MODES,
+    WindowRule,
+    count_windows,
+    find_windows,
+    mark_attacks,
+    read_attacks,
+    select_agents,
+    split_windows,
+)
+
+FORMAT = "ppgail.expert_dataset"
+VERSION = 1
+ROLES = ("predator", "prey")
+
+
+class DatasetError(ValueError):
+    """The tracks cannot give a dataset, or a dataset file is not one; the message says why."""
+
+
+@dataclass
+class RoleTensors:
+    """One role's windows: ``x [B, T, A_r, N_r, F_r + 1]`` (action last), ``mask``,
+    ``agent_mask``, ``channels``."""
+
+    x: torch.Tensor
+    mask: torch.Tensor
+    agent_mask: torch.Tensor
+    channels: tuple[str, ...]
+
+    @property
+    def state(self) -> torch.Tensor:
+        """The state channels ``x[..., :-1]`` (what policies and encoders consume)."""
+        return self.x[..., :-1]
+
+    def to(self, device) -> RoleTensors:
+        return RoleTensors(self.x.to(device), self.mask.to(device), self.agent_mask.to(device),
+                           self.channels)
+
+
+@dataclass
+class ExpertDataset:
+    """The expert dataset artifact (module docstring). ``to`` returns a moved copy."""
+
+    roles: dict[str, RoleTensors]
+    pos: torch.Tensor
+    vel: torch.Tensor
+    heading: torch.Tensor
+    present: torch.Tensor
+    split: dict[str, torch.Tensor]
+    weight: torch.Tensor
+    attack: torch.Tensor
+    n_prey: int
+    n_predators: int
+    scaling: dict[str, float]
+    meta: dict[str, Any]
+    recording: torch.Tensor  # [B] index into meta["recordings"]
+    start_frame: torch.Tensor  # [B] table frame of window frame 0
+    track_ids: torch.Tensor  # [B, A] track id of each agent (-1 = padding)
+    action: torch.Tensor  # [B, T, A] action of every agent in [0, 1] (0 where absent)
+
+    @property
+    def n_windows(self) -> int:
+        return int(self.pos.shape[0])
+
+    @property
+    def length(self) -> int:
+        return int(self.pos.shape[1])
+
+    @property
+    def n_agents(self) -> int:
+        return int(self.pos.shape[2])
+
+    @property
+    def device(self) -> torch.device:
+        return self.pos.device
+
+    def __len__(self) -> int:
+        return self.n_windows
+
+    def sample(self, split: str, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """``n`` window indices of ``split`` drawn with replacement, weighted by ``weight``
+        (attack windows oversampled by ``expert.attack_weight``)."""
+        if split not in self.split:
+            raise KeyError(f"unknown split {split!r}; the dataset has {sorted(self.split)}")
+        idx = self.split[split]
+        if idx.numel() == 0:
+            raise DatasetError(f"split {split!r} has no windows (see the tensors stage report)")
+        dev = generator.device if generator is not None else idx.device
+        w = self.weight[idx].to(dev)
+        pick = torch.multinomial(w, int(n), replacement=True, generator=generator)
+        return idx.to(dev)[pick].to(idx.device)
+
+    def to(self, device) -> ExpertDataset:
+        device = torch.device(device)
+        mv = {k: getattr(self, k).to(device) for k in
+              ("pos", "vel", "heading", "present", "weight", "attack", "recording",
+               "start_frame", "track_ids", "action")}
+        return ExpertDataset(
+            roles={r: t.to(device) for r, t in self.roles.items()},
+            split={k: v.to(device) for k, v in self.split.items()},
+            n_prey=self.n_prey, n_predators=self.n_predators, scaling=dict(self.scaling),
+            meta=self.meta, **mv,
+        )
+
+    def state(self, idx: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Arena state tensors of windows ``idx`` (all when None): pos, heading, present."""
+        sel = slice(None) if idx is None else idx
+        return {"pos": self.pos[sel], "heading": self.heading[sel], "present": self.present[sel]}
+
+
+# --------------------------------------------------------------------------- build
+
+
+@dataclass
+class BuildResult:
+    """Everything :func:`build` computed; the stage writes its reports from it."""
+
+    dataset: ExpertDataset
+    kinematics: Kinematics
+    windows: pd.DataFrame
+    counts: pd.DataFrame
+    report: dict[str, Any]
+
+
+def _get(node, key, default=None):
+    try:
+        v = node.get(key, default)
+    except AttributeError:
+        v = getattr(node, key, default)
+    return default if v is None else v
+
+
+def count_out_of_order(df: pd.DataFrame) -> int:
+    """Rows whose frame is before the previous row of the same (recording, track):
+    frames out of order (they are sorted; the count goes into the report)."""
+    d = df.groupby(["recording", "track_id"], sort=False)["frame"].diff()
+    return int((d < 0).sum())
+
+
+def check_arena(meta_recs: dict[str, dict], names: list[str], env) -> dict[str, float]:
+    """One arena for the dataset: every recording's width/height/dt agree and match ``env``."""
+    vals = {k: {float(meta_recs[n][k]) for n in names} for k in ("width", "height", "dt")}
+    for k, v in vals.items():
+        if len(v) > 1:
+            per = {n: meta_recs[n][k] for n in names}
+            raise DatasetError(
+                f"recordings disagree on metadata {k!r}: {per}; one dataset needs one arena "
+                "(build one dataset per arena size)"
+            )
+    width, height, dt = (next(iter(vals[k])) for k in ("width", "height", "dt"))
+    for key, val in (("width", width), ("height", height), ("step_size", dt)):
+        if not math.isclose(float(env[key]), val, rel_tol=1e-6):
+            what = "dt" if key == "step_size" else key
+            raise DatasetError(
+                f"the tracks' arena has {what}={val:g} (recording metadata) but env.{key}="
+                f"{float(env[key]):g}; the arena of rollouts must match the expert data: set "
+                f"env.{key}={val:g}"
+            )
+    return {"width": width, "height": height, "dt": dt}
+
+
+def build(
+    tracks_df: pd.DataFrame, meta: dict[str, Any], cfg, source: str | None = None,
+    progress: bool = False,
+) -> BuildResult:
+    """Build the dataset and the numbers of its report (see :func:`build_dataset`)."""
+    w = cfg.windows
+    env = cfg.env
+    expert = cfg.expert
+    n_predators = int(expert.n_predators)
+    raw = coerce_tracks(tracks_df, source)
+    out_of_order = count_out_of_order(raw)
+    df = validate_tracks(raw, source)
+    if df.empty:
+        raise DatasetError(f"{source or 'tracks'}: the tracks table has no rows")
+    recs_meta = (meta or {}).get("recordings", {})
+    names = list(pd.unique(df["recording"]))
+    missing = [n for n in names if n not in recs_meta]
+    if missing:
+        raise DatasetError(f"{source or 'tracks'}: no metadata for recording(s) {missing}")
+    arena = check_arena(recs_meta, names, env)
+    max_speed, max_turn = float(env.max_speed), float(env.max_turn)
+    kin = derive_kinematics(df, recs_meta, n_predators=n_predators, max_speed=max_speed,
+                            max_turn=max_turn, progress=progress)
+    recs = kin.recordings
+    T = int(w.length)
+    longest = max(recs, key=lambda r: r.n_frames)
+    if longest.n_frames < T + 2:
+        raise DatasetError(
+            f"windows.length={T} needs {T + 2} consecutive frames (one before for the velocity, "
+            f"one after for the action) but the longest recording {longest.name!r} has "
+            f"{longest.n_frames} frames; lower windows.length"
+        )
+    max_prey_slots = max(r.n_prey_slots for r in recs)
+    strict_n = int(_get(w, "n_prey", None) or _get(expert, "n_prey", None) or max_prey_slots)
+    rule = WindowRule(
+        mode=str(w.mode), length=T, stride=int(_get(w, "stride", 1)),
+        min_present=float(_get(w, "min_present", 0.8)), n_prey=strict_n,
+        require_predator=bool(_get(w, "require_predator", True)),
+    )
+    counts = count_windows(recs, rule, range(1, int(_get(w, "report_max_length", 15)) + 1))
+    windows = find_windows(recs, rule)
+    if windows.empty:
+        usable = {r.name: int(r.usable.sum()) for r in recs}
+        other = [m for m in MODES if m != rule.mode][0]
+        n_other = len(find_windows(recs, rule.with_mode(other)))
+        hint = (f"strict needs exactly {n_predators} predator(s) + {strict_n} prey usable in "
+                "every frame (windows.n_prey)" if rule.mode == "strict" else
+                f"masked needs >= {rule.min_present:g} of the prey (windows.min_present)"
+                + (" and the predator (windows.require_predator)" if n_predators else "")
+                + " usable in every frame")
+        raise DatasetError(
+            f"{source or 'tracks'}: no windows of length {T} in mode {rule.mode!r} ({hint}); "
+            f"usable agent-frames per recording: {usable}; mode {other!r} would give {n_other}. "
+            "Lower windows.length, change windows.mode or windows.min_present"
+        )
+    n_prey_agents = strict_n if rule.mode == "strict" else max_prey_slots
+    if n_predators == 0 and n_prey_agents < 2:
+        raise DatasetError(f"a prey-only dataset needs >= 2 prey, the tracks have {n_prey_agents}")
+
+    # attacks
+    attacks_csv = _get(expert, "attacks_csv", None)
+    attack_weight = float(_get(expert, "attack_weight", 1.0))
+    if attack_weight <= 0:
+        raise DatasetError(f"expert.attack_weight must be > 0, got {attack_weight}")
+    attacks = read_attacks(attacks_csv) if attacks_csv else None
+    unknown_att = sorted(set(attacks["recording"]) - set(names)) if attacks is not None else []
+    windows["attack"] = mark_attacks(windows, attacks)
+
+    # split
+    windows["split"], split_info = split_windows(
+        windows, recs, split=str(_get(w, "split", "recording")),
+        val_fraction=float(_get(w, "val_fraction", 0.2)), length=T,
+        block_frames=_get(w, "block_frames", None), seed=int(_get(cfg, "seed", 0)),
+    )
+    dropped = int((windows["split"] == "drop").sum())
+    windows = windows[windows["split"] != "drop"].reset_index(drop=True)
+    if not (windows["split"] == "train").any():
+        raise DatasetError(f"{source or 'tracks'}: no training windows left after the split "
+                           f"({split_info})")
+
+    ds = assemble(windows, kin, rule, n_predators, n_prey_agents, arena, cfg,
+                  attack_weight, progress=progress)
+    n_val = int(ds.split["val"].numel())
+    warnings = []
+    if float(_get(w, "val_fraction", 0.2)) > 0 and n_val == 0:
+        warnings.append("windows.val_fraction > 0 but the validation split is empty "
+                        "(too few recordings/blocks)")
+    if unknown_att:
+        warnings.append(f"attacks CSV names recording(s) not in the tracks: {unknown_att}")
+    report = {
+        "source": str(source) if source else None,
+        "recordings": len(recs),
+        "rows": int(len(df)),
+        "rows_out_of_order": out_of_order,
+        "frames": {r.name: r.n_frames for r in recs},
+        "slots": {r.name: r.n_slots for r in recs},
+        "mode": rule.mode,
+        "length": T,
+        "stride": rule.stride,
+        "strict_n_prey": strict_n,
+        "n_agents": n_predators + n_prey_agents,
+        "n_prey": n_prey_agents,
+        "n_predators": n_predators,
+        "windows": int(len(windows)),
+        "windows_per_split": {s: int((windows["split"] == s).sum()) for s in ("train", "val")},
+        "attack_windows": {s: int((windows["attack"] & (windows["split"] == s)).sum())
+                           for s in ("train", "val")},
+        "windows_dropped_at_split": dropped,
+        "split": split_info,
+        "clipped": kin.counts,
+        "warnings": warnings,
+        "bytes": int(sum(t.x.numel() * 4 + t.mask.numel() for t in ds.roles.values())),
+    }
+    ds.meta["report"] = report
+    return BuildResult(dataset=ds, kinematics=kin, windows=windows, counts=counts, report=report)
+
+
+def build_dataset(tracks_df: pd.DataFrame, meta: dict[str, Any], cfg) -> ExpertDataset:
+    """The expert dataset of a tracks table (``meta`` as returned by ``read_tracks``).
+
+    Uses ``cfg.windows`` (mode, length, stride, min_present, n_prey, require_predator, split,
+    val_fraction, block_frames), ``cfg.env`` (max_speed, max_turn, speeds, step size, arena
+    size: must match the tracks metadata), ``cfg.expert`` (n_predators, attacks_csv,
+    attack_weight) and ``cfg.seed``. Raises :class:`DatasetError` / ``TracksError`` with the
+    recording, frame and column at fault; never returns an empty dataset.
+    """
+    return build(tracks_df, meta, cfg).dataset
+
+
+def _gather(arr: np.ndarray, frames: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    """``arr [F, S, ...]`` at ``frames [W, T]`` x ``slots [W, A]`` (-1 -> zeros)."""
+    safe = np.maximum(slots, 0)
+    out = arr[frames[:, :, None], safe[:, None, :]]
+    pad = (slots < 0)[:, None, :]
+    pad = pad.reshape(pad.shape + (1,) * (out.ndim - 3))
+    return np.where(pad, np.zeros((), dtype=out.dtype), out)
+
+
+def assemble(windows, kin, rule, n_predators, n_prey_agents, arena, cfg, attack_weight,
+             progress=False, chunk: int = 256) -> ExpertDataset:
+    """Stack the windows' arena states and compute their features with ``scene_features``."""
+    T = rule.length
+    A = n_predators + n_prey_agents
+    B = len(windows)
+    pos = np.zeros((B, T, A, 2), np.float32)
+    vel = np.zeros((B, T, A, 2), np.float32)
+    heading = np.zeros((B, T, A), np.float32)
+    act = np.zeros((B, T, A), np.float32)
+    present = np.zeros((B, T, A), bool)
+    tids = np.full((B, A), -1, np.int64)
+    for r, grp in windows.groupby("rec", sort=True):
+        rec = kin.recordings[int(r)]
+        rows = grp.index.to_numpy()
+        starts = grp["start"].to_numpy()
+        slots = select_agents(rec, starts, T, n_prey_agents)
+        frames = starts[:, None] + np.arange(T)[None, :]
+        u = _gather(rec.usable, frames, slots)
+        present[rows] = u
+        pos[rows] = np.where(u[..., None], _gather(np.nan_to_num(rec.pos), frames, slots), 0)
+        vel[rows] = np.where(u[..., None], _gather(rec.vel, frames, slots), 0)
+        heading[rows] = np.where(u, _gather(rec.heading, frames, slots), 0)
+        act[rows] = np.where(u, _gather(rec.action, frames, slots), 0)
+        # the track id of each agent (constant over the window: checked by the window rule)
+        tid = np.where(u, _gather(rec.tid, frames, slots), -1).max(axis=1)
+        tids[rows] = tid
+    pos_t, vel_t = torch.from_numpy(pos), torch.from_numpy(vel)
+    head_t, pres_t = torch.from_numpy(heading), torch.from_numpy(present)
+    act_t = torch.from_numpy(act)
+    dist_scale = arena_dist_scale(arena["width"], arena["height"])
+    max_speed = float(cfg.env.max_speed)
+    role_names = ROLES if n_predators else ("prey",)
+    roles: dict[str, RoleTensors] = {}
+    rng = range(0, B, chunk)
+    if progress:
+        from tqdm import tqdm
+
+        rng = tqdm(rng, desc="features", unit="chunk")
+    for i in rng:
+        sl = slice(i, i + chunk)
+        feats = scene_features(pos_t[sl], vel_t[sl], head_t[sl], pres_t[sl], n_predators,
+                               dist_scale=dist_scale, max_speed=max_speed)
+        for r, f in feats.items():
+            if r not in roles:  # preallocate: no second copy of the largest tensor
+                a_r, n_r, f_r = f.x.shape[-3:]
+                roles[r] = RoleTensors(
+                    x=torch.empty((B, T, a_r, n_r, f_r + 1), dtype=torch.float32),
+                    mask=torch.empty((B, T, a_r, n_r), dtype=torch.bool),
+                    agent_mask=torch.empty((B, T, a_r), dtype=torch.bool),
+                    channels=(*channel_names(r, n_predators), "action"),
+                )
+            focal = slice(0, n_predators) if r == "predator" else slice(n_predators, A)
+            out = roles[r]
+            out.x[sl, ..., :-1] = f.x
+            out.x[sl, ..., -1] = torch.where(f.mask, act_t[sl][..., focal, None],
+                                             torch.zeros(()))
+            out.mask[sl] = f.mask
+            out.agent_mask[sl] = f.agent_mask
+    roles = {r: roles[r] for r in role_names}
+    split = {s: torch.from_numpy(np.flatnonzero((windows["split"] == s).to_numpy())).long()
+             for s in ("train", "val")}
+    attack = torch.from_numpy(windows["attack"].to_numpy(bool).copy())
+    weight = torch.where(attack, torch.tensor(float(attack_weight)), torch.tensor(1.0))
+    rec_names = [r.name for r in kin.recordings]
+    env = cfg.env
+    scaling = {
+        "width": float(arena["width"]), "height": float(arena["height"]),
+        "dist_scale": float(dist_scale), "max_speed": max_speed,
+        "max_turn": float(env.max_turn), "dt": float(arena["dt"]),
+        "prey_speed": float(env.prey_speed), "pred_speed": float(env.pred_speed),
+        "step_size": float(env.step_size),
+    }
+    try:
+        from ppgail.config import to_container
+
+        config = to_container(cfg)
+    except Exception:  # a plain namespace in ad-hoc use
+        config = {}
+    meta = {
+        "recordings": rec_names,
+        "windows": {"mode": rule.mode, "length": T, "stride": rule.stride,
+                    "min_present": rule.min_present, "strict_n_prey": rule.n_prey},
+        "config": config,
+        "expert": str(_get(cfg.expert, "name", "")),
+    }
+    return ExpertDataset(
+        roles=roles, pos=pos_t, vel=vel_t, heading=head_t, present=pres_t, split=split,
+        weight=weight.float(), attack=attack, n_prey=int(n_prey_agents),
+        n_predators=int(n_predators), scaling=scaling, meta=meta,
+        recording=torch.from_numpy(windows["rec"].to_numpy(np.int64).copy()),
+        start_frame=torch.from_numpy(windows["start_frame"].to_numpy(np.int64).copy()),
+        track_ids=torch.from_numpy(tids), action=act_t,
+    )
+
+
+# --------------------------------------------------------------------------- IO
+
+
+def _plain(obj):
+    """JSON round trip: only plain Python types in ``meta`` (torch.load weights_only)."""
+    return json.loads(json.dumps(obj, default=lambda o: o.item() if hasattr(o, "item") else str(o)))
+
+
+def save_dataset(ds: ExpertDataset, path: str | os.PathLike) -> Path:
+    """Write ``ds`` atomically as one ``torch.save`` file of plain tensors and dicts."""
+    path = Path(path)
+    ds = ds.to("cpu")
+    blob = {
+        "format": FORMAT,
+        "version": VERSION,
+        "roles": {r: {"x": t.x, "mask": t.mask, "agent_mask": t.agent_mask,
+                      "channels": list(t.channels)} for r, t in ds.roles.items()},
+        **{k: getattr(ds, k) for k in ("pos", "vel", "heading", "present", "weight", "attack",
+                                       "recording", "start_frame", "track_ids", "action")},
+        "split": dict(ds.split),
+        "n_prey": int(ds.n_prey),
+        "n_predators": int(ds.n_predators),
+        "scaling": {k: float(v) for k, v in ds.scaling.items()},
+        "meta": _plain(ds.meta),
+    }
+    with atomic_path(path) as tmp:
+        torch.save(blob, tmp)
+    return path
+
+
+def load_dataset(path: str | os.PathLike, device="cpu") -> ExpertDataset:
+    """Load a dataset written by :func:`save_dataset` onto ``device``."""
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such expert dataset; build it with "
+                           "`python -m ppgail.stages.tensors expert=...`")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unpickling failure means "not a dataset"
+        raise DatasetError(f"{path}: not a readable expert dataset ({e})") from e
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise DatasetError(f"{path}: not a ppgail expert dataset (format {FORMAT!r} expected)")
+    if blob.get("version") != VERSION:
+        raise DatasetError(f"{path}: dataset version {blob.get('version')} but this code reads "
+                           f"version {VERSION}; rebuild it with the tensors stage")
+    roles = {r: RoleTensors(d["x"], d["mask"], d["agent_mask"], tuple(d["channels"]))
+             for r, d in blob["roles"].items()}
+    ds = ExpertDataset(
+        roles=roles,
+        **{k: blob[k] for k in ("pos", "vel", "heading", "present", "weight", "attack",
+                                "recording", "start_frame", "track_ids", "action")},
+        split=dict(blob["split"]), n_prey=int(blob["n_prey"]),
+        n_predators=int(blob["n_predators"]), scaling=dict(blob["scaling"]), meta=blob["meta"],
+    )
+    return ds.to(device)
+

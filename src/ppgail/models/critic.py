@@ -1,0 +1,139 @@
+"""WGAN-GP critic ("discriminator") of one role on frozen-encoder transitions, thesis §4.3.
+
+* :class:`Critic` (§4.3.1): MLP with three hidden layers and ReLU on the transition
+  features ``[z_t, z_{t+1} - z_t]`` -> one Wasserstein score per agent and transition,
+  ``[B, T-1, A, 2z] -> [B, T-1, A]``.
+* :func:`gradient_penalty` (eq. 12): ``E[(||grad_tau D(tau)||_2 - 1)^2]`` on random
+  interpolates ``tau = e * real + (1 - e) * fake``, ``e ~ U[0, 1]`` per transition vector
+  (the critic scores each vector independently, so the per-vector gradient is exact).
+* :func:`critic_loss` (eq. 13). **Sign convention:** the critic gives the *expert* higher
+  scores (§4.3: "assigning higher scores to transition patterns that resemble expert
+  behavior"), so it minimises ``E[D(fake)] - E[D(real)] + lambda * L_GP`` (Gulrajani et
+  al. 2017). Eq. 13 as printed (``E_E[D] - E_pi[D] + lambda L_GP``) is the same objective
+  with the score negated; here the policy's reward is ``D(fake)`` (higher = more
+  expert-like) and ``critic/gap = E[D(real)] - E[D(fake)]`` is the Wasserstein proxy
+  (>= 0 once the critic separates the two).
+* :func:`decayed_noise`: the Gaussian input-noise std on state channels, decayed linearly
+  to zero by ``until_fraction`` of training (§4.5 "Discriminator Noise"); apply it with
+  :func:`ppgail.train.augment.add_state_noise` before the encoder.
+* :func:`make_optimizer`: RMSProp (§4.3.1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from ppgail.models.mlp import MLP
+
+
+class Critic(nn.Module):
+    """``h [..., in_dim] -> score [...]``; three hidden layers + ReLU, linear output."""
+
+    def __init__(self, in_dim: int, hidden: Sequence[int] = (64, 32, 16)):
+        super().__init__()
+        self.in_dim = int(in_dim)
+        self.hidden = tuple(int(h) for h in hidden)
+        self.net = MLP(self.in_dim, self.hidden, 1)
+
+    def init_kwargs(self) -> dict:
+        return {"in_dim": self.in_dim, "hidden": list(self.hidden)}
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        if h.shape[-1] != self.in_dim:
+            raise ValueError(
+                f"critic expects transition features [..., {self.in_dim}], got {tuple(h.shape)}"
+            )
+        return self.net(h)[..., 0]
+
+
+def _valid_vectors(h: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """``[..., d]`` -> ``[n, d]`` keeping the entries where ``mask [...]`` is True."""
+    if mask is None:
+        return h.reshape(-1, h.shape[-1])
+    if mask.shape != h.shape[:-1]:
+        raise ValueError(f"mask must have shape {tuple(h.shape[:-1])}, got {tuple(mask.shape)}")
+    return h[mask]
+
+
+def masked_mean(v: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Mean of ``v`` over the True entries of ``mask`` (all entries when None)."""
+    if mask is None:
+        return v.mean()
+    m = mask.to(v.dtype)
+    return (v * m).sum() / m.sum().clamp_min(1.0)
+
+
+def gradient_penalty(
+    critic: nn.Module,
+    real: torch.Tensor,
+    fake: torch.Tensor,
+    generator: torch.Generator | None = None,
+    real_mask: torch.Tensor | None = None,
+    fake_mask: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Eq. 12 on random interpolates of valid real and fake transition vectors.
+
+    ``real [..., d]`` and ``fake [..., d]`` may have different leading shapes; the valid
+    vectors of each are paired at random (``n = min(n_real, n_fake)``). Differentiable in
+    the critic's parameters (``create_graph``).
+    """
+    r = _valid_vectors(real, real_mask).detach()
+    f = _valid_vectors(fake, fake_mask).detach()
+    n = min(r.shape[0], f.shape[0])
+    if n == 0:
+        return real.new_zeros(())
+    if r.shape[0] != n:
+        r = r[torch.randperm(r.shape[0], generator=generator, device=r.device)[:n]]
+    if f.shape[0] != n:
+        f = f[torch.randperm(f.shape[0], generator=generator, device=f.device)[:n]]
+    eps = torch.rand(n, 1, generator=generator, device=r.device, dtype=r.dtype)
+    tau = (eps * r + (1 - eps) * f).requires_grad_(True)
+    with torch.enable_grad():
+        score = critic(tau)
+        (grad,) = torch.autograd.grad(score.sum(), tau, create_graph=True)
+    return ((grad.norm(dim=-1) - 1.0) ** 2).mean()
+
+
+def critic_loss(
+    critic: nn.Module,
+    real: torch.Tensor,
+    fake: torch.Tensor,
+    lambda_gp: float,
+    real_mask: torch.Tensor | None = None,
+    fake_mask: torch.Tensor | None = None,
+    generator: torch.Generator | None = None,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """Eq. 13 (sign convention in the module docstring): ``E[D(fake)] - E[D(real)] + lambda GP``.
+
+    Returns the loss and ``{"critic/loss", "critic/gap", "critic/gp", "critic/real",
+    "critic/fake"}`` (floats, for logging).
+    """
+    d_real = masked_mean(critic(real), real_mask)
+    d_fake = masked_mean(critic(fake), fake_mask)
+    gp = gradient_penalty(critic, real, fake, generator, real_mask, fake_mask)
+    loss = d_fake - d_real + lambda_gp * gp
+    stats = {
+        "critic/loss": float(loss.detach()),
+        "critic/gap": float((d_real - d_fake).detach()),
+        "critic/gp": float(gp.detach()),
+        "critic/real": float(d_real.detach()),
+        "critic/fake": float(d_fake.detach()),
+    }
+    return loss, stats
+
+
+def decayed_noise(gen: int, num_generations: int, base: float, until_fraction: float = 0.5) -> float:
+    """Input-noise std at generation ``gen``: ``base`` at 0, linearly to 0 at
+    ``until_fraction * num_generations`` and 0 afterwards (§4.3.1, §4.5)."""
+    if num_generations <= 0 or until_fraction <= 0:
+        return 0.0
+    end = until_fraction * num_generations
+    return float(base) * max(0.0, 1.0 - gen / end)
+
+
+def make_optimizer(critic: nn.Module, lr: float) -> torch.optim.RMSprop:
+    """RMSProp for a critic (§4.3.1, following Arjovsky et al. 2017)."""
+    return torch.optim.RMSprop(critic.parameters(), lr=float(lr))

@@ -1,0 +1,261 @@
+"""Modular policy: pairwise interaction network (PIN) + attention network (AN), thesis §4.1.
+
+For a focal agent with neighbours ``i = 1..N`` (features ``x_i``, eq. 2-4):
+
+* PIN (§4.1.1): ``x_i -> hidden -> (mu_i, s_i)``, ``sigma_i = softplus(s_i) + sigma_min``;
+  the per-neighbour action is ``a_i ~ N(mu_i, sigma_i)`` (eq. 6), or ``a_i = mu_i`` in the
+  deterministic mode (evaluation, BC).
+* AN (§4.1.2): ``x_i -> hidden -> l_i`` (one logit), ``w = softmax(l)`` over the *present*
+  neighbours only: a masked neighbour gets exactly zero weight, so neither its features nor
+  its (sampled) action can change the result, bit for bit.
+* Aggregation (eq. 7): ``a = sum_i a_i w_i / sum_j w_j`` (the softmax already sums to 1),
+  then ``action = sigmoid(a)`` in [0, 1] (0.5 = straight on, see
+  :func:`ppgail.data.features.turn_from_action`).
+* A focal agent with no neighbour at all (every mask entry False, e.g. an absent focal)
+  gets ``a = 0``, i.e. action 0.5 (go straight), and all-zero attention; never NaN.
+
+Two evaluation paths with the same aggregation (:func:`aggregate`):
+
+* ``policy(x, mask)``: the module's own parameters (autograd; BC, evaluation);
+* ``policy.population_forward(pin_flat, an_flat, x, mask)``: ``P`` parameter vectors at
+  once (ES). Every weight has the population as leading dimension; the input is viewed
+  feature-major ``[P, F, R]`` (``R`` = all leading dims x neighbours) and each layer of a
+  block of members is one ``torch.bmm`` ``W [p, out, in] @ h [p, in, R]`` plus in-place
+  bias and ReLU (:func:`ppgail.models.mlp.batched_mlp`).
+  On CPU the population is processed in blocks sized so a block's activations stay in
+  the L2 cache (``block_bytes``); this cache blocking is a fixed number of batched calls,
+  not a loop over members, and is disabled on CUDA (one block).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ppgail.models.mlp import MLP, batched_layers, batched_mlp, matmul_flops
+
+SUBMODULES = ("pin", "an")
+DEFAULT_BLOCK_BYTES = 4 * 2**20  # working set per cache block on CPU (about L2 x 2)
+
+
+def aggregate(
+    mu: torch.Tensor,
+    sigma_raw: torch.Tensor,
+    logits: torch.Tensor,
+    mask: torch.Tensor | None,
+    sigma_min: float,
+    deterministic: bool = False,
+    generator: torch.Generator | None = None,
+    noise: torch.Tensor | None = None,
+    return_attention: bool = False,
+):
+    """Eq. 6-7: sample the per-neighbour actions, weight by the masked softmax, sigmoid.
+
+    All inputs are ``[..., N]``; ``noise`` (standard normal, ``[..., N]``) replaces the
+    draw from ``generator`` when given. Returns ``action [...]`` (and ``attention [..., N]``).
+    """
+    if deterministic:
+        a_i = mu
+    else:
+        sigma = F.softplus(sigma_raw) + sigma_min
+        if noise is None:
+            noise = torch.randn(mu.shape, generator=generator, device=mu.device, dtype=mu.dtype)
+        elif noise.shape != mu.shape:
+            raise ValueError(f"noise must have shape {tuple(mu.shape)}, got {tuple(noise.shape)}")
+        a_i = torch.addcmul(mu, sigma, noise)
+    if mask is None:
+        w = torch.softmax(logits, dim=-1)
+    else:
+        absent = ~mask
+        has = mask.any(dim=-1, keepdim=True)
+        logits = logits.masked_fill(absent, float("-inf"))
+        logits = torch.where(has, logits, torch.zeros((), dtype=logits.dtype, device=logits.device))
+        w = torch.softmax(logits, dim=-1).masked_fill(absent, 0.0)
+        a_i = a_i.masked_fill(absent, 0.0)
+    action = torch.sigmoid((w * a_i).sum(dim=-1))
+    return (action, w) if return_attention else action
+
+
+class ModularPolicy(nn.Module):
+    """PIN + AN policy of one role (thesis §4.1, fig. 6); see the module docstring.
+
+    Args:
+        in_features: 4 (predator, prey-only prey) or 5 (prey with the predator flag).
+        hidden: widths of the three hidden layers of PIN and AN (decreasing).
+        sigma_min: constant added to ``softplus`` for the Gaussian's standard deviation.
+        block_bytes: CPU cache-block size of :meth:`population_forward`.
+    """
+
+    def __init__(
+        self,
+        in_features: int,
+        hidden: Sequence[int] = (64, 32, 16),
+        sigma_min: float = 1e-3,
+        block_bytes: int = DEFAULT_BLOCK_BYTES,
+    ):
+        super().__init__()
+        hidden = tuple(int(h) for h in hidden)
+        if len(hidden) == 0 or any(h <= 0 for h in hidden):
+            raise ValueError(f"policy hidden widths must be positive, got {hidden}")
+        if sigma_min <= 0:
+            raise ValueError(f"sigma_min must be > 0, got {sigma_min}")
+        self.in_features = int(in_features)
+        self.hidden = hidden
+        self.sigma_min = float(sigma_min)
+        self.block_bytes = int(block_bytes)
+        self.pin = MLP(self.in_features, hidden, 2)
+        self.an = MLP(self.in_features, hidden, 1)
+
+    # -- construction / checkpoint -------------------------------------------------------
+    def init_kwargs(self) -> dict:
+        """Constructor arguments (stored in checkpoints)."""
+        return {"in_features": self.in_features, "hidden": list(self.hidden),
+                "sigma_min": self.sigma_min, "block_bytes": self.block_bytes}
+
+    @classmethod
+    def from_cfg(cls, policy_cfg, in_features: int) -> ModularPolicy:
+        """From the ``policy`` config group (``hidden``, ``sigma_min``, optional ``block_bytes``)."""
+        return cls(
+            in_features,
+            hidden=tuple(policy_cfg.hidden),
+            sigma_min=float(policy_cfg.sigma_min),
+            block_bytes=int(policy_cfg.get("block_bytes", DEFAULT_BLOCK_BYTES)),
+        )
+
+    # -- flat views (ES perturbs PIN and AN separately) -----------------------------------
+    def submodule(self, name: str) -> MLP:
+        if name not in SUBMODULES:
+            raise KeyError(f"policy submodule must be one of {SUBMODULES}, got {name!r}")
+        return getattr(self, name)
+
+    def flat_dim(self, name: str) -> int:
+        return self.submodule(name).num_flat
+
+    def get_flat(self, name: str) -> torch.Tensor:
+        """Flat copy ``[D]`` of submodule ``"pin"`` or ``"an"``."""
+        return self.submodule(name).get_flat()
+
+    def set_flat(self, name: str, v: torch.Tensor) -> None:
+        """Load a flat vector ``[D]`` into submodule ``"pin"`` or ``"an"``."""
+        self.submodule(name).set_flat(v)
+
+    def population_layers(self, name: str, flat: torch.Tensor | None, population: int):
+        """Batched layers ``[(W [P, in, out], b [P, 1, out])]`` of a submodule from a flat
+        ``[P, D]`` batch, or the module's own parameters broadcast when ``flat`` is None."""
+        mod = self.submodule(name)
+        if flat is None:
+            return mod.population_layers(population)
+        if flat.shape[0] != population:
+            raise ValueError(
+                f"{name}_flat has {flat.shape[0]} population members but x has {population}"
+            )
+        p0 = next(mod.parameters())
+        return batched_layers(flat.to(device=p0.device, dtype=p0.dtype), mod.shapes)
+
+    def matmul_flops(self, rows: int) -> int:
+        """Matmul FLOPs of PIN + AN on ``rows`` neighbour rows (benchmark accounting)."""
+        return matmul_flops(self.pin.shapes, rows) + matmul_flops(self.an.shapes, rows)
+
+    # -- evaluation -------------------------------------------------------------------
+    def _check(self, x: torch.Tensor, mask: torch.Tensor | None, lead: int):
+        if x.dim() < 2 + lead or x.shape[-1] != self.in_features:
+            raise ValueError(
+                f"policy input must be [{'P, ' if lead else ''}..., N, {self.in_features}] "
+                f"(state channels only), got {tuple(x.shape)}"
+            )
+        if mask is not None and mask.shape != x.shape[:-1]:
+            raise ValueError(
+                f"mask must have shape {tuple(x.shape[:-1])} (x without features), "
+                f"got {tuple(mask.shape)}"
+            )
+        if mask is not None and mask.dtype != torch.bool:
+            raise ValueError(f"mask must be bool (True = neighbour present), got {mask.dtype}")
+
+    def forward(
+        self,
+        x: torch.Tensor,
+        mask: torch.Tensor | None = None,
+        deterministic: bool = False,
+        generator: torch.Generator | None = None,
+        return_attention: bool = False,
+        noise: torch.Tensor | None = None,
+    ):
+        """``x [..., N, F]``, ``mask [..., N]`` -> action ``[...]`` in [0, 1] (, attention)."""
+        self._check(x, mask, lead=0)
+        pin = self.pin(x)
+        logits = self.an(x)[..., 0]
+        return aggregate(pin[..., 0], pin[..., 1], logits, mask, self.sigma_min,
+                         deterministic, generator, noise, return_attention)
+
+    def block_size(self, rows: int, device: torch.device) -> int:
+        """Population members per cache block for ``rows`` rows per member."""
+        if device.type != "cpu":
+            return 1 << 30
+        widths = [self.in_features, *self.hidden]
+        per_row = max(a + b for a, b in zip(widths[:-1], widths[1:], strict=True)) * 4
+        return max(1, self.block_bytes // max(1, rows * per_row))
+
+    def population_forward(
+        self,
+        pin_flat: torch.Tensor | None,
+        an_flat: torch.Tensor | None,
+        x: torch.Tensor,
+        mask: torch.Tensor | None = None,
+        deterministic: bool = False,
+        generator: torch.Generator | None = None,
+        return_attention: bool = False,
+        noise: torch.Tensor | None = None,
+        block: int | None = None,
+    ):
+        """Evaluate ``P`` parameter vectors at once.
+
+        Args:
+            pin_flat, an_flat: ``[P, D_pin]``, ``[P, D_an]`` (layout of :meth:`get_flat`),
+                or None for the module's own parameters broadcast over ``P``.
+            x: ``[P, ..., N, F]`` state features; ``mask``: ``[P, ..., N]`` bool.
+            noise: optional standard-normal ``[P, ..., N]`` used instead of a fresh draw.
+            block: population members per matmul block (default: :meth:`block_size`).
+
+        Returns:
+            action ``[P, ...]`` in [0, 1] (and attention ``[P, ..., N]``).
+        """
+        self._check(x, mask, lead=1)
+        p, feat = x.shape[0], x.shape[-1]
+        lead_shape = x.shape[:-1]
+        rows = x[0, ..., 0].numel()
+        pin_layers = self.population_layers("pin", pin_flat, p)
+        an_layers = self.population_layers("an", an_flat, p)
+        dtype = pin_layers[0][0].dtype
+        xt = x.reshape(p, rows, feat).to(dtype).transpose(1, 2)  # [P, F, R] feature-major view
+        step = max(1, int(block if block is not None else self.block_size(rows, x.device)))
+        if step >= p:  # one block: no slicing, no output buffer
+            pin_out = batched_mlp(xt, pin_layers)
+            an_out = batched_mlp(xt, an_layers)
+        else:
+            grad = torch.is_grad_enabled() and (
+                xt.requires_grad or any(t.requires_grad for lay in (pin_layers, an_layers)
+                                        for wb in lay for t in wb))
+            pin_blocks, an_blocks = [], []
+            if not grad:  # write each block straight into the result
+                pin_out, an_out = xt.new_empty(p, 2, rows), xt.new_empty(p, 1, rows)
+            for s in range(0, p, step):  # cache blocks of members, see the module docstring
+                e = min(p, s + step)
+                h = xt[s:e]
+                pl = [(w[s:e], b[s:e]) for w, b in pin_layers]
+                al = [(w[s:e], b[s:e]) for w, b in an_layers]
+                if grad:
+                    pin_blocks.append(batched_mlp(h, pl))
+                    an_blocks.append(batched_mlp(h, al))
+                else:
+                    batched_mlp(h, pl, out=pin_out[s:e])
+                    batched_mlp(h, al, out=an_out[s:e])
+            if grad:
+                pin_out, an_out = torch.cat(pin_blocks), torch.cat(an_blocks)
+        mu = pin_out[:, 0].view(lead_shape)  # each channel is a contiguous row per member
+        sigma_raw = pin_out[:, 1].view(lead_shape)
+        logits = an_out[:, 0].view(lead_shape)
+        return aggregate(mu, sigma_raw, logits, mask, self.sigma_min, deterministic,
+                         generator, noise, return_attention)

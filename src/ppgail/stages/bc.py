@@ -1,0 +1,65 @@
+"""Stage ``bc``: behavioural-cloning pretraining of one policy per role (thesis §4.5).
+
+    python -m ppgail.stages.bc expert=couzin_predator_prey
+    python -m ppgail.stages.bc expert=video bc.patience=10
+
+Reads the expert dataset ``paths.tensors`` (built first when missing), fits a
+``ModularPolicy`` per role present (``policy`` and ``bc`` config groups; early stopping on
+the validation split) and writes them to ``paths.bc``. MLflow run (stage ``bc``):
+``bc/<role>/train_mse``, ``bc/<role>/val_mse`` per epoch, ``bc/<role>/baseline_mse``
+(constant mean action), ``bc/<role>/best_val_mse``, and ``bc_summary.json``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+from ppgail.config import CONF_DIR, setup_job
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class BCStageResult:
+    path: Path
+    policies: dict
+    summary: dict
+
+
+def run(cfg: DictConfig) -> BCStageResult:
+    """Train and save the BC policies of ``cfg.expert``; returns path, policies, summary."""
+    device = setup_job(cfg)
+    from ppgail.stages.inputs import expert_dataset
+    from ppgail.tracking import make_tracker
+    from ppgail.train.bc import train_bc
+
+    ds = expert_dataset(cfg, device)
+    tracker = make_tracker(cfg)
+    with tracker.start_run(cfg, stage="bc"):
+        policies = train_bc(cfg, ds, device=device, tracker=tracker)
+        summary = {
+            role: {"best_val_mse": r.best_val_mse, "baseline_mse": r.baseline_mse,
+                   "train_mean_action": r.train_mean_action, "best_epoch": r.best_epoch,
+                   "epochs": r.epochs}
+            for role, r in policies.results.items()
+        }
+        tracker.log_dict(summary, "bc_summary.json")
+        tracker.log_artifact(cfg.paths.bc, artifact_path="bc")
+    for role, s in summary.items():
+        log.info("BC %s: val MSE %.5f (constant-action baseline %.5f) after %d epochs, best %d",
+                 role, s["best_val_mse"], s["baseline_mse"], s["epochs"], s["best_epoch"])
+    return BCStageResult(path=Path(cfg.paths.bc), policies=dict(policies), summary=summary)
+
+
+@hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()

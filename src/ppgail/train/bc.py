@@ -1,0 +1,202 @@
+"""Behavioural-cloning pretraining of a modular policy, thesis §4.5 ("BC-pretraining").
+
+Target: the expert action (the dataset's last channel, the heading change scaled to
+[0, 1]); prediction: the policy's deterministic output ``sigmoid(sum_i w_i mu_i)`` (the
+attention-aggregated mean, no sampling: "a stable, deterministic pretraining target").
+Loss: MSE over the present focal agents (``agent_mask``; non-finite targets are skipped
+too). Adam (``bc.lr``), minibatches of ``bc.batch_size`` *windows*, early stopping with
+patience ``bc.patience`` on the validation MSE, best weights restored.
+
+Reported: ``bc/<role>/train_mse`` and ``bc/<role>/val_mse`` per epoch, and
+``bc/<role>/baseline_mse``: the validation MSE of the constant action equal to the mean
+training action (what a policy that ignores its inputs would reach).
+
+The expert action of a focal agent is read from the row of its first present neighbour
+(the dataset zeroes every channel of masked rows, the action included); a focal agent
+without any present neighbour is skipped (the policy's action is then fixed at 0.5).
+
+* :func:`fit_bc`: one policy on tensors (tests, notebooks);
+* :func:`train_bc`: one policy per role of an expert dataset, saved to ``paths.bc``
+  (the ``bc`` stage and the ``bc_pretrain`` stabiliser);
+* :func:`load_bc`: the saved policies, checked against the dataset's feature layout.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+
+import torch
+from tqdm.auto import tqdm
+
+from ppgail.models.policy import ModularPolicy
+
+
+@dataclass
+class BCResult:
+    best_val_mse: float
+    baseline_mse: float
+    train_mean_action: float
+    best_epoch: int
+    epochs: int
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+def target_actions(x: torch.Tensor, mask: torch.Tensor,
+                   agent_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Expert action ``[B, T, A]`` (last channel of ``x [B, T, A, N, F+1]``, read at the
+    first present neighbour) and its validity (focal present, a neighbour present, finite)."""
+    first = mask.to(torch.uint8).argmax(dim=-1, keepdim=True)  # [B, T, A, 1]
+    target = x[..., -1].gather(-1, first)[..., 0]
+    valid = agent_mask & mask.any(dim=-1) & torch.isfinite(target)
+    return torch.nan_to_num(target), valid
+
+
+def _sq_err_sum(policy, x, mask, agent_mask, idx, batch_size) -> tuple[float, int]:
+    """Sum of squared errors and count over windows ``idx`` (no grad)."""
+    total, count = 0.0, 0
+    with torch.no_grad():
+        for s in range(0, len(idx), batch_size):
+            b = idx[s:s + batch_size]
+            xb, mb = x[b], mask[b]
+            target, valid = target_actions(xb, mb, agent_mask[b])
+            pred = policy(xb[..., :-1], mb, deterministic=True)
+            total += float(((pred - target)[valid] ** 2).sum())
+            count += int(valid.sum())
+    return total, count
+
+
+def fit_bc(
+    policy: ModularPolicy,
+    x: torch.Tensor,
+    mask: torch.Tensor,
+    agent_mask: torch.Tensor,
+    train_idx: torch.Tensor,
+    val_idx: torch.Tensor | None,
+    lr: float = 1e-3,
+    batch_size: int = 64,
+    max_epochs: int = 500,
+    patience: int = 10,
+    role: str = "prey",
+    tracker=None,
+    generator: torch.Generator | None = None,
+    progress: bool = True,
+) -> BCResult:
+    """Fit ``policy`` (in place) to the expert actions; see the module docstring.
+
+    ``x [B, T, A, N, F+1]`` is the dataset tensor (state channels + action last),
+    ``mask [B, T, A, N]``, ``agent_mask [B, T, A]``. When ``val_idx`` is empty the
+    training MSE drives early stopping (a warning in the tqdm description).
+    """
+    if x.shape[-1] != policy.in_features + 1:
+        raise ValueError(
+            f"BC expects the dataset tensor [B, T, A, N, {policy.in_features}+1] (state "
+            f"channels + action last), got {tuple(x.shape)}"
+        )
+    dev = next(policy.parameters()).device
+    x, mask, agent_mask = x.to(dev), mask.to(dev), agent_mask.to(dev)
+    train_idx = train_idx.to(dev)
+    val_idx = val_idx.to(dev) if val_idx is not None and len(val_idx) else None
+    bs = max(1, int(batch_size))
+
+    tgt, ok = target_actions(x[train_idx], mask[train_idx], agent_mask[train_idx])
+    if not ok.any():
+        raise ValueError(f"BC ({role}): the training split has no present focal agent")
+    mean_action = float(tgt[ok].mean())
+    eval_idx = val_idx if val_idx is not None else train_idx
+    et, eok = target_actions(x[eval_idx], mask[eval_idx], agent_mask[eval_idx])
+    baseline = float(((et[eok] - mean_action) ** 2).mean())
+
+    opt = torch.optim.Adam(policy.parameters(), lr=float(lr))
+    best = math.inf
+    best_state = copy.deepcopy(policy.state_dict())
+    best_epoch, since = -1, 0
+    history: list[dict[str, float]] = []
+    desc = f"BC {role}" + ("" if val_idx is not None else " (no val split: early stop on train)")
+    bar = tqdm(range(int(max_epochs)), desc=desc, disable=not progress, leave=False)
+    epoch = -1
+    for epoch in bar:
+        policy.train()
+        perm = train_idx[torch.randperm(len(train_idx), generator=generator).to(dev)]
+        se, n = 0.0, 0
+        for s in range(0, len(perm), bs):
+            b = perm[s:s + bs]
+            xb, mb = x[b], mask[b]
+            target, valid = target_actions(xb, mb, agent_mask[b])
+            if not valid.any():
+                continue
+            pred = policy(xb[..., :-1], mb, deterministic=True)
+            err = (pred - target)[valid] ** 2
+            loss = err.mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            se += float(err.detach().sum())
+            n += int(valid.sum())
+        policy.eval()
+        train_mse = se / max(n, 1)
+        vs, vn = _sq_err_sum(policy, x, mask, agent_mask, eval_idx, bs)
+        val_mse = vs / max(vn, 1)
+        row = {"epoch": epoch, "train_mse": train_mse, "val_mse": val_mse}
+        history.append(row)
+        if tracker is not None:
+            tracker.log_metrics({f"bc/{role}/train_mse": train_mse,
+                                 f"bc/{role}/val_mse": val_mse}, step=epoch)
+        if val_mse < best - 1e-12:
+            best, best_epoch, since = val_mse, epoch, 0
+            best_state = copy.deepcopy(policy.state_dict())
+        else:
+            since += 1
+        bar.set_postfix(train=f"{train_mse:.4f}", val=f"{val_mse:.4f}", base=f"{baseline:.4f}")
+        if since >= int(patience):
+            break
+    policy.load_state_dict(best_state)
+    policy.eval()
+    if tracker is not None:
+        tracker.log_metrics({f"bc/{role}/baseline_mse": baseline,
+                             f"bc/{role}/best_val_mse": best}, step=max(epoch, 0))
+    return BCResult(best_val_mse=best, baseline_mse=baseline, train_mean_action=mean_action,
+                    best_epoch=best_epoch, epochs=epoch + 1, history=history)
+
+
+class BCPolicies(dict):
+    """``{role: ModularPolicy}`` with the per-role :class:`BCResult` in ``.results``."""
+
+    results: dict[str, BCResult]
+
+
+def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
+             progress: bool = True) -> BCPolicies:
+    """BC-pretrain one policy per role of ``ds`` (config groups ``policy`` and ``bc``) and
+    save them to ``cfg.paths.bc`` (:func:`ppgail.models.checkpoint.save_modules`)."""
+    from ppgail.config import to_container
+    from ppgail.models.checkpoint import dataset_meta, save_modules
+
+    device = torch.device(device) if device is not None else ds.device
+    gen = torch.Generator().manual_seed(int(cfg.seed))
+    out = BCPolicies()
+    out.results = {}
+    for role, t in ds.roles.items():
+        torch.manual_seed(int(cfg.seed))
+        policy = ModularPolicy.from_cfg(cfg.policy, int(t.x.shape[-1]) - 1).to(device)
+        res = fit_bc(policy, t.x, t.mask, t.agent_mask, ds.split["train"], ds.split.get("val"),
+                     lr=float(cfg.bc.lr), batch_size=int(cfg.bc.batch_size),
+                     max_epochs=int(cfg.bc.max_epochs), patience=int(cfg.bc.patience),
+                     role=role, tracker=tracker, generator=gen, progress=progress)
+        out[role] = policy
+        out.results[role] = res
+    summary = {r: {k: v for k, v in vars(res).items() if k != "history"}
+               for r, res in out.results.items()}
+    save_modules(cfg.paths.bc, dict(out), to_container(cfg), dataset_meta(ds),
+                 extra={"bc": summary})
+    return out
+
+
+def load_bc(path, ds=None, device: torch.device | str | None = None) -> dict[str, ModularPolicy]:
+    """The BC policies saved by :func:`train_bc`; with ``ds`` the feature layout of every
+    role must match (:class:`ppgail.models.checkpoint.CheckpointError` otherwise)."""
+    from ppgail.models.checkpoint import feature_layout, load_modules
+
+    expect = {"layout": feature_layout(ds)} if ds is not None else None
+    return load_modules(path, expect, device, kind=ModularPolicy)

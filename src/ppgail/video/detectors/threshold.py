@@ -1,0 +1,385 @@
+"""``detector=threshold``: background model + threshold + blob analysis (fast CPU default).
+
+For clean top-down footage of dark fish on a light tank (thesis §3.1):
+
+1. **Background**: per-pixel percentile (median by default) over ``n_background`` frames
+   sampled across the video; fish are darker than it, so ``d = background - frame`` (clipped
+   at 0) is the fish "ink". Static tank walls, the partition and floor texture cancel.
+2. **Threshold**: ``d > threshold`` (``auto``: Otsu's split of the pixels clearly above the
+   noise floor, which separates fish bodies from their lighter shadows).
+3. **Blobs**: connected components; tiny ones (noise) are dropped, and single-fish-sized
+   blobs that are not elongated (``min_elongation``) are rejected.
+4. **Predator by size**: a blob much larger than a prey is opened with a disc wider than a
+   prey's body but narrower than the predator's; what survives is the predator's body and
+   the rest (prey touching it) goes back to the prey blobs. The predator is represented by its
+   **head** (§3.2.1): the leading end along its body axis (the end it moves towards; while it
+   stands still, the end with more ink), a box around the front ``head_fraction`` of the body.
+5. **Touching fish are split**: a prey blob whose area is ``k`` >= 2 times the median prey area
+   (or that is much longer than a prey) is split into ``k`` fish by a weighted Gaussian mixture
+   fit (EM on pixel coordinates weighted by ink, best of k-means / along-axis starts) - each
+   fish is an elongated Gaussian, so side-by-side, end-to-end and crossing pairs all separate.
+
+Sizes (prey area, length and width, predator area and width) are calibrated from the
+sampled frames unless given in the config.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ppgail.video.io import VideoError, probe, read_frames
+
+
+class ThresholdError(ValueError):
+    """Calibration of the threshold detector failed; the message says on what."""
+
+
+@dataclass
+class Calibration:
+    threshold: float
+    prey_area: float
+    prey_length: float
+    prey_width: float
+    predator_area: float | None
+    predator_width: float | None
+    contrast: float
+
+    def to_dict(self) -> dict:
+        return {k: (None if v is None else float(v)) for k, v in self.__dict__.items()}
+
+
+def shape_of(xy: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+    """Weighted centroid, body-axis angle (mod pi), length and width (4 sd along/across)."""
+    sw = w.sum()
+    c = (xy * w[:, None]).sum(0) / sw
+    d = xy - c
+    cov = (d * w[:, None]).T @ d / sw
+    return c, *_axes(cov)
+
+
+def _axes(cov: np.ndarray) -> tuple[float, float, float]:
+    a, b, cc = cov[0, 0], cov[0, 1], cov[1, 1]
+    tr, det = a + cc, a * cc - b * b
+    disc = math.sqrt(max(tr * tr / 4 - det, 0.0))
+    l1, l2 = tr / 2 + disc, max(tr / 2 - disc, 1e-6)
+    angle = 0.5 * math.atan2(2 * b, a - cc)
+    return angle % math.pi, 4.0 * math.sqrt(max(l1, 1e-6)) + 1.0, 4.0 * math.sqrt(l2) + 1.0
+
+
+def gmm_split(xy: np.ndarray, w: np.ndarray, k: int, length: float, iters: int = 25,
+              seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted EM fit of ``k`` 2-D Gaussians; returns means [k, 2] and covariances [k, 2, 2].
+
+    Starts: k-means on the pixels, and k points spread along the blob's major and minor
+    axes; the fit with the highest weighted log-likelihood wins.
+    """
+    n = len(xy)
+    w = w / w.sum()
+    c = (xy * w[:, None]).sum(0)
+    d0 = xy - c
+    cov0 = (d0 * w[:, None]).T @ d0
+    evals, evecs = np.linalg.eigh(cov0)
+    starts = []
+    for axis in (evecs[:, 1],):
+        proj = d0 @ axis
+        qs = np.quantile(proj, (np.arange(k) + 0.5) / k)
+        starts.append(c + qs[:, None] * axis[None])
+    if n >= k:
+        crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.1)
+        cv2.setRNGSeed(seed)
+        _, _, centres = cv2.kmeans(xy.astype(np.float32), k, None, crit, 2, cv2.KMEANS_PP_CENTERS)
+        starts.append(centres.astype(np.float64))
+    best = (-np.inf, None, None)
+    x, y = xy[:, 0], xy[:, 1]
+    for mu in starts:
+        mx, my = mu[:, 0].copy(), mu[:, 1].copy()
+        sxx = np.full(k, (length / 4) ** 2)
+        syy, sxy = sxx.copy(), np.zeros(k)
+        logpi = np.full(k, -math.log(k))
+        prev = -np.inf
+        for _ in range(iters):
+            # E step (closed-form 2x2 inverses; arrays [n, k])
+            det = sxx * syy - sxy * sxy
+            dx, dy = x[:, None] - mx[None], y[:, None] - my[None]
+            m = (syy * dx * dx - 2 * sxy * dx * dy + sxx * dy * dy) / det
+            logp = logpi - 0.5 * np.log(det) - 0.5 * m
+            top = logp.max(1, keepdims=True)
+            lse = top[:, 0] + np.log(np.exp(logp - top).sum(1))
+            r = np.exp(logp - lse[:, None]) * w[:, None]
+            ll = float((w * lse).sum())
+            # M step (+0.3 px^2 regularisation keeps thin fish non-degenerate)
+            nk = r.sum(0) + 1e-12
+            mx, my = (r * x[:, None]).sum(0) / nk, (r * y[:, None]).sum(0) / nk
+            dx, dy = x[:, None] - mx[None], y[:, None] - my[None]
+            sxx = (r * dx * dx).sum(0) / nk + 0.3
+            syy = (r * dy * dy).sum(0) / nk + 0.3
+            sxy = (r * dx * dy).sum(0) / nk
+            logpi = np.log(nk / nk.sum())
+            if ll - prev < 1e-4:
+                break
+            prev = ll
+        if ll > best[0]:
+            cov = np.stack([np.stack([sxx, sxy], -1), np.stack([sxy, syy], -1)], -2)
+            best = (ll, np.stack([mx, my], -1), cov)
+    return best[1], best[2]
+
+
+class ThresholdDetector:
+    """Detect prey and the predator head in grey frames of one video (see module docstring)."""
+
+    def __init__(self, background: np.ndarray, cal: Calibration, opts: dict):
+        self.bg = background
+        self.cal = cal
+        self.o = opts
+        Wp = cal.prey_width
+        self.min_area = float(opts.get("min_area_frac", 0.3)) * cal.prey_area
+        self.kernel = None
+        if cal.predator_area is not None:
+            # wider than a prey's body, clearly narrower than the predator's
+            pw = cal.predator_width or 3 * Wp
+            size = int(round(min(float(opts.get("predator_kernel", 1.3)) * Wp, 0.6 * pw)))
+            size = max(3, size | 1)
+            self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the predator's motion (call between videos)."""
+        self._pred_hist: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------ calibration
+    @classmethod
+    def fit(cls, video: str, opts: dict, progress: bool = False) -> ThresholdDetector:
+        """Background model and sizes from frames sampled across ``video``."""
+        info = probe(video)
+        n_bg = int(opts.get("n_background", 40))
+        idx = np.unique(np.linspace(0, info.n_frames - 1, min(n_bg, info.n_frames)).round().astype(int))
+        frames = read_frames(video, idx, gray=True)
+        stack = np.stack(list(frames.values()))
+        if len(stack) < 3:
+            raise VideoError(f"{video}: need >= 3 decodable frames for the background model, got {len(stack)}")
+        pct = float(opts.get("background_percentile", 50))
+        bg = np.percentile(stack, pct, axis=0).astype(np.uint8) if pct != 50 else np.median(stack, 0).astype(np.uint8)
+        diffs = [cv2.subtract(bg, f) for f in stack[:: max(1, len(stack) // 12)]]
+        d_all = np.concatenate([d.ravel() for d in diffs])
+        noise = 1.4826 * float(np.median(np.abs(stack[0].astype(np.int16) - bg.astype(np.int16)))) + 0.5
+        thr = opts.get("threshold", "auto")
+        if thr in (None, "auto"):
+            floor = max(6 * noise, 8.0)
+            hi = d_all[d_all > floor]
+            if len(hi) < 20:
+                raise ThresholdError(f"{video}: no pixels darker than the background by > {floor:.0f} "
+                                     "grey levels in the sampled frames: no fish to calibrate on "
+                                     "(set detector.threshold and detector.prey_area by hand)")
+            t, _ = cv2.threshold(hi.reshape(1, -1).astype(np.uint8), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+            thr = max(float(t), floor)
+        thr = float(thr)
+        contrast = float(np.percentile(d_all[d_all > thr], 90)) if (d_all > thr).sum() > 10 else 2 * thr
+        # blob statistics of the sampled frames
+        areas, lengths, widths, big = [], [], [], []
+        for d in diffs:
+            m = (d > thr).astype(np.uint8)
+            n, lab, st, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+            a = st[1:, cv2.CC_STAT_AREA]
+            if len(a) == 0:
+                continue
+            areas.extend(a.tolist())
+            j = 1 + int(np.argmax(a))
+            big.append((a[j - 1], lab, j, st[j]))
+        if not areas:
+            raise ThresholdError(f"{video}: no blobs above threshold {thr:.0f} in the sampled frames")
+        areas = np.array(areas, float)
+        areas = areas[areas >= 4]
+        prey_area = float(opts.get("prey_area") or np.median(areas))
+        # prey length/width from single-sized blobs of one sampled frame set
+        for d in diffs[:4]:
+            m = (d > thr).astype(np.uint8)
+            n, lab, st, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+            for j in range(1, n):
+                a = st[j, cv2.CC_STAT_AREA]
+                if 0.7 * prey_area <= a <= 1.3 * prey_area:
+                    x, y, w, h = st[j, :4]
+                    ys, xs = np.nonzero(lab[y:y + h, x:x + w] == j)
+                    _, _, ln, wd = shape_of(np.stack([xs, ys], 1).astype(float), np.ones(len(xs)))
+                    lengths.append(ln)
+                    widths.append(wd)
+        prey_length = float(opts.get("prey_length") or (np.median(lengths) if lengths else 2 * math.sqrt(prey_area)))
+        prey_width = float(np.median(widths)) if widths else prey_area / prey_length
+        pred_ratio = float(opts.get("predator_min_ratio", 4.0))
+        pa = opts.get("predator_area")
+        pw = None
+        cands = [b for b in big if b[0] >= pred_ratio * prey_area]
+        if pa is None and len(cands) >= max(1, len(big) // 4):
+            pa = float(np.median([c[0] for c in cands]))
+        if pa is not None:
+            ws = []
+            for a, lab, j, s in cands[:8]:
+                x, y, w, h = s[:4]
+                ys, xs = np.nonzero(lab[y:y + h, x:x + w] == j)
+                ws.append(shape_of(np.stack([xs, ys], 1).astype(float), np.ones(len(xs)))[3])
+            pw = float(np.median(ws)) if ws else 3 * prey_width
+        cal = Calibration(threshold=thr, prey_area=prey_area, prey_length=prey_length, prey_width=prey_width,
+                          predator_area=None if pa is None else float(pa), predator_width=pw, contrast=contrast)
+        return cls(bg, cal, opts)
+
+    # ------------------------------------------------------------------ per frame
+    def detect(self, gray: np.ndarray) -> dict[str, np.ndarray]:
+        """Detections of one grey frame as arrays (see ``ppgail.video.detections``)."""
+        cal, o = self.cal, self.o
+        d = cv2.subtract(self.bg, gray)
+        _, mask = cv2.threshold(d, cal.threshold, 1, cv2.THRESH_BINARY)
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        out = {k: [] for k in ("cls", "box", "cx", "cy", "conf", "angle", "length", "area")}
+        pred_min = None
+        if cal.predator_area is not None and self.kernel is not None:
+            pred_min = max(float(o.get("predator_min_ratio", 4.0)) * cal.prey_area, 0.45 * cal.predator_area)
+        pred_cands, blobs = [], []  # blobs: (bool crop mask, x, y)
+        for c in contours:
+            x, y, w, h = cv2.boundingRect(c)
+            if w * h < self.min_area:
+                continue
+            sub = np.zeros((h, w), np.uint8)
+            cv2.drawContours(sub, [c], -1, 1, -1, offset=(-x, -y))
+            sub &= mask[y:y + h, x:x + w]
+            a = int(cv2.countNonZero(sub))
+            if a < self.min_area:
+                continue
+            if pred_min is not None and a >= pred_min:
+                found = self._split_predator(sub, x, y, d, blobs)
+                if found is not None:
+                    pred_cands.append(found)
+                    continue
+            blobs.append((sub, x, y))
+        for sub, x, y in blobs:
+            self._prey(out, sub, x, y, d[y:y + sub.shape[0], x:x + sub.shape[1]])
+        if pred_cands:
+            self._predator(out, pred_cands)
+        return {k: np.asarray(v, dtype=np.float64 if k != "cls" else np.int64).reshape((-1, 4) if k == "box" else (-1,))
+                for k, v in out.items()}
+
+    def _split_predator(self, sub, x, y, d, blobs):
+        """Open a large blob with a disc wider than a prey: the survivor is the predator's body;
+        pieces outside it are prey, except thin pieces continuing the body axis (its tail)."""
+        cal = self.cal
+        body = cv2.morphologyEx(sub, cv2.MORPH_OPEN, self.kernel)
+        nb, blab, bst, _ = cv2.connectedComponentsWithStats(body, connectivity=8)
+        if nb <= 1:
+            return None
+        bj = 1 + int(np.argmax(bst[1:, cv2.CC_STAT_AREA]))
+        if bst[bj, cv2.CC_STAT_AREA] < 0.3 * cal.predator_area:
+            return None
+        core = (blab == bj).astype(np.uint8)
+        full = cv2.dilate(core, self.kernel) & sub
+        rest = sub & (1 - cv2.dilate(full, np.ones((3, 3), np.uint8)))
+        nr, rlab, rst, rcen = cv2.connectedComponentsWithStats(rest, connectivity=8)
+        if nr > 1:
+            ys, xs = np.nonzero(core)
+            c, ang, ln, _ = shape_of(np.stack([xs, ys], 1).astype(float), np.ones(len(xs)))
+            u = np.array([math.cos(ang), math.sin(ang)])
+            half_w = 0.5 * (cal.predator_width or 3 * cal.prey_width)
+            for rj in range(1, nr):
+                area = rst[rj, cv2.CC_STAT_AREA]
+                r = rcen[rj] - c
+                along, across = float(r @ u), abs(float(r[0] * u[1] - r[1] * u[0]))
+                if across <= half_w and abs(along) >= 0.35 * ln:   # the tail (or snout) tip
+                    full |= (rlab == rj).astype(np.uint8)
+                elif area >= self.min_area:
+                    blobs.append(((rlab == rj).astype(np.uint8), x, y))
+        return (full.astype(bool), x, y, d[y:y + sub.shape[0], x:x + sub.shape[1]])
+
+    def _prey(self, out, sub, x, y, dcrop) -> None:
+        cal, o = self.cal, self.o
+        wimg = dcrop * sub
+        m = cv2.moments(wimg)
+        if m["m00"] <= 0:
+            return
+        a = int(cv2.countNonZero(sub))
+        c = np.array([m["m10"] / m["m00"] + x, m["m01"] / m["m00"] + y])
+        cov = np.array([[m["mu20"], m["mu11"]], [m["mu11"], m["mu02"]]]) / m["m00"]
+        ang, ln, wd = _axes(cov)
+        ratio = a / cal.prey_area
+        k = 1
+        if o.get("split", True):
+            k = int(round(ratio)) if ratio >= float(o.get("split_ratio", 1.5)) else 1
+            if ln > float(o.get("split_length", 1.6)) * cal.prey_length:
+                k = max(k, int(round(ln / cal.prey_length)), 2)
+            k = min(k, int(o.get("max_split", 8)), max(1, a // 4))
+        conf_single = float(min(1.0, m["m00"] / a / max(cal.contrast, 1.0) + 0.25))
+        h, w = sub.shape
+        if k <= 1:
+            elong = ln / max(wd, 1e-6)
+            if ratio < 1.5 and elong < float(o.get("min_elongation", 1.3)):
+                return
+            ys, xs = np.nonzero(sub)
+            self._add(out, 0, c, ang, ln, a, conf_single, (x + xs.min(), y + ys.min(), x + xs.max() + 1, y + ys.max() + 1))
+            return
+        ys, xs = np.nonzero(sub)
+        xy = np.stack([xs + x, ys + y], 1).astype(np.float64)
+        wts = dcrop[ys, xs].astype(np.float64)
+        mus, covs = gmm_split(xy, wts, k, cal.prey_length)
+        # assign pixels to components for per-fish boxes and areas
+        dd = xy[:, None, :] - mus[None]
+        inv = np.linalg.inv(covs)
+        mah = np.einsum("nki,kij,nkj->nk", dd, inv, dd) + np.log(np.linalg.det(covs))[None]
+        lab = np.argmin(mah, 1)
+        for i in range(k):
+            sel = lab == i
+            if sel.sum() < 3:
+                continue
+            ang_i, ln_i, _ = _axes(covs[i])
+            p = xy[sel]
+            self._add(out, 0, mus[i], ang_i, ln_i, float(sel.sum()), 0.85 * conf_single,
+                      (p[:, 0].min(), p[:, 1].min(), p[:, 0].max() + 1, p[:, 1].max() + 1))
+
+    def _predator(self, out, cands) -> None:
+        """The largest candidate is the predator; its head is the leading end of the body."""
+        cal, o = self.cal, self.o
+        full, x, y, dcrop = max(cands, key=lambda c: c[0].sum())
+        ys, xs = np.nonzero(full)
+        xy = np.stack([xs + x, ys + y], 1).astype(np.float64)
+        wts = dcrop[ys, xs].astype(np.float64)
+        c, ang, ln, wd = shape_of(xy, wts)
+        axis = np.array([math.cos(ang), math.sin(ang)])
+        proj = (xy - c) @ axis
+        self._pred_hist.append(c)
+        self._pred_hist = self._pred_hist[-6:]
+        sign = 0.0
+        if len(self._pred_hist) >= 3:
+            v = self._pred_hist[-1] - self._pred_hist[0]
+            if np.linalg.norm(v) / (len(self._pred_hist) - 1) > float(o.get("predator_min_speed", 0.5)):
+                sign = float(np.sign(v @ axis))
+        if sign == 0.0:  # standing still: the head end carries more ink (wider, darker)
+            lo, hi = proj.min(), proj.max()
+            span = hi - lo
+            front = wts[proj > hi - 0.3 * span].sum()
+            back = wts[proj < lo + 0.3 * span].sum()
+            sign = 1.0 if front >= back else -1.0
+        proj = proj * sign
+        span = proj.max() - proj.min()
+        head = proj >= proj.max() - float(o.get("head_fraction", 0.3)) * span
+        hxy = xy[head]
+        x0, y0 = hxy.min(0)
+        x1, y1 = hxy.max(0) + 1
+        conf = float(min(1.0, full.sum() / cal.predator_area))
+        out["cls"].append(1)
+        out["box"].append([x0, y0, x1, y1])
+        out["cx"].append((x0 + x1) / 2)
+        out["cy"].append((y0 + y1) / 2)
+        out["conf"].append(conf)
+        out["angle"].append((ang + (0 if sign > 0 else math.pi)) % (2 * math.pi))
+        out["length"].append(ln)
+        out["area"].append(float(full.sum()))
+
+    @staticmethod
+    def _add(out, cls, c, ang, ln, area, conf, box) -> None:
+        out["cls"].append(cls)
+        out["box"].append(list(box))
+        out["cx"].append(float(c[0]))
+        out["cy"].append(float(c[1]))
+        out["conf"].append(conf)
+        out["angle"].append(ang)
+        out["length"].append(ln)
+        out["area"].append(area)

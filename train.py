@@ -1,0 +1,26 @@
+"""The main job: co-evolutionary GAIL (thesis Algorithm 1).
+
+    python train.py                                   # Couzin prey-only, <= 15 min on 2 CPU cores
+    python train.py expert=video reward=shaped        # on a video-derived tracks table
+    python train.py experiment=thesis_couzin_predator_prey device=cuda
+    python train.py -m 'stabiliser=[ema],[ema,es_clip]' seed=0,1
+    python train.py resume=true                       # continue the last checkpoint of this config
+
+Everything happens in ``ppgail.train.gail.run`` (see docs/sections/train.md).
+"""
+
+import hydra
+from omegaconf import DictConfig
+
+from ppgail.config import CONF_DIR
+
+
+@hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    from ppgail.train.gail import run
+
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()
