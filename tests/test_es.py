@@ -68,3 +68,36 @@ def test_tell_rejects_nan_and_state_roundtrip():
         raise AssertionError("NaN fitness accepted")
     d = es.decay(st, 0.5)
     assert d.lr == 0.05 and d.sigma == 0.05
+
+
+def test_mirrored_pairs_share_initial_states_in_the_batched_rollout():
+    from ppgail.models.policy import ModularPolicy
+    from ppgail.sim.arena import Arena
+    from ppgail.train.rollout import evaluate_population
+
+    arena = Arena(20.0, 20.0, n_prey=4, n_predators=0, prey_speed=1.0, pred_speed=1.0,
+                  step_size=1.0, max_turn=0.5, max_speed=1.0)
+    torch.manual_seed(0)
+    pol = ModularPolicy(4, hidden=(8, 4, 4))
+    g = torch.Generator().manual_seed(0)
+    init = arena.random_state((3,), side=8.0, generator=g)  # E = 3 episodes
+    st = es.init_state(pol.get_flat("pin"), lr=0.1, sigma=0.5, num_perturbations=2)
+    st, cand = es.ask(st, g)
+    # members: [+1, +2, -1, -2] and a copy of +1 as member 4
+    pin = torch.cat([cand, cand[:1]])
+    seen = []
+
+    def score_fn(win, p):
+        seen.append(win["prey"].x.shape)
+        # score = mean x-offset of the first neighbour, per member
+        s = win["prey"].x[..., 0, 0].reshape(p, -1).sum(1)
+        return {"prey": (s, torch.ones(p))}
+
+    res = evaluate_population(arena, {"prey": pol}, {"prey": (pin, None)}, init, 6, 3, score_fn, 5, g)
+    assert seen == [(15, 3, 4, 3, 4)] * 2  # P*E windows of T=3 frames, twice
+    # every member starts from the same E initial states
+    for p in range(5):
+        torch.testing.assert_close(res.pos[p, :, 0], init.pos)
+    # identical parameters + common action noise -> identical rollouts; mirrored ones differ
+    torch.testing.assert_close(res.pos[4], res.pos[0])
+    assert not torch.allclose(res.pos[0], res.pos[2])

@@ -32,7 +32,7 @@ from ppgail.train.rollout import act, broadcast
 METRICS: dict[str, tuple[str, str]] = {
     "polarization": ("Polarization", "polarization [0, 1]"),
     "angular_momentum": ("Angular momentum", "|mean r × v̂| [{u}]"),
-    "sparsity": ("Degree of sparsity", "mean distance to centre [{u}]"),
+    "sparsity": ("Degree of sparsity", "dist. to centre [{u}]"),
     "predator_prey_distance": ("Mean predator-prey distance", "distance [{u}]"),
     "nearest_prey_distance": ("Predator → nearest prey", "distance [{u}]"),
     "escape_alignment": ("Escape alignment", "cos(heading, away) [-1, 1]"),

@@ -120,9 +120,32 @@ def _focal_marker(ax, extent: float) -> None:
     ax.add_patch(tri)
 
 
+def _contours(ax, right, ahead, z, unit: str, levels: int = 6) -> None:
+    """Labelled contour lines (black with a white halo, readable on dark and light colours),
+    so structure shows even where the colours are nearly flat."""
+    from matplotlib import patheffects
+    from matplotlib.ticker import MaxNLocator
+
+    if not np.isfinite(z).all() or float(np.ptp(z)) < 1e-9:
+        return
+    lv = MaxNLocator(levels).tick_values(float(z.min()), float(z.max()))
+    lv = lv[(lv > z.min()) & (lv < z.max())]
+    if lv.size == 0:
+        return
+    step = float(np.diff(lv).min()) if lv.size > 1 else float(np.ptp(z))
+    digits = max(0, int(-math.floor(math.log10(step))) + (1 if step < 1 else 0))
+    halo = [patheffects.withStroke(linewidth=2.2, foreground="white")]
+    cs = ax.contour(right, ahead, z, levels=lv, colors="k", linewidths=0.7)
+    cs.set(path_effects=halo)
+    labels = ax.clabel(cs, inline=True, fontsize=7.5, fmt=f"%.{digits}f{unit}")
+    for t in labels:
+        t.set_path_effects(halo)
+
+
 def plot_policy_map(pm: PolicyMap, title: str, units: str = "arena units"):
     """Two heatmaps: PIN turn (diverging, centred at 0, symmetric limits) and AN weight
-    (sequential, [0, 1]), focal fish at the centre heading up."""
+    (sequential, [0, 1]), each with labelled contour lines; focal fish at the centre heading
+    up."""
     import matplotlib.pyplot as plt
 
     use_style()
@@ -137,6 +160,8 @@ def plot_policy_map(pm: PolicyMap, title: str, units: str = "arena units"):
                      vmax=1.0, interpolation="nearest", aspect="equal")
     c1 = fig.colorbar(im1, ax=ax1, fraction=0.046, pad=0.04)
     c1.set_label("attention weight sigmoid(logit) [0, 1]")
+    for ax, z, unit in ((ax0, pm.turn_deg, "°"), (ax1, pm.weight, "")):
+        _contours(ax, pm.right, pm.ahead, z, unit)
     for ax, name in ((ax0, "PIN: turn of the focal fish"), (ax1, "AN: neighbour weight")):
         ax.grid(False)
         _focal_marker(ax, pm.right[-1])

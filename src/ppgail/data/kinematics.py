@@ -460,8 +460,8 @@ def kinematics_figure(kin: Kinematics, units: str = "units"):
     ax[2].axhline(kin.max_speed, color="k", ls="--", lw=1)
     ax[1].set_xlim(0, top)
     ax[2].set_ylim(0, top)
-    for a in ax[1:]:
-        a.ticklabel_format(axis="both", useOffset=False, style="plain")
+    ax[1].ticklabel_format(axis="x", useOffset=False, style="plain")
+    ax[2].ticklabel_format(axis="y", useOffset=False, style="plain")
     ax[1].set_xlabel(f"max speed per track [{units}]")
     ax[1].set_ylabel("tracks of the role [%]")
     ax[1].set_title(f"max speed per track (dashed: env.max_speed = {kin.max_speed:g})")

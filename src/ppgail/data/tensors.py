@@ -309,7 +309,7 @@ def build(
         "split": split_info,
         "clipped": kin.counts,
         "warnings": warnings,
-        "bytes": int(sum(t.x.numel() * 4 + t.mask.numel() for t in ds.roles.values())),
+        "dataset_bytes": int(sum(t.x.numel() * 4 + t.mask.numel() for t in ds.roles.values())),
     }
     ds.meta["report"] = report
     return BuildResult(dataset=ds, kinematics=kin, windows=windows, counts=counts, report=report)

@@ -29,7 +29,7 @@ from omegaconf import DictConfig
 from ppgail.config import CONF_DIR, setup_job, to_container
 from ppgail.data.schema import atomic_path, make_recording_meta, write_tracks
 from ppgail.metrics.swarm import swarm_metrics
-from ppgail.sim.arena import Arena, Rollout, check_positive
+from ppgail.sim.arena import Arena, ArenaState, Rollout, check_positive
 from ppgail.sim.couzin import CouzinModel
 
 METRIC_LABELS = {  # name: (title, y label)
@@ -149,14 +149,9 @@ def simulate_expert(cfg: DictConfig, device: torch.device) -> tuple[Rollout, Cou
     g = torch.Generator(device=device).manual_seed(int(cfg.seed))
     state = model.initial_state((episodes,), side=side, generator=g)
     if warmup:
-        state = _last(model.simulate(state, warmup, g, progress=True))
+        ro = model.simulate(state, warmup, g, progress=True)
+        state = ArenaState(ro.pos[:, -1], ro.heading[:, -1], ro.present[:, -1])
     return model.simulate(state, steps, g, progress=True), model
-
-
-def _last(ro: Rollout):
-    from ppgail.sim.arena import ArenaState
-
-    return ArenaState(ro.pos[:, -1], ro.heading[:, -1], ro.present[:, -1])
 
 
 def run(cfg: DictConfig) -> SimulateResult:
@@ -184,7 +179,7 @@ def run(cfg: DictConfig) -> SimulateResult:
     fig_path = plot_metrics(
         series, dt, reports / "swarm_metrics.png",
         f"{ex.name}: {int(ex.episodes)} episodes x {int(ex.max_steps)} steps "
-        f"({model.n_predators} predator, {model.n_prey} prey)",
+        f"({model.n_predators} predator(s), {model.n_prey} prey)",
     )
     summary_path = reports / "swarm_metrics.json"
     with atomic_path(summary_path) as tmp:

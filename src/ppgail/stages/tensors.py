@@ -125,7 +125,10 @@ def run(cfg: DictConfig) -> TensorsResult:
     res = build(df, meta, cfg, source=str(path), progress=True)
     ds_path = save_dataset(res.dataset, cfg.paths.tensors)
     units = ",".join(sorted({str(m.get("units", "units")) for m in meta["recordings"].values()}))
-    reports, extra = write_reports(res, cfg, units or "units")
+    units = units or "units"
+    if "/" not in units:  # position units: speeds are per frame (dt = 1) or per time unit
+        units += "/frame" if res.dataset.scaling["dt"] == 1.0 else "/time unit"
+    reports, extra = write_reports(res, cfg, units)
     summary = extra["summary"]
     for msg in summary.get("warnings", []):
         log.warning(msg)

@@ -576,6 +576,21 @@ def _save_best(trainer: GailTrainer, rdir: Path, cfg) -> Path:
     return path
 
 
+def _sweep_name(cfg: DictConfig) -> str | None:
+    """``cfg.sweep`` or, inside a Hydra multirun, the sweep directory (one tag per sweep)."""
+    if cfg.get("sweep"):
+        return str(cfg.sweep)
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        hc = HydraConfig.get()
+        if str(hc.mode) == "RunMode.MULTIRUN":
+            return str(hc.sweep.dir)
+    except (ValueError, AttributeError):
+        pass
+    return None
+
+
 def _band_text(summary: Summary) -> str:
     lines = []
     for r, vals in summary.best.items():
@@ -619,6 +634,9 @@ def run(cfg: DictConfig, callback=None) -> Summary:
             print(f"[gail] resume=true but no checkpoint at {last_path}: starting a new run")
     tracker = make_tracker(cfg)
     tags = {"run_dir": str(rdir), "stabilisers": ",".join(active_stabilisers(cfg)) or "none"}
+    sweep = _sweep_name(cfg)
+    if sweep:
+        tags["sweep"] = sweep
     with tracker.start_run(cfg, stage="gail", run_id=run_id, tags=tags):
         run_id = tracker.run_id
         if trainer.pending:  # metrics written into the checkpoint but maybe not yet logged
@@ -685,7 +703,11 @@ def run(cfg: DictConfig, callback=None) -> Summary:
     print(f"\n[gail] done: {summary.generations} generations, run dir {rdir}")
     print(_band_text(summary))
     if str(cfg.tracker.get("_target_", "")).endswith("MlflowTracker"):
-        print(f"[gail] browse the run (MLflow run {run_id}): `make ui` -> http://127.0.0.1:5000")
+        uri = str(cfg.tracker.uri)
+        how = "`make ui` -> http://127.0.0.1:5000"
+        if Path(uri.removeprefix("sqlite:///")).resolve() != (Path.cwd() / "outputs/mlflow.db").resolve():
+            how += f" (this store: `.venv/bin/mlflow ui --backend-store-uri {uri}`)"
+        print(f"[gail] browse the run (MLflow run {run_id}): {how}")
     return summary
 
 

@@ -166,7 +166,6 @@ def track_recording(
                                     "track_id": PREDATOR_ID, "role": "predator",
                                     "x": best["cx"].to_numpy(float), "y": best["cy"].to_numpy(float),
                                     "confidence": best["confidence"].to_numpy(float)})
-        prey_tracks["track_id"] += 0  # prey ids start at 1 (DeepSORT), the predator is 0
     else:
         pred_tracks = prey_tracks.iloc[:0]
     out = pd.concat([pred_tracks, prey_tracks], ignore_index=True)

@@ -1,0 +1,69 @@
+"""`python train.py` end to end (one subprocess multirun) and the video expert with shaped rewards."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ppgail.data.schema import make_recording_meta, write_tracks
+from ppgail.train import gail
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_train_py_multirun_logs_the_four_curves(tmp_path):
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1", MLFLOW_DISABLE_TELEMETRY="true")
+    cmd = [sys.executable, "train.py", "-m", "debug=tiny", f"paths.root={tmp_path}",
+           "stabiliser=[ema],[ema,es_clip]", "train.num_generations=2"]
+    out = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "expert band" in out.stdout and "make ui" in out.stdout
+
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path}/outputs/mlflow.db")
+    exp = client.get_experiment_by_name("ppgail")
+    runs = [r for r in client.search_runs([exp.experiment_id]) if r.data.tags.get("stage") == "gail"]
+    assert len(runs) == 2 and len({r.info.run_id for r in runs}) == 2
+    assert {r.data.tags["stabilisers"] for r in runs} == {"ema", "ema,es_clip"}
+    assert len({r.data.tags["sweep"] for r in runs}) == 1
+    for r in runs:
+        assert r.info.status == "FINISHED"
+        for key in ("eval/prey/mmd", "eval/prey/sinkhorn", "critic/prey/gap", "es/prey/pin/step_norm"):
+            steps = [m.step for m in client.get_metric_history(r.info.run_id, key)]
+            assert steps == [0, 1], (key, steps)
+        assert "baseline/prey/sinkhorn_mean" in r.data.metrics
+
+
+def _video_tracks(path: Path, n_prey: int = 6, frames: int = 40, seed: int = 0) -> None:
+    """A tiny hand-made 'video' tracks table: 1 predator chasing a loose school, pixels."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for rec in ("clip_a", "clip_b"):
+        centre = np.array([1000.0, 1000.0])
+        heading = rng.uniform(-np.pi, np.pi, n_prey)
+        pos = centre + rng.normal(0, 60, (n_prey, 2))
+        pred = centre + np.array([-300.0, 0.0])
+        for f in range(frames):
+            heading += rng.normal(0, 0.08, n_prey)
+            pos += 8.0 * np.stack([np.cos(heading), np.sin(heading)], 1)
+            d = pos.mean(0) - pred
+            pred += 9.0 * d / (np.linalg.norm(d) + 1e-9)
+            rows.append((rec, f, 0, "predator", *pred))
+            for i in range(n_prey):
+                rows.append((rec, f, i + 1, "prey", *pos[i]))
+    df = pd.DataFrame(rows, columns=["recording", "frame", "track_id", "role", "x", "y"])
+    df["confidence"] = np.float32(0.9)
+    meta = make_recording_meta(fps=30.0, dt=1.0, width=2160.0, height=2160.0, source="video", units="px")
+    write_tracks(df, path, recordings={"clip_a": meta, "clip_b": meta})
+
+
+def test_video_expert_with_shaped_reward(make_cfg):
+    cfg = make_cfg("expert=video", "reward=shaped", "train.num_generations=2")
+    _video_tracks(Path(cfg.expert.tracks))
+    s = gail.run(cfg)
+    assert set(s.baseline) == {"predator", "prey"} and s.generations == 2
+    assert all(np.isfinite(v["sinkhorn"]) for v in s.final.values())
