@@ -9,7 +9,8 @@ hidden 64/32/16), under ``torch.no_grad`` as in an ES rollout step. Reports
 * achieved GFLOP/s: the matmul FLOPs of PIN + AN (2 per multiply-add, biases and the
   element-wise aggregation not counted) / time;
 * the peak: a 2048 x 2048 fp32 matmul in the same process and thread count;
-* the ratio achieved / peak (goal on CPU: >= 0.30),
+* the ratio achieved / peak (goal on CPU: >= 0.30), from wall time and, less sensitive to
+  other processes on a shared machine, from process CPU time (both policy and peak),
 
 for every thread count in ``--threads``, for the default cache-blocked evaluation and for
 one unblocked call over the whole population (``block = P``) for comparison.
@@ -29,29 +30,35 @@ import torch
 from ppgail.models.policy import ModularPolicy
 
 
-def _timeit(fn, repeats: int, device: torch.device) -> float:
+def _timeit(fn, repeats: int, device: torch.device) -> tuple[float, float]:
+    """Best wall-clock and best process-CPU seconds of ``fn`` over ``repeats`` calls.
+
+    CPU time is what the work cost this process (all its threads); on a shared machine it
+    is far less disturbed by other processes than wall time, so both are reported."""
     def sync():
         if device.type == "cuda":
             torch.cuda.synchronize(device)
 
     fn()
     sync()
-    best = float("inf")
+    wall = cpu = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
         sync()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
+    return wall, cpu
 
 
-def matmul_peak(device: torch.device, n: int = 2048, repeats: int = 5) -> float:
-    """GFLOP/s of an ``n x n`` fp32 matmul (the reference peak)."""
+def matmul_peak(device: torch.device, n: int = 2048, repeats: int = 5) -> tuple[float, float]:
+    """GFLOP/s of an ``n x n`` fp32 matmul (the reference peak): per wall second and per
+    CPU second (the latter divided by the thread count, i.e. per core)."""
     a = torch.randn(n, n, device=device)
     b = torch.randn(n, n, device=device)
     c = torch.empty(n, n, device=device)
-    t = _timeit(lambda: torch.mm(a, b, out=c), repeats, device)
-    return 2 * n**3 / t / 1e9
+    wall, cpu = _timeit(lambda: torch.mm(a, b, out=c), repeats, device)
+    return 2 * n**3 / wall / 1e9, 2 * n**3 / cpu / 1e9
 
 
 def policy_throughput(
@@ -83,7 +90,7 @@ def policy_throughput(
             pol.population_forward(pin, an, x, mask, deterministic=deterministic,
                                    generator=gen, block=block)
 
-    t = _timeit(step, repeats, dev)
+    t, cpu = _timeit(step, repeats, dev)
     rows = population * worlds * agents * neighbours
     flops = pol.matmul_flops(rows)
     used_block = block if block is not None else pol.block_size(worlds * agents * neighbours, dev)
@@ -91,6 +98,8 @@ def policy_throughput(
         "seconds": t,
         "agent_steps_per_s": population * worlds * agents / t,
         "gflops": flops / t / 1e9,
+        "cpu_seconds": cpu,
+        "gflops_per_cpu_s": flops / cpu / 1e9,
         "gflop_per_call": flops / 1e9,
         "block": min(used_block, population),
     }
@@ -117,7 +126,7 @@ def main(argv=None) -> list[dict]:
     threads = args.threads if dev.type == "cpu" else [torch.get_num_threads()]
     for th in threads:
         torch.set_num_threads(th)
-        peak = matmul_peak(dev, repeats=args.repeats)
+        peak, peak_cpu = matmul_peak(dev, repeats=args.repeats)
         variants = [("blocked", None), ("unblocked", args.population)]
         variants += [(f"block={b}", b) for b in args.blocks]
         for label, block in variants:
@@ -125,13 +134,14 @@ def main(argv=None) -> list[dict]:
                                   args.features, tuple(args.hidden), args.repeats, args.device,
                                   block, args.deterministic)
             r.update(threads=th, peak_gflops=peak, ratio=r["gflops"] / peak, variant=label,
-                     device=args.device)
+                     peak_gflops_per_cpu_s=peak_cpu,
+                     ratio_cpu=r["gflops_per_cpu_s"] / peak_cpu, device=args.device)
             results.append(r)
             print(f"threads={th} {label:9s} block={r['block']:3d}  "
                   f"{r['seconds'] * 1e3:7.1f} ms/step  "
                   f"{r['agent_steps_per_s'] / 1e6:6.2f} M agent-steps/s  "
                   f"{r['gflops']:6.1f} GFLOP/s  peak {peak:6.1f} GFLOP/s  "
-                  f"ratio {r['ratio']:.2f}", flush=True)
+                  f"ratio {r['ratio']:.2f} (CPU-time ratio {r['ratio_cpu']:.2f})", flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=2)

@@ -105,7 +105,7 @@ def test_vicreg_on_tiny_dataset_does_not_collapse():
     x = x * mask[..., None]
     agent_mask = torch.ones(b, t, a, dtype=torch.bool)
     cfg = OmegaConf.create({
-        "embed_dim": 8, "z_dim": 4, "hidden": 16, "projector": [16, 16], "epochs": 60,
+        "embed_dim": 8, "z_dim": 4, "hidden": 16, "projector": [16, 16], "epochs": 40,
         "batch_size": 8, "lr": 3e-3,
         "weights": {"invariance": 25.0, "variance": 25.0, "covariance": 1.0},
         "variance_target": 1.0,

@@ -146,3 +146,14 @@ def test_upper_whisker():
     x = np.array([1, 2, 3, 4, 100.0])
     assert upper_whisker(x) == 4.0
     assert math.isnan(upper_whisker(np.array([])))
+
+
+def test_a_fish_that_never_moves_gets_heading_zero_and_is_counted():
+    rows = path_track("r", 1, "prey", range(4), [(3, 3)] * 4)
+    rows += straight_track("r", 2, "prey", range(4), (5, 5), 1.0, 1)
+    kin = _kin(table(rows))
+    rec = kin.recordings[0]
+    assert (rec.heading[:, 0] == 0).all() and rec.stationary[:, 0].tolist() == [False, True,
+                                                                                True, True]
+    assert kin.counts["prey"]["stationary"] == 3
+    np.testing.assert_allclose(rec.heading[1:, 1], 1.0, atol=1e-6)

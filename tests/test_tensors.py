@@ -119,6 +119,7 @@ def test_save_load_round_trip(make_cfg, tmp_path):
     assert back.scaling == ds.scaling and back.n_prey == ds.n_prey == 4
     assert back.meta["config"]["windows"]["length"] == 4
     assert back.meta["report"]["windows"] == len(ds)
+    assert back.meta["source"]["recordings"]["a"]["dt"] == 0.5
     if torch.cuda.is_available():
         assert load_dataset(p, "cuda").roles["prey"].x.is_cuda
 
@@ -170,6 +171,10 @@ def test_attack_windows_are_oversampled_by_the_weight(make_cfg, tmp_path):
     ds = build_dataset(df, meta_for(df), cfg)
     # windows [s, s+3] overlapping frames 5..6: s = 2..6
     assert ds.start_frame[ds.attack].tolist() == [2, 3, 4, 5, 6]
+    capped = build(df, meta_for(df), _cfg(make_cfg, f"+expert.attacks_csv={att}",
+                                          "windows.val_fraction=0", "windows.max_windows=8"))
+    assert len(capped.dataset) == 8 and capped.report["windows_capped"] == 35 - 8
+    assert capped.dataset.attack.sum() == 5  # attack windows are never capped
     assert set(ds.weight[ds.attack].tolist()) == {10.0} and set(ds.weight[~ds.attack].tolist()) == {1.0}
     g = torch.Generator().manual_seed(0)
     idx = ds.sample("train", 20000, generator=g)
@@ -282,6 +287,7 @@ def test_stage_on_the_tiny_couzin_config_simulates_missing_tracks(make_cfg):
     assert ds.roles["prey"].x.shape[2:] == (6, 6, 6)
     assert ds.split["train"].numel() > 0 and ds.split["val"].numel() > 0
     assert ds.present.all()  # simulation: every fish in every frame
+    assert res.summary["windows"] == 2 * (41 - 2 - 4 + 1)  # 2 episodes x 41 frames, stride 1
 
 
 def test_stage_on_a_video_tracks_table_with_attacks_and_clipped_speeds(make_cfg, tmp_path):
@@ -313,3 +319,32 @@ def test_stage_on_a_video_tracks_table_with_attacks_and_clipped_speeds(make_cfg,
     assert (ds.vel.norm(dim=-1) <= 10.0 + 1e-4).all()
     q = pd.read_csv(res.reports["kinematics_quantiles"])
     assert (q["unit"] == "rad").any()
+
+
+def test_replaying_expert_actions_in_the_arena_reproduces_the_window(make_cfg):
+    """The kinematics convention is the arena's: a_t turns heading_t into heading_{t+1}."""
+    arena_mod = pytest.importorskip("ppgail.sim.arena")
+    # constant speed 5 (2.5 per frame at dt 0.5), turns within +-max_turn, away from walls
+    df = random_scene(recordings=("a",), n_prey=3, frames=12, speed=2.5, turn_sd=0.08)
+    cfg = _cfg(make_cfg, "windows.length=8", "windows.val_fraction=0")
+    ds = build_dataset(df, meta_for(df), cfg)
+    arena = arena_mod.Arena.from_cfg(cfg.env, n_prey=ds.n_prey, n_predators=1)
+    state = arena_mod.ArenaState.from_positions(ds.pos[:, 0], ds.heading[:, 0], ds.present[:, 0])
+    for t in range(ds.length - 1):
+        state = arena.step(state, ds.action[:, t])
+        torch.testing.assert_close(state.pos, ds.pos[:, t + 1], atol=1e-4, rtol=0)
+        torch.testing.assert_close(torch.cos(state.heading), torch.cos(ds.heading[:, t + 1]),
+                                   atol=1e-4, rtol=0)
+
+
+def test_strict_mode_keeps_exactly_n_prey_and_compacts_their_slots(make_cfg):
+    # 5 prey tracks; track 12 leaves after frame 9 (frame 9: 5 prey rows, one not usable);
+    # strict with N=4 keeps frames 10..22
+    df = random_scene(recordings=("a",), n_prey=5, frames=24)
+    df = df[~((df.track_id == 12) & (df.frame > 9))]
+    cfg = _cfg(make_cfg, "windows=strict", "windows.length=4", "windows.n_prey=4",
+               "windows.val_fraction=0")
+    ds = build_dataset(df, meta_for(df), cfg)
+    assert ds.n_agents == 5 and ds.present.all()
+    assert ds.start_frame.tolist() == list(range(10, 20))  # T=4 inside frames 10..22
+    assert (ds.track_ids == torch.tensor([10, 11, 13, 14, 15])).all()

@@ -11,6 +11,7 @@ from ppgail.data.schema import TracksError, validate_tracks
 from ppgail.data.windows import (
     WindowRule,
     apply_stride,
+    cap_windows,
     count_windows,
     find_windows,
     mark_attacks,
@@ -177,3 +178,15 @@ def test_split_by_time_blocks_keeps_footprints_disjoint_and_single_recording_fal
     assert (a != b).any()  # another seed, other blocks
     with pytest.raises(ValueError, match="block_frames=5 must be >= windows.length \\+ 2"):
         split_windows(w, recs, split="time", val_fraction=0.3, length=t, block_frames=5, seed=0)
+
+
+def test_cap_keeps_attack_windows_and_spaces_the_rest_evenly():
+    w = pd.DataFrame({"start": np.arange(100)})
+    keep = np.zeros(100, bool)
+    keep[[3, 4, 97]] = True
+    idx = cap_windows(w, 13, keep)
+    assert len(idx) == 13 and set(np.flatnonzero(keep)) <= set(idx.tolist())
+    rest = [i for i in idx if not keep[i]]
+    assert rest[0] == 0 and rest[-1] == 99 and np.diff(rest).max() <= 13
+    assert cap_windows(w, None).tolist() == list(range(100))
+    assert cap_windows(w, 500).tolist() == list(range(100))

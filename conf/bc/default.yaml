@@ -1,5 +1,6 @@
-# Behavioural cloning pretraining (§4.5): MSE(expert action, mu), Adam, early stopping.
+# Behavioural cloning pretraining (§4.5): MSE(expert action, deterministic policy output), Adam,
+# early stopping on the validation split, best weights restored.
 lr: 1.0e-3
-batch_size: 64
+batch_size: 64            # windows per step (all their present focal agents and frames)
 max_epochs: 500
-patience: 10
+patience: 10              # epochs without a better validation MSE (thesis §5.3)

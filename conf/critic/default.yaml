@@ -1,4 +1,6 @@
 # WGAN-GP critic on frozen-encoder transition features (§4.3, eq. 12-13), per role.
+# Sign convention: the critic scores the expert higher; it minimises
+# E[D(policy)] - E[D(expert)] + lambda_gp * GP (ppgail.models.critic.critic_loss).
 hidden: [64, 32, 16]
 prey: {lr: 5.0e-4, lambda_gp: 5.0, noise: 0.005, balance: 2}
 predator: {lr: 2.0e-4, lambda_gp: 10.0, noise: 0.005, balance: 2}

@@ -1,3 +1,6 @@
 # Modular policy (§4.1.1-4.1.2, fig. 6): PIN and AN, three hidden layers of decreasing width.
 hidden: [64, 32, 16]
 sigma_min: 1.0e-3         # small constant added after softplus
+# CPU cache block of the population-batched forward (bytes of activations per block;
+# ~2 x L2). Ignored on CUDA (one block). See benchmarks/README.md "Policy forward".
+block_bytes: 4194304

@@ -9,4 +9,5 @@ n_prey: null              # strict mode only: exactly this many prey (null: expe
 split: recording          # recording | time (a single recording is always split by time blocks)
 val_fraction: 0.2
 block_frames: null        # time split: block length in frames (null: 5 * (length + 2))
+max_windows: 2000        # cap (evenly spaced, attack windows always kept) bounding memory; null = all
 report_max_length: 15     # window-count report for T = 1..report_max_length (appendix A table 1)

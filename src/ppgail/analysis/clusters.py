@@ -121,20 +121,28 @@ def attack_concentration(labels: np.ndarray, attack: np.ndarray) -> tuple[pd.Dat
     return tab, conc
 
 
-def plot_scree(results: dict[str, Clustering], max_components: int = 10):
-    """Explained variance ratio per component (bars) and cumulative (line), one panel per
-    result (e.g. ``expert / prey``)."""
+def _grid(n: int, ncols: int, w: float, h: float):
     import matplotlib.pyplot as plt
 
+    ncols = max(1, min(ncols, n))
+    nrows = int(np.ceil(n / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(w * ncols, h * nrows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    return fig, axes.flat
+
+
+def plot_scree(results: dict[str, Clustering], max_components: int = 10, ncols: int = 2):
+    """Explained variance ratio per component (bars) and cumulative (line), one panel per
+    result (e.g. ``expert / prey``), ``ncols`` panels per row."""
     use_style()
-    n = len(results)
-    fig, axes = plt.subplots(1, n, figsize=(4.6 * n, 3.8), squeeze=False)
-    for ax, (name, res) in zip(axes[0], results.items(), strict=True):
+    fig, axes = _grid(len(results), ncols, 5.2, 3.9)
+    for ax, (name, res) in zip(axes, results.items(), strict=False):
         r = res.explained[:max_components]
         k = np.arange(1, len(r) + 1)
         ax.bar(k, r, color="#4c72b0", label="per component")
         ax.plot(k, np.cumsum(r), color="#c44e52", marker="o", ms=3.5, label="cumulative")
-        ax.axvline(res.n_used + 0.5, color="0.4", ls=":", lw=1, label=f"used: {res.n_used}")
+        ax.axvline(res.n_used + 0.5, color="0.4", ls=":", lw=1, label=f"PCs clustered: {res.n_used}")
         ax.set_ylim(0, 1.02)
         ax.set_xticks(k)
         ax.set_title(name)
@@ -146,31 +154,32 @@ def plot_scree(results: dict[str, Clustering], max_components: int = 10):
 
 
 def plot_clusters(results: dict[str, Clustering], attack: dict[str, np.ndarray | None],
-                  method: str = "kmeans", max_points: int = 4000, seed: int = 0):
+                  method: str = "kmeans", max_points: int = 4000, seed: int = 0,
+                  ncols: int = 2):
     """PC1 vs PC2 coloured by cluster (``method``), attack transitions ringed in black."""
     import matplotlib.pyplot as plt
 
     use_style()
-    n = len(results)
-    fig, axes = plt.subplots(1, n, figsize=(4.8 * n, 4.4), squeeze=False)
+    fig, axes = _grid(len(results), ncols, 5.4, 4.8)
     rng = np.random.default_rng(seed)
-    for ax, (name, res) in zip(axes[0], results.items(), strict=True):
+    for ax, (name, res) in zip(axes, results.items(), strict=False):
         m = res.projected.shape[0]
         pick = rng.permutation(m)[:max_points]
         lab = res.labels[method][pick]
         sc = ax.scatter(res.projected[pick, 0], res.projected[pick, 1], c=lab, cmap="tab10",
                         vmin=0, vmax=9, s=6, alpha=0.6, lw=0)
+        handles = [plt.Line2D([], [], marker="o", ls="", color=sc.cmap(sc.norm(c)),
+                              label=f"cluster {c}") for c in np.unique(lab)]
         att = attack.get(name)
         if att is not None and np.any(att[pick]):
             a = pick[att[pick]]
             ax.scatter(res.projected[a, 0], res.projected[a, 1], s=16, facecolors="none",
-                       edgecolors="k", lw=0.6, label="attack window")
-            ax.legend(fontsize=8, loc="upper right")
-        ax.set_title(f"{name} ({method}, silhouette {res.silhouette[method]:.2f})")
+                       edgecolors="k", lw=0.6)
+            handles.append(plt.Line2D([], [], marker="o", ls="", mfc="none", mec="k",
+                                      label="attack window"))
+        ax.legend(handles=handles, fontsize=7.5, loc="best", ncol=2, framealpha=0.85)
+        ax.set_title(f"{name}\n{method}, silhouette {res.silhouette[method]:.2f}")
         ax.set_xlabel("PC 1")
         ax.set_ylabel("PC 2")
-        handles = [plt.Line2D([], [], marker="o", ls="", color=sc.cmap(sc.norm(c)),
-                              label=f"cluster {c}") for c in np.unique(lab)]
-        ax.add_artist(ax.legend(handles=handles, fontsize=7, loc="lower left", ncol=2))
     fig.tight_layout()
     return fig

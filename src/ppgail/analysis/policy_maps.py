@@ -121,7 +121,8 @@ def _focal_marker(ax, extent: float) -> None:
 
 
 def _contours(ax, right, ahead, z, unit: str, levels: int = 6) -> None:
-    """Labelled contour lines (black with a white halo, readable on dark and light colours),
+    """Labelled contour lines (black with a white halo, readable on dark and light colours;
+    negative levels dashed),
     so structure shows even where the colours are nearly flat."""
     from matplotlib import patheffects
     from matplotlib.ticker import MaxNLocator
@@ -133,7 +134,7 @@ def _contours(ax, right, ahead, z, unit: str, levels: int = 6) -> None:
     if lv.size == 0:
         return
     step = float(np.diff(lv).min()) if lv.size > 1 else float(np.ptp(z))
-    digits = max(0, int(-math.floor(math.log10(step))) + (1 if step < 1 else 0))
+    digits = max(0, int(-math.floor(math.log10(step))))
     halo = [patheffects.withStroke(linewidth=2.2, foreground="white")]
     cs = ax.contour(right, ahead, z, levels=lv, colors="k", linewidths=0.7)
     cs.set(path_effects=halo)

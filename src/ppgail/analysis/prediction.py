@@ -30,7 +30,7 @@ import pandas as pd
 import torch
 
 from ppgail.analysis.compare import policy_rollout
-from ppgail.analysis.style import ROLE_COLORS, save_figure, source_color, use_style
+from ppgail.analysis.style import ROLE_COLORS, source_color, use_style
 from ppgail.data.features import wrap_angle
 from ppgail.data.schema import atomic_path
 from ppgail.sim.arena import Arena, ArenaState
@@ -177,6 +177,10 @@ def plot_errors(
     if bound_per_step is not None:
         t = np.arange(next(iter(results.values())).pos_err[role].shape[1])
         ax0.plot(t, bound_per_step * t, color="k", ls=":", lw=1.2, label="worst case 2·v·dt·t")
+    from matplotlib.ticker import MaxNLocator
+
+    for ax in (ax0, ax1):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax0.set_title(f"{role}: position error")
     ax0.set_xlabel("step")
     ax0.set_ylabel(f"distance to expert [{units}]")
@@ -225,18 +229,20 @@ def plot_fan(
             ex = rotated_tracks(expert_pos[:, a], start, h0)
             for k in range(ro.shape[0]):
                 ax.plot(ro[k, :, 0], ro[k, :, 1], color="0.45", alpha=0.08, lw=0.8)
-            ax.plot([], [], color="0.45", lw=1.2, label=f"{name} rollouts (n={ro.shape[0]})")
+            ax.plot([], [], color="0.45", lw=1.2, label="policy rollouts")
             ax.plot(ex[:, 0], ex[:, 1], color="#c0392b", lw=2.2, marker="o", ms=3, label="expert")
-            ax.scatter([0], [0], color=ROLE_COLORS[role], s=50, zorder=5, label="start")
+            ax.scatter([0], [0], color=ROLE_COLORS[role], s=50, zorder=5, edgecolors="k",
+                       label="start")
             both = np.concatenate([ro.reshape(-1, 2), ex.reshape(-1, 2)])
             span = max(float(np.ptp(both[:, 1])), float(2 * np.abs(both[:, 0]).max()), 1e-6)
             pad = 0.08 * span
             ax.set_xlim(-span / 2 - pad, span / 2 + pad)
             ax.set_ylim(min(0.0, both[:, 1].min()) - pad, min(0.0, both[:, 1].min()) + span + pad)
             ax.set_aspect("equal")
-            ax.set_title(f"{name}: {role} (agent {a})")
+            ax.set_title(f"{name}: {role} (agent {a}), {ro.shape[0]} rollouts")
             ax.set_xlabel(f"lateral offset [{units}]")
             ax.set_ylabel(f"offset along initial heading [{units}]")
-            ax.legend(fontsize=8, loc="lower left")
-    fig.tight_layout()
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, frameon=False)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     return fig

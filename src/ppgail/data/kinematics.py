@@ -65,7 +65,7 @@ class RecordingKinematics:
     (``pos`` NaN when absent, ``vel`` 0 where there is no state; ``vel`` is clipped to
     ``max_speed``); ``speed_raw`` unclipped speed (NaN without state); ``heading`` radians
     (0 without state); ``turn`` wrapped Δθ from t to t+1 (NaN unless usable); ``action`` in
-    [0, 1] (0 unless usable).
+    [0, 1] (0 unless usable); ``stationary`` marks states of runs without motion.
     """
 
     name: str
@@ -88,6 +88,7 @@ class RecordingKinematics:
     action: np.ndarray
     speed_clipped: np.ndarray
     turn_clipped: np.ndarray
+    stationary: np.ndarray  # states of a run in which the fish never moved (heading 0)
 
     @property
     def n_frames(self) -> int:
@@ -297,8 +298,8 @@ def recording_kinematics(
         action=action,
         speed_clipped=too_fast,
         turn_clipped=turn_clipped,
+        stationary=stationary,
     )
-    rec.stationary = stationary  # type: ignore[attr-defined]
     return rec
 
 
@@ -351,7 +352,7 @@ def derive_kinematics(
             c["speed_clipped"] += int(rec.speed_clipped[:, cols].sum())
             c["actions"] += int(rec.usable[:, cols].sum())
             c["turn_clipped"] += int(rec.turn_clipped[:, cols].sum())
-            c["stationary"] += int(rec.stationary[:, cols].sum())  # type: ignore[attr-defined]
+            c["stationary"] += int(rec.stationary[:, cols].sum())
             turns[role].append(rec.turn[:, cols][rec.usable[:, cols]])
         # max speed per track (over its frames with a velocity)
         ok = rec.has_state

@@ -39,6 +39,7 @@ from ppgail.data.schema import atomic_path, coerce_tracks, validate_tracks
 from ppgail.data.windows import (
     MODES,
     WindowRule,
+    cap_windows,
     count_windows,
     find_windows,
     mark_attacks,
@@ -265,6 +266,12 @@ def build(
     attacks = read_attacks(attacks_csv) if attacks_csv else None
     unknown_att = sorted(set(attacks["recording"]) - set(names)) if attacks is not None else []
     windows["attack"] = mark_attacks(windows, attacks)
+    found = len(windows)
+    max_windows = _get(w, "max_windows", None)
+    if max_windows is not None and int(max_windows) < 1:
+        raise DatasetError(f"windows.max_windows must be >= 1 or null, got {max_windows}")
+    windows = windows.iloc[cap_windows(windows, max_windows, windows["attack"].to_numpy())]
+    windows = windows.reset_index(drop=True)
 
     # split
     windows["split"], split_info = split_windows(
@@ -302,6 +309,8 @@ def build(
         "n_prey": n_prey_agents,
         "n_predators": n_predators,
         "windows": int(len(windows)),
+        "windows_found": int(found),
+        "windows_capped": int(found - len(windows) - dropped),
         "windows_per_split": {s: int((windows["split"] == s).sum()) for s in ("train", "val")},
         "attack_windows": {s: int((windows["attack"] & (windows["split"] == s)).sum())
                            for s in ("train", "val")},
@@ -312,6 +321,8 @@ def build(
         "dataset_bytes": int(sum(t.x.numel() * 4 + t.mask.numel() for t in ds.roles.values())),
     }
     ds.meta["report"] = report
+    ds.meta["source"] = _plain(meta or {})  # the tracks file's metadata (per recording, ...)
+    ds.meta["tracks"] = str(source) if source else None
     return BuildResult(dataset=ds, kinematics=kin, windows=windows, counts=counts, report=report)
 
 

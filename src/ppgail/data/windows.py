@@ -5,9 +5,9 @@ A window ``[s, s + T - 1]`` (frame indices of a recording's dense arrays, see
 before gives the first velocity, the frame after the last action). An agent is present in a
 window frame when it is ``usable`` there (state and action defined).
 
-* ``mode=strict`` (the thesis rule): in every frame of the window exactly ``n_predators``
-  predator(s) and exactly ``N`` prey are usable, and it is the same set of slots in every
-  frame (so the same track ids). ``N = windows.n_prey``, else ``expert.n_prey``, else the
+* ``mode=strict`` (the thesis rule): every frame of the window has exactly ``n_predators``
+  predator(s) and exactly ``N`` prey (no other prey row), all of them usable, and it is the
+  same set of slots in every frame (so the same track ids). ``N = windows.n_prey``, else ``expert.n_prey``, else the
   largest prey group of the dataset.
 * ``mode=masked``: in every frame the predator is usable (``windows.require_predator``, for
   predator-prey experts) and at least ``ceil(min_present * S)`` of the recording's ``S`` prey
@@ -81,7 +81,9 @@ def frame_rule(rec: RecordingKinematics, rule: WindowRule) -> tuple[np.ndarray, 
     pred_ok = u[:, :npred].all(axis=1) if npred else np.ones(rec.n_frames, bool)
     t = np.arange(rec.n_frames)
     if rule.mode == "strict":
-        ok = pred_ok & (n_prey_ok == int(rule.n_prey))
+        # exactly N prey in the frame (no other prey row) and all of them usable
+        n_rows = rec.present[:, npred:].sum(axis=1)
+        ok = pred_ok & (n_prey_ok == int(rule.n_prey)) & (n_rows == int(rule.n_prey))
         changed = np.zeros(rec.n_frames, bool)
         changed[1:] = (u[1:] != u[:-1]).any(axis=1)
         bad_start = np.where(changed, t - 1, -1)
@@ -189,6 +191,20 @@ def write_window_counts(counts: pd.DataFrame, out_dir: str | os.PathLike, chosen
     with atomic_path(paths["figure"]) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     return {"paths": paths, "figure": fig}
+
+
+def cap_windows(windows: pd.DataFrame, max_windows: int | None, keep: np.ndarray | None = None
+                ) -> np.ndarray:
+    """Indices of at most ``max_windows`` windows, evenly spaced over the table (recording and
+    time order); windows flagged in ``keep`` (attacks) are all kept. None: no cap."""
+    n = len(windows)
+    if max_windows is None or n <= int(max_windows):
+        return np.arange(n)
+    keep = np.zeros(n, bool) if keep is None else np.asarray(keep, bool)
+    rest = np.flatnonzero(~keep)
+    room = max(0, int(max_windows) - int(keep.sum()))
+    take = rest[np.unique(np.linspace(0, len(rest) - 1, room).round().astype(int))] if room else []
+    return np.sort(np.concatenate([np.flatnonzero(keep), np.asarray(take, dtype=int)]))
 
 
 # --------------------------------------------------------------------------- agents

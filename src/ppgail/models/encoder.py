@@ -79,12 +79,14 @@ class TransitionEncoder(nn.Module):
     def pool(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """Neighbour level: ``x [..., N, F]``, ``mask [..., N]`` -> ``[..., embed_dim]``."""
         self._check(x, mask)
+        # masked rows -> zero features first (on the narrow input), so whatever they held
+        # cannot reach the output; their weight below is exactly zero
+        x = x.masked_fill(~mask[..., None], 0.0)
         logits = self.attn(x)[..., 0].masked_fill(~mask, float("-inf"))
         has = mask.any(dim=-1, keepdim=True)
         logits = torch.where(has, logits, torch.zeros((), dtype=logits.dtype, device=x.device))
         w = torch.softmax(logits, dim=-1).masked_fill(~mask, 0.0)
-        e = self.embed(x).masked_fill(~mask[..., None], 0.0)
-        return torch.einsum("...n,...nd->...d", w, e)
+        return torch.matmul(w.unsqueeze(-2), self.embed(x)).squeeze(-2)  # sum_n w_n e_n
 
     def states(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """Latent agent states ``z``: ``x [..., A, N, F]`` -> ``[..., A, z_dim]``."""

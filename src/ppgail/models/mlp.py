@@ -55,7 +55,7 @@ class MLP(nn.Sequential):
         for k, (i, o) in enumerate(shapes):
             mods.append(nn.Linear(i, o))
             if k < len(shapes) - 1:
-                mods.append(nn.ReLU())
+                mods.append(nn.ReLU(inplace=True))  # safe: Linear's backward keeps its input
         super().__init__(*mods)
         self.in_features = int(in_features)
         self.hidden = tuple(int(h) for h in hidden)

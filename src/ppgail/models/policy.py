@@ -231,31 +231,34 @@ class ModularPolicy(nn.Module):
         dtype = pin_layers[0][0].dtype
         xt = x.reshape(p, rows, feat).to(dtype).transpose(1, 2)  # [P, F, R] feature-major view
         step = max(1, int(block if block is not None else self.block_size(rows, x.device)))
-        if step >= p:  # one block: no slicing, no output buffer
-            pin_out = batched_mlp(xt, pin_layers)
-            an_out = batched_mlp(xt, an_layers)
-        else:
-            grad = torch.is_grad_enabled() and (
-                xt.requires_grad or any(t.requires_grad for lay in (pin_layers, an_layers)
-                                        for wb in lay for t in wb))
-            pin_blocks, an_blocks = [], []
-            if not grad:  # write each block straight into the result
-                pin_out, an_out = xt.new_empty(p, 2, rows), xt.new_empty(p, 1, rows)
-            for s in range(0, p, step):  # cache blocks of members, see the module docstring
-                e = min(p, s + step)
-                h = xt[s:e]
-                pl = [(w[s:e], b[s:e]) for w, b in pin_layers]
-                al = [(w[s:e], b[s:e]) for w, b in an_layers]
-                if grad:
-                    pin_blocks.append(batched_mlp(h, pl))
-                    an_blocks.append(batched_mlp(h, al))
-                else:
-                    batched_mlp(h, pl, out=pin_out[s:e])
-                    batched_mlp(h, al, out=an_out[s:e])
-            if grad:
-                pin_out, an_out = torch.cat(pin_blocks), torch.cat(an_blocks)
+        pin_out, an_out = _blocked_mlps(xt, (pin_layers, an_layers), step)
         mu = pin_out[:, 0].view(lead_shape)  # each channel is a contiguous row per member
         sigma_raw = pin_out[:, 1].view(lead_shape)
         logits = an_out[:, 0].view(lead_shape)
         return aggregate(mu, sigma_raw, logits, mask, self.sigma_min, deterministic,
                          generator, noise, return_attention)
+
+
+def _blocked_mlps(xt: torch.Tensor, nets, step: int) -> list[torch.Tensor]:
+    """Evaluate every net of ``nets`` (batched layers with a leading population axis) on
+    ``xt [P, F, R]`` in cache blocks of ``step`` members: all nets of one block run before
+    the next block, so the block's input and activations stay in cache. Returns one
+    ``[P, out, R]`` tensor per net (written in place block by block without autograd)."""
+    p, rows = xt.shape[0], xt.shape[-1]
+    if step >= p:
+        return [batched_mlp(xt, layers) for layers in nets]
+    xs = xt.split(step)  # views, one call
+    per_block = [list(zip(*[zip(w.split(step), b.split(step), strict=True) for w, b in layers],
+                          strict=True))
+                 for layers in nets]  # [net][block] -> layer list
+    grad = torch.is_grad_enabled() and (
+        xt.requires_grad or any(t.requires_grad for layers in nets for wb in layers for t in wb))
+    if grad:  # autograd cannot write into a buffer: concatenate the blocks
+        return [torch.cat([batched_mlp(h, lay) for h, lay in zip(xs, blocks, strict=True)])
+                for blocks in per_block]
+    outs = [xt.new_empty(p, layers[-1][0].shape[1], rows) for layers in nets]
+    out_blocks = [o.split(step) for o in outs]
+    for k, h in enumerate(xs):
+        for n in range(len(nets)):
+            batched_mlp(h, per_block[n][k], out=out_blocks[n][k])
+    return outs

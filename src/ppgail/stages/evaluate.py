@@ -51,7 +51,7 @@ from ppgail.data.schema import atomic_path
 from ppgail.sim.arena import Arena, ArenaState
 from ppgail.train.rollout import roles_of
 
-ROLE_NODES = ("env", "expert", "policy", "windows", "encoder")
+ROLE_NODES = ("env", "expert", "policy", "windows", "encoder", "train")
 
 
 class EvaluateError(RuntimeError):
@@ -291,8 +291,8 @@ def run_compare(cfg, ds, arena, pols: dict, out: Outputs, units: str, device) ->
     """§6.1: expert windows vs policy and Couzin rollouts from the same frame-0 states."""
     from ppgail.train.rollout import initial_state
 
-    e = int(cfg.evaluate.episodes)
-    idx = _pick(ds, e, int(cfg.seed))
+    idx = _pick(ds, int(cfg.evaluate.episodes), int(cfg.seed))
+    e = len(idx)
     steps = int(cfg.evaluate.compare_steps or cfg.train.pert_steps)
     init = initial_state(ds, idx, device)
     g = torch.Generator(device=device).manual_seed(int(cfg.seed))
@@ -315,7 +315,8 @@ def run_compare(cfg, ds, arena, pols: dict, out: Outputs, units: str, device) ->
     tab = compare.compare_table(series, band)
     names = compare.metric_names(npred)
     fig = compare.plot_comparison(series, band, names, units,
-                                  f"{cfg.expert.name}: swarm and predator metrics "
+                                  f"{cfg.expert.name}: swarm"
+                                  f"{' and predator' if npred else ''} metrics "
                                   f"({e} initial states, {steps} steps)")
     csv, png = compare.write_comparison(tab, fig, out.dir, "compare")
     out.add(csv, png)

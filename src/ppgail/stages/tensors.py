@@ -75,6 +75,7 @@ def metrics_of(report: dict[str, Any], suggest: dict[str, float]) -> dict[str, f
         "tensors/windows_val": report["windows_per_split"]["val"],
         "tensors/attack_windows": sum(report["attack_windows"].values()),
         "tensors/windows_dropped_at_split": report["windows_dropped_at_split"],
+        "tensors/windows_capped": report["windows_capped"],
         "tensors/rows_out_of_order": report["rows_out_of_order"],
         "tensors/n_agents": report["n_agents"],
         "tensors/suggest_max_turn": suggest["max_turn"],

@@ -120,7 +120,7 @@ def run_key(cfg: DictConfig) -> str:
     """Stable name of this run's directory: ``run_name`` or the expert plus a hash of the
     config (without resume/threads/device/tracker), so ``resume=true`` finds it again."""
     c = to_container(cfg)
-    for k in ("resume", "threads", "device", "tracker", "paths"):
+    for k in ("resume", "threads", "device", "tracker", "paths", "evaluate", "run_id", "checkpoint"):
         c.pop(k, None)
     h = hashlib.sha1(json.dumps(c, sort_keys=True, default=str).encode()).hexdigest()[:10]
     if cfg.get("run_name"):
@@ -359,12 +359,14 @@ class GailTrainer:
         return metrics
 
     # -- Algorithm 1 lines 12-13 ---------------------------------------------------------
-    def es_step(self, gen: int) -> dict:
-        c = self.cfg.train
+    def ask_population(self) -> tuple[dict, dict, list, int]:
+        """ES ``ask`` for every submodule: population parameters ``{role: (pin [P, Dp],
+        an [P, Da])}`` where block ``b`` (rows ``2n*b .. 2n*(b+1)``) perturbs submodule
+        ``blocks[b]`` and every other submodule keeps its current parameters; also the
+        members perturbing each role and ``P``."""
         n = int(self.cfg.es.num_perturbations)
         blocks = [(r, m) for r in self.roles for m in SUBMODULES]
         pop = 2 * n * len(blocks)
-        # ask: candidates of every submodule; the others keep the current parameters
         params = {}
         for r in self.roles:
             params[r] = [self.es[f"{r}/{m}"].theta.expand(pop, -1).clone() for m in SUBMODULES]
@@ -375,6 +377,12 @@ class GailTrainer:
             params[r][SUBMODULES.index(m)][b * 2 * n : (b + 1) * 2 * n] = cand
             members[r].append(torch.arange(b * 2 * n, (b + 1) * 2 * n, device=self.device))
         member_idx = {r: torch.cat(v) for r, v in members.items()}
+        return {r: tuple(v) for r, v in params.items()}, member_idx, blocks, pop
+
+    def es_step(self, gen: int) -> dict:
+        c = self.cfg.train
+        n = int(self.cfg.es.num_perturbations)
+        params, member_idx, blocks, pop = self.ask_population()
         idx = self.ds.sample("train", int(c.episodes), generator=self.g_cpu)
         init = initial_state(self.ds, idx, self.device)
         E = init.pos.shape[0]
@@ -397,7 +405,7 @@ class GailTrainer:
             return out
 
         res = evaluate_population(
-            self.arena, self.policies, {r: tuple(params[r]) for r in self.roles}, init,
+            self.arena, self.policies, params, init,
             int(c.pert_steps), self.T, score_fn, pop, self.g_dev,
         )
         metrics = {}

@@ -39,7 +39,7 @@ def _accumulate(gt: pd.DataFrame, hyp: pd.DataFrame, threshold: float, frames: n
             else np.zeros((len(gp), len(hp)))
         same_role = g["role"].astype(str).to_numpy()[:, None] == h["role"].astype(str).to_numpy()[None, :]
         d = np.where((d <= threshold) & same_role, d, np.nan)
-        acc.update(g["key"].tolist(), h["key"].tolist(), d, frameid=int(f))
+        acc.update(g["key"].to_numpy(), h["key"].to_numpy(), d, frameid=int(f))
     return acc
 
 
@@ -64,8 +64,9 @@ def evaluate_tracks(tracks: pd.DataFrame, gt: pd.DataFrame, threshold: float) ->
         if h.empty:
             raise EvalError(f"recording {rec!r} of the ground truth has no tracks "
                             f"(tracks hold {sorted(tracks['recording'].unique())[:5]})")
-        g["key"] = g["role"].astype(str) + ":" + g["track_id"].astype(str)
-        h["key"] = h["role"].astype(str) + ":" + h["track_id"].astype(str)
+        # numeric keys (motmetrics wants numbers); the role keeps predator and prey ids apart
+        g["key"] = (g["role"].astype(str) == "predator").astype(np.int64) * 10**12 + g["track_id"]
+        h["key"] = (h["role"].astype(str) == "predator").astype(np.int64) * 10**12 + h["track_id"]
         frames = np.arange(int(g["frame"].min()), int(g["frame"].max()) + 1)
         res: dict[str, Any] = {}
         for cls in ("all", "prey", "predator"):

@@ -71,11 +71,12 @@ def _axes(cov: np.ndarray) -> tuple[float, float, float]:
 
 
 def gmm_split(xy: np.ndarray, w: np.ndarray, k: int, length: float, iters: int = 25,
-              seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+              seed: int = 0, init: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Weighted EM fit of ``k`` 2-D Gaussians; returns means [k, 2] and covariances [k, 2, 2].
 
-    Starts: k-means on the pixels, and k points spread along the blob's major and minor
-    axes; the fit with the highest weighted log-likelihood wins.
+    Starts: ``init`` (e.g. where the fish were in the previous frame), k-means on the pixels,
+    and k points spread along the blob's major axis; the fit with the highest weighted
+    log-likelihood wins.
     """
     n = len(xy)
     w = w / w.sum()
@@ -83,7 +84,7 @@ def gmm_split(xy: np.ndarray, w: np.ndarray, k: int, length: float, iters: int =
     d0 = xy - c
     cov0 = (d0 * w[:, None]).T @ d0
     evals, evecs = np.linalg.eigh(cov0)
-    starts = []
+    starts = [np.asarray(init, dtype=np.float64)] if init is not None and len(init) == k else []
     for axis in (evecs[:, 1],):
         proj = d0 @ axis
         qs = np.quantile(proj, (np.arange(k) + 0.5) / k)
@@ -147,8 +148,9 @@ class ThresholdDetector:
         self.reset()
 
     def reset(self) -> None:
-        """Forget the predator's motion (call between videos)."""
+        """Forget the previous frame (call between videos)."""
         self._pred_hist: list[np.ndarray] = []
+        self._prev = np.zeros((0, 2))
 
     # ------------------------------------------------------------------ calibration
     @classmethod
@@ -255,6 +257,7 @@ class ThresholdDetector:
             blobs.append((sub, x, y))
         for sub, x, y in blobs:
             self._prey(out, sub, x, y, d[y:y + sub.shape[0], x:x + sub.shape[1]])
+        self._prev = np.stack([np.asarray(out["cx"]), np.asarray(out["cy"])], 1).reshape(-1, 2)
         if pred_cands:
             self._predator(out, pred_cands)
         return {k: np.asarray(v, dtype=np.float64 if k != "cls" else np.int64).reshape((-1, 4) if k == "box" else (-1,))
@@ -301,11 +304,27 @@ class ThresholdDetector:
         cov = np.array([[m["mu20"], m["mu11"]], [m["mu11"], m["mu02"]]]) / m["m00"]
         ang, ln, wd = _axes(cov)
         ratio = a / cal.prey_area
-        k = 1
+        k, init = 1, None
         if o.get("split", True):
             k = int(round(ratio)) if ratio >= float(o.get("split_ratio", 1.5)) else 1
             if ln > float(o.get("split_length", 1.6)) * cal.prey_length:
                 k = max(k, int(round(ln / cal.prey_length)), 2)
+            # temporal prior: fish that were separate in the previous frame and now overlap
+            # in this blob are still several fish (a blob of >= prior_ratio prey areas)
+            if len(self._prev) and ratio >= float(o.get("prior_ratio", 1.2)):
+                h, w = sub.shape
+                px, py = self._prev[:, 0] - x, self._prev[:, 1] - y
+                near = (px >= -2) & (py >= -2) & (px < w + 2) & (py < h + 2)
+                if near.sum() > k:
+                    grown = cv2.dilate(sub, np.ones((5, 5), np.uint8))
+                    ix = np.clip(np.round(px[near]).astype(int), 0, w - 1)
+                    iy = np.clip(np.round(py[near]).astype(int), 0, h - 1)
+                    inside = grown[iy, ix] > 0
+                    n_prev = int(inside.sum())
+                    cap = int(math.ceil(ratio + 0.5))
+                    if n_prev > k and n_prev <= cap:
+                        k = n_prev
+                        init = self._prev[near][inside]
             k = min(k, int(o.get("max_split", 8)), max(1, a // 4))
         conf_single = float(min(1.0, m["m00"] / a / max(cal.contrast, 1.0) + 0.25))
         h, w = sub.shape
@@ -319,7 +338,7 @@ class ThresholdDetector:
         ys, xs = np.nonzero(sub)
         xy = np.stack([xs + x, ys + y], 1).astype(np.float64)
         wts = dcrop[ys, xs].astype(np.float64)
-        mus, covs = gmm_split(xy, wts, k, cal.prey_length)
+        mus, covs = gmm_split(xy, wts, k, cal.prey_length, init=init)
         # assign pixels to components for per-fish boxes and areas
         dd = xy[:, None, :] - mus[None]
         inv = np.linalg.inv(covs)

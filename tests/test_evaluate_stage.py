@@ -1,0 +1,80 @@
+"""The evaluate stage end to end on a tiny GAIL run (debug=tiny), and checkpoint lookup."""
+
+import re
+from pathlib import Path
+
+import cv2
+import pandas as pd
+import pytest
+import torch
+
+from ppgail.config import compose
+from ppgail.stages import evaluate
+from ppgail.train import gail
+
+EXPERT = "expert=couzin_predator_prey"
+SMALL = ["evaluate.mc_samples=40", "evaluate.leadership_steps=4", "evaluate.movie_steps=12",
+         "evaluate.map_grid=9", "evaluate.map_dirs=4", "evaluate.episodes=3",
+         "evaluate.cluster_points=200"]
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+    return tmp_path_factory.mktemp("evaluate")
+
+
+def at(root, *overrides):
+    """The tiny debug config rooted at ``root`` (shared by the tests of this module)."""
+    return compose(["debug=tiny", "tracker=none", *overrides], root=root)
+
+
+@pytest.fixture(scope="module")
+def trained(root):
+    torch.set_num_threads(1)
+    return gail.run(at(root, EXPERT))
+
+
+def test_evaluate_writes_summary_and_figures(root, trained):
+    cfg = at(root, EXPERT, *SMALL)
+    res = evaluate.run(cfg)  # neither run_id nor checkpoint: the latest finished GAIL run
+    assert res.checkpoint == Path(trained.run_dir) / "best.pt"
+    assert res.out_dir == Path(cfg.paths.evaluate)
+    text = res.summary.read_text()
+    links = set(re.findall(r"\]\(([^)]+)\)", text))
+    for name in ("compare.png", "compare.csv", "maps_predator.png", "maps_prey.png",
+                 "maps_prey_predator.png", "prediction_prey.png", "prediction_fan.png",
+                 "prediction_gail_prey.csv", "leadership.png", "leadership_gail.mp4",
+                 "clusters_scree.png", "movie.mp4"):
+        assert name in links, f"summary.md does not link {name}"
+    for name in links:
+        assert (res.out_dir / name).stat().st_size > 0, name
+    for p in res.out_dir.glob("*.png"):
+        img = cv2.imread(str(p))
+        assert img is not None and min(img.shape[:2]) > 100, p.name
+    cap = cv2.VideoCapture(str(res.out_dir / "movie.mp4"))
+    assert cap.get(cv2.CAP_PROP_FRAME_COUNT) >= 4
+    cap.release()
+    # appendix E table: one row per window frame, step 0 error-free
+    tab = pd.read_csv(res.out_dir / "prediction_gail_prey.csv")
+    assert len(tab) == int(cfg.windows.length)
+    assert tab.position_error_mean.iloc[0] == 0 and tab.heading_error_mean_deg.iloc[0] == 0
+    comp = pd.read_csv(res.out_dir / "compare.csv")
+    assert {"expert", "gail", "couzin"} <= set(comp.source)
+    assert comp.in_band.between(0, 1).all()
+    for k in ("eval_final/gail/polarization_mean", "eval_final/couzin/escape_alignment_in_band",
+              "eval_final/prediction/random/prey/position_error_final"):
+        assert k in res.metrics
+    assert "bc" in res.skipped  # no BC checkpoint in this run
+
+
+def test_locate_checkpoint(root, trained, tmp_path):
+    rdir = Path(trained.run_dir)
+    ckpt, run_id = evaluate.locate(at(root, EXPERT, f"checkpoint={rdir}", "evaluate.which=last"))
+    assert ckpt == rdir / "last.pt" and run_id == trained.run_id
+    assert evaluate.locate(at(root, EXPERT, f"checkpoint={rdir / 'best.pt'}"))[0] == rdir / "best.pt"
+    with pytest.raises(evaluate.EvaluateError, match="no such file"):
+        evaluate.locate(at(root, EXPERT, f"checkpoint={tmp_path / 'nope.pt'}"))
+    with pytest.raises(evaluate.EvaluateError, match="no finished GAIL run"):
+        evaluate.locate(at(root, "expert=couzin_prey"))
+    with pytest.raises(evaluate.EvaluateError, match="which"):
+        evaluate.locate(at(root, EXPERT, "evaluate.which=middle"))
