@@ -27,7 +27,8 @@ import time
 
 import torch
 
-from ppgail.models.policy import ModularPolicy
+from ppgail.models.mlp import batched_layers
+from ppgail.models.policy import ModularPolicy, aggregate
 
 
 def _timeit(fn, repeats: int, device: torch.device) -> tuple[float, float]:
@@ -61,6 +62,30 @@ def matmul_peak(device: torch.device, n: int = 2048, repeats: int = 5) -> tuple[
     return 2 * n**3 / wall / 1e9, 2 * n**3 / cpu / 1e9
 
 
+def rowmajor_forward(pol, pin, an, x, mask, block, deterministic, generator):
+    """Reference layout (for the README comparison only): row-major activations
+    ``[p, R, width]``, one ``baddbmm`` (broadcast bias) + ReLU per layer, same blocks."""
+    p, feat = x.shape[0], x.shape[-1]
+    lead = x.shape[:-1]
+    xr = x.reshape(p, -1, feat)
+    outs = []
+    for flat, mod in ((pin, pol.pin), (an, pol.an)):
+        layers = [(w.transpose(1, 2), b.transpose(1, 2))
+                  for w, b in batched_layers(flat, mod.shapes)]
+        res = []
+        for s in range(0, p, block):
+            h = xr[s:s + block]
+            for k, (w, b) in enumerate(layers):
+                h = torch.baddbmm(b[s:s + block], h, w[s:s + block])
+                if k < len(layers) - 1:
+                    h.relu_()
+            res.append(h)
+        outs.append(torch.cat(res))
+    return aggregate(outs[0][..., 0].reshape(lead), outs[0][..., 1].reshape(lead),
+                     outs[1][..., 0].reshape(lead), mask, pol.sigma_min, deterministic,
+                     generator)
+
+
 def policy_throughput(
     population: int = 128,
     worlds: int = 4,
@@ -73,6 +98,7 @@ def policy_throughput(
     block: int | None = None,
     deterministic: bool = False,
     seed: int = 0,
+    layout: str = "feature-major",
 ) -> dict:
     dev = torch.device(device)
     gen = torch.Generator(device=dev).manual_seed(seed)
@@ -85,15 +111,20 @@ def policy_throughput(
     x = x * 2 - 1
     mask = torch.rand(population, worlds, agents, neighbours, device=dev, generator=gen) > 0.05
 
+    used_block = block if block is not None else pol.block_size(worlds * agents * neighbours, dev)
+
     def step():
         with torch.no_grad():
-            pol.population_forward(pin, an, x, mask, deterministic=deterministic,
-                                   generator=gen, block=block)
+            if layout == "row-major":
+                rowmajor_forward(pol, pin, an, x, mask, min(used_block, population),
+                                 deterministic, gen)
+            else:
+                pol.population_forward(pin, an, x, mask, deterministic=deterministic,
+                                       generator=gen, block=block)
 
     t, cpu = _timeit(step, repeats, dev)
     rows = population * worlds * agents * neighbours
     flops = pol.matmul_flops(rows)
-    used_block = block if block is not None else pol.block_size(worlds * agents * neighbours, dev)
     return {
         "seconds": t,
         "agent_steps_per_s": population * worlds * agents / t,
@@ -119,6 +150,8 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--deterministic", action="store_true")
     ap.add_argument("--blocks", type=int, nargs="*", default=[],
                     help="extra fixed block sizes (members per matmul block) to measure")
+    ap.add_argument("--row-major", action="store_true",
+                    help="also time the row-major baddbmm reference layout")
     ap.add_argument("--json", default=None, help="also write the results to this file")
     args = ap.parse_args(argv)
     dev = torch.device(args.device)
@@ -127,17 +160,21 @@ def main(argv=None) -> list[dict]:
     for th in threads:
         torch.set_num_threads(th)
         peak, peak_cpu = matmul_peak(dev, repeats=args.repeats)
-        variants = [("blocked", None), ("unblocked", args.population)]
-        variants += [(f"block={b}", b) for b in args.blocks]
-        for label, block in variants:
+        variants = [("blocked", None, "feature-major"), ("unblocked", args.population,
+                                                         "feature-major")]
+        variants += [(f"block={b}", b, "feature-major") for b in args.blocks]
+        if args.row_major:
+            variants += [("row-major", None, "row-major"),
+                         ("row-major unblocked", args.population, "row-major")]
+        for label, block, layout in variants:
             r = policy_throughput(args.population, args.worlds, args.agents, args.neighbours,
                                   args.features, tuple(args.hidden), args.repeats, args.device,
-                                  block, args.deterministic)
-            r.update(threads=th, peak_gflops=peak, ratio=r["gflops"] / peak, variant=label,
+                                  block, args.deterministic, layout=layout)
+            r.update(threads=th, layout=layout, peak_gflops=peak, ratio=r["gflops"] / peak, variant=label,
                      peak_gflops_per_cpu_s=peak_cpu,
                      ratio_cpu=r["gflops_per_cpu_s"] / peak_cpu, device=args.device)
             results.append(r)
-            print(f"threads={th} {label:9s} block={r['block']:3d}  "
+            print(f"threads={th} {label:19s} block={r['block']:3d}  "
                   f"{r['seconds'] * 1e3:7.1f} ms/step  "
                   f"{r['agent_steps_per_s'] / 1e6:6.2f} M agent-steps/s  "
                   f"{r['gflops']:6.1f} GFLOP/s  peak {peak:6.1f} GFLOP/s  "

@@ -17,6 +17,7 @@ defaults:
   - discriminator: per_role
   - detector: threshold
   - mot: deepsort
+  - video: default
   - tracker: mlflow
   - evaluate: default
   - _self_                 # before experiment/ablation/debug so their `# @package _global_` values win
@@ -41,16 +42,17 @@ train:
   performance_eval: 5        # evaluate MMD / Sinkhorn every k generations (table 3)
   checkpoint_every: 10       # last.pt every k generations (metrics are flushed with it)
   gamma: 0.999               # decay factor of ES lr and sigma (param_decay, table 3)
-  init_steps: 100            # EMA rollout length (Algorithm 1 line 5); table 3: 500
-  init_episodes: 8           # expert initial states of that rollout
+  init_steps: 50             # EMA rollout length (Algorithm 1 line 5); table 3: 500
+  init_episodes: 16          # expert initial states of that rollout (windows cut with windows.stride)
   pert_steps: 20             # perturbation rollout length; table 3: 100
   episodes: 2                # expert initial states per perturbation (shared by all members)
-  eval_batch: 256            # windows per distribution-metric evaluation (capped, see docs)
+  eval_batch: 128            # windows per distribution-metric evaluation (capped, see docs)
   baseline_mc: 20            # Monte-Carlo repeats of the expert-vs-expert baseline (§4.6)
   mmd_bandwidth: null        # RBF bandwidth; null = median heuristic
   sinkhorn_blur: 0.05        # geomloss blur (entropic regularisation scale)
   score_chunk: 256           # windows per encoder/critic call (memory bound of the ES rollout)
   run_dir: null              # checkpoints; null = ${paths.gail}/<run_name or expert-confighash>
+  encoder_epochs: 3          # VICReg epochs when this job trains a missing encoder; null = encoder.epochs
 
 hydra:
   run:

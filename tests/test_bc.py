@@ -94,3 +94,19 @@ def test_bc_stage_on_the_expert_dataset(make_cfg):
     wrong = {"layout": {"prey": {"role": "prey", "channels": ["dx", "dy", "vx", "vy"]}}}
     with pytest.raises(CheckpointError, match=r"meta\.layout\.prey\.channels"):
         load_checkpoint(res.path, wrong)
+
+
+def test_chunked_minibatches_give_the_same_gradient():
+    x, mask, agent_mask = _nearest_neighbour_expert(b=16)
+    runs = []
+    for chunk_rows in (10**6, 60):  # one chunk per minibatch vs one window per chunk
+        torch.manual_seed(0)
+        pol = ModularPolicy(4, (8, 4, 4))
+        res = fit_bc(pol, x, mask, agent_mask, torch.arange(12), torch.arange(12, 16), lr=0.0,
+                     batch_size=12, max_epochs=1, progress=False, chunk_rows=chunk_rows)
+        runs.append((pol, res))
+    (a, ra), (b, rb) = runs
+    assert ra.history[0]["train_mse"] == pytest.approx(rb.history[0]["train_mse"], rel=1e-6)
+    for pa, pb in zip(a.parameters(), b.parameters(), strict=True):  # the minibatch gradient
+        assert pa.grad is not None
+        torch.testing.assert_close(pa.grad, pb.grad, rtol=1e-5, atol=1e-8)

@@ -1,3 +1,21 @@
-# OpenCV background model + threshold + contour filtering: fast CPU default for clean top-down footage.
+# OpenCV background model + threshold + blob analysis: fast CPU default for clean top-down
+# footage (ppgail.video.detectors.threshold). null sizes are calibrated from the video.
 kind: threshold
-roi: null                 # [x0, y0, x1, y1] rectangle, or [[x, y], ...] polygon, in pixels
+roi: null                   # [x0, y0, x1, y1] rectangle, or [[x, y], ...] polygon, in pixels
+n_background: 40            # frames sampled across the video for the background model
+background_percentile: 50   # per-pixel percentile of those frames (50 = median)
+threshold: auto             # grey levels darker than the background; auto = Otsu above the noise floor
+prey_area: null             # px; null = median blob area of the sampled frames
+prey_length: null           # px; null = calibrated
+predator_area: null         # px; null = calibrated (a blob >= predator_min_ratio prey areas)
+predator_min_ratio: 4.0
+predator_kernel: 1.3        # opening disc that separates the predator, in prey widths
+head_fraction: 0.3          # front fraction of the predator's body that is its head box
+predator_min_speed: 0.5     # px/frame; slower, the head is the end with more ink
+min_area_frac: 0.3          # blobs below this fraction of a prey area are noise
+min_elongation: 1.3         # single-fish blobs must be this elongated (length / width)
+split: true                 # split touching fish (weighted Gaussian mixture)
+split_ratio: 1.5            # a blob of >= this many prey areas holds round(area ratio) fish
+split_length: 1.6           # ... or one longer than this many prey lengths
+prior_ratio: 1.2            # blobs >= this many prey areas keep the previous frame's fish count
+max_split: 8

@@ -1,7 +1,21 @@
-# ultralytics YOLO; weights from a local .pt (yours, or trained by ppgail.stages.detector_train).
+# ultralytics YOLO (thesis §3.2.1: YOLOv11); weights from a local .pt (yours, or trained by
+# `python -m ppgail.stages.detector_train`). Classes prey, predator, predator_head.
 kind: yolo
 weights: ${paths.data}/detector/best.pt
-model_yaml: yolo11n.yaml  # built offline when training from scratch
+model_yaml: yolo11n.yaml    # architecture that detector_train builds offline (no weights download)
 conf: 0.25
-imgsz: 1088
-roi: null
+iou: 0.5
+imgsz: 1088                 # inference size (multiple of 32)
+batch: 8                    # frames per predict call
+max_det: 300
+roi: null                   # [x0, y0, x1, y1] or [[x, y], ...] in pixels
+train:                      # python -m ppgail.stages.detector_train
+  data: ${paths.video}/labels/data.yaml   # YOLO-format labels (Label Studio export or the renderer's)
+  epochs: 5                 # few: CPU training is slow
+  imgsz: 640
+  batch: 8
+  workers: 0
+  patience: 50
+  project: ${paths.data}/detector/runs
+  name: train
+  pretrained: null          # optional local .pt to fine-tune from; null = from model_yaml

@@ -95,9 +95,11 @@ def draw_attention_graph(
     limits: tuple[float, float, float, float] | None = None,
     units: str = "arena units",
     title: str | None = None,
+    arena: tuple[float, float] | None = None,
 ) -> int:
     """Draw one frame (``pos [A, 2]``, ``heading [A]``, ``w [A, A]``) on ``ax``; returns the
-    leader's index."""
+    leader's index. Every edge is drawn faintly (alpha ~ (w / max w)^2), each focal fish's
+    strongest edge boldly (whom it attends to most); ``arena = (W, H)`` draws the walls."""
     from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
 
@@ -109,13 +111,25 @@ def draw_attention_graph(
     shown = display_importance(imp, power)
     leader = swarm_leader(imp, n_predators)
     wmax = max(float(w[rows].max()), 1e-12)
-    segs, cols = [], []
+    segs, cols, top = [], [], []
     for f in rows:
+        if not present[f] or w[f].max() <= 0:
+            continue
         for j in np.nonzero(w[f] > 1e-3 * wmax)[0]:
             segs.append([pos[f], pos[j]])
-            cols.append((0.25, 0.25, 0.35, 0.6 * float(w[f, j]) / wmax))
+            cols.append((0.25, 0.25, 0.35, 0.35 * (float(w[f, j]) / wmax) ** 2))
+        j = int(np.argmax(w[f]))
+        top.append([pos[f], pos[j]])
     if segs:
-        ax.add_collection(LineCollection(segs, colors=cols, linewidths=0.8, zorder=1))
+        ax.add_collection(LineCollection(segs, colors=cols, linewidths=0.6, zorder=1))
+    if top:
+        ax.add_collection(LineCollection(top, colors=[(0.15, 0.15, 0.25, 0.85)],
+                                         linewidths=1.3, zorder=1))
+    if arena is not None:
+        from matplotlib.patches import Rectangle
+
+        ax.add_patch(Rectangle((0, 0), arena[0], arena[1], fill=False, ls="--", lw=1.6,
+                               ec="0.15", zorder=0))
     u = np.stack([np.cos(heading), np.sin(heading)], -1)
     span = (limits[1] - limits[0]) if limits else float(np.ptp(pos[:, 0]) + 1e-6)
     arrow = 0.035 * span
@@ -142,14 +156,18 @@ def draw_attention_graph(
         ax.set_title(title)
     handles = [
         Line2D([], [], marker="o", ls="", color=ROLE_COLORS["prey"], label="prey"),
-        Line2D([], [], color=(0.25, 0.25, 0.35), label="attention (alpha = weight)"),
+        Line2D([], [], color=(0.25, 0.25, 0.35, 0.4), lw=0.8, label="attention (alpha ~ weight)"),
+        Line2D([], [], color=(0.15, 0.15, 0.25), lw=1.3, label="strongest edge of each fish"),
         Line2D([], [], marker="o", ls="", mfc="none", mec="#f1c40f", mew=2, ms=12,
                label=f"leader (I = {imp[leader]:.2f})"),
     ]
     if n_predators:
         handles.insert(0, Line2D([], [], marker="^", ls="", color=ROLE_COLORS["predator"],
                                  label="predator"))
-    ax.legend(handles=handles, fontsize=8, loc="upper right", framealpha=0.85)
+    if arena is not None:
+        handles.append(Line2D([], [], color="0.15", ls="--", lw=1.6, label="arena wall"))
+    ax.legend(handles=handles, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13),
+              ncol=3, frameon=False)
     return leader
 
 
@@ -168,6 +186,7 @@ def plot_attention_graphs(
     n_predators: int,
     power: float = 0.5,
     units: str = "arena units",
+    arena: tuple[float, float] | None = None,
 ):
     """Fig. 31-32: one row per policy (``{name: (pos, heading, w, present)}`` of one frame),
     columns "all focal fish" and (with a predator) "predator's attention"."""
@@ -175,14 +194,14 @@ def plot_attention_graphs(
 
     use_style()
     views = ["all"] + (["predator"] if n_predators else [])
-    fig, axes = plt.subplots(len(frames), len(views), figsize=(6.2 * len(views), 6 * len(frames)),
+    fig, axes = plt.subplots(len(frames), len(views), figsize=(6.2 * len(views), 7 * len(frames)),
                              squeeze=False)
     for i, (name, (pos, heading, w, present)) in enumerate(frames.items()):
         lim = frame_limits(pos, present)
         for j, view in enumerate(views):
             label = "all fish" if view == "all" else "predator only"
             draw_attention_graph(axes[i, j], pos, heading, w, present, n_predators, view, power,
-                                 lim, units, f"{name}: attention of {label}")
+                                 lim, units, f"{name}: attention of {label}", arena)
     fig.tight_layout()
     return fig
 
@@ -199,6 +218,7 @@ def attention_movie(
     units: str = "arena units",
     title: str = "",
     focal: str = "all",
+    arena: tuple[float, float] | None = None,
 ) -> Path:
     """mp4 (``cv2.VideoWriter``, mp4v) of consecutive frames ``pos [T, A, 2]``, ``w [T, A, A]``."""
     import cv2
@@ -212,10 +232,12 @@ def attention_movie(
     with atomic_path(path) as tmp:
         try:
             for t in tqdm(range(pos.shape[0]), desc=f"movie {path.name}", leave=False):
-                fig, ax = plt.subplots(figsize=(6.4, 6.4))
+                fig, ax = plt.subplots(figsize=(6.4, 7.2))
                 draw_attention_graph(ax, pos[t], heading[t], w[t],
                                      None if present is None else present[t], n_predators,
-                                     focal, power, lim, units, f"{title} frame {t}".strip())
+                                     focal, power, lim, units, f"{title} frame {t}".strip(),
+                                     arena)
+                fig.tight_layout()
                 img = figure_to_rgb(fig)
                 plt.close(fig)
                 if writer is None:

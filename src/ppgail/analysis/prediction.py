@@ -239,7 +239,7 @@ def plot_fan(
             ax.set_xlim(-span / 2 - pad, span / 2 + pad)
             ax.set_ylim(min(0.0, both[:, 1].min()) - pad, min(0.0, both[:, 1].min()) + span + pad)
             ax.set_aspect("equal")
-            ax.set_title(f"{name}: {role} (agent {a}), {ro.shape[0]} rollouts")
+            ax.set_title(f"{name}: {role} (agent {a})\n{ro.shape[0]} rollouts", fontsize=12)
             ax.set_xlabel(f"lateral offset [{units}]")
             ax.set_ylabel(f"offset along initial heading [{units}]")
     handles, labels = axes[0, 0].get_legend_handles_labels()

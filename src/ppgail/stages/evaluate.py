@@ -417,6 +417,7 @@ def run_leadership(cfg, ds, arena, named: dict, out: Outputs, units: str, device
     frames, links = {}, []
     power = float(cfg.evaluate.importance_power)
     npred = int(ds.n_predators)
+    walls = (ds.scaling["width"], ds.scaling["height"])
     for name, pols in named.items():
         ro = compare.policy_rollout(arena, pols, init, steps, g)
         states = [ArenaState(ro.pos[:, t], ro.heading[:, t], ro.present[:, t])
@@ -427,20 +428,21 @@ def run_leadership(cfg, ds, arena, named: dict, out: Outputs, units: str, device
         frames[name] = (pos[-1], hd[-1], wn[-1], pr[-1])
         mp4 = leadership.attention_movie(pos, hd, wn, pr, npred, out.dir / f"leadership_{name}.mp4",
                                          fps=int(cfg.evaluate.fps) // 2 or 1, power=power,
-                                         units=units, title=f"{name}:")
+                                         units=units, title=f"{name}:", arena=walls)
         out.add(mp4)
         imp = leadership.importance(wts, "all", npred).cpu().numpy()
         top = imp[:, npred:].max(-1) / np.maximum(imp[:, npred:].sum(-1), 1e-12)
         out.log({f"eval_final/leadership/{name}/leader_share": float(top.mean())})
         links.append(f"[leadership_{name}.mp4](leadership_{name}.mp4) (mean share of the "
                      f"prey importance held by the leader: {top.mean():.2f})")
-    out.fig(leadership.plot_attention_graphs(frames, npred, power, units), "leadership.png")
+    out.fig(leadership.plot_attention_graphs(frames, npred, power, units, walls),
+            "leadership.png")
     out.section(
         "Leadership (§6.4)",
         f"Last frame of a {steps}-step rollout of each policy set from the same expert state. "
         "Importance = sum of incoming attention weights (sums to the number of focal fish), "
         f"shown as (I / max I)^{power:g} by transparency and size; the leader (most important "
-        "prey) is ringed in yellow; edge transparency = weight.\n\n![leadership](leadership.png)"
+        "prey) is ringed in yellow; edge transparency ~ weight², each fish's strongest edge bold.\n\n![leadership](leadership.png)"
         "\n\n" + "\n\n".join(links),
     )
 

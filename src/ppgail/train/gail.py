@@ -97,8 +97,15 @@ def ensure_encoders(cfg: DictConfig, ds, device: torch.device) -> dict:
     if path.exists():
         encoders = vicreg.load_encoders(path, ds=ds, device=device)
     else:
-        print(f"[gail] no encoders at {path}: training them with VICReg first (§4.2.2)")
-        encoders = vicreg.train_encoders(cfg, ds, device=device)
+        ecfg = cfg
+        epochs = cfg.train.get("encoder_epochs")
+        if epochs is not None:  # the first-use budget of this job (the encoder stage uses encoder.epochs)
+            ecfg = cfg.copy()
+            OmegaConf.set_struct(ecfg, False)
+            ecfg.encoder.epochs = int(epochs)
+        print(f"[gail] no encoders at {path}: training them with VICReg first "
+              f"({int(ecfg.encoder.epochs)} epochs, §4.2.2)")
+        encoders = vicreg.train_encoders(ecfg, ds, device=device)
     return {r: e.to(device).freeze() for r, e in encoders.items()}
 
 

@@ -89,12 +89,13 @@ def act(
     generator: torch.Generator | None = None,
     deterministic: bool = False,
     shared_noise: bool = False,
+    obs: dict | None = None,
 ) -> tuple[torch.Tensor, dict]:
     """One decision of every agent of ``state [P, E, A]``: returns ``action [P, E, A]`` and
-    the observations (``{role: RoleFeatures}``). ``shared_noise``: every population member
+    the observations (``{role: RoleFeatures}``; pass ``obs`` when they are known). ``shared_noise``: every population member
     draws the same standard-normal action noise (common random numbers: the candidates of a
     generation then differ only by their parameters, which lowers the ES variance)."""
-    obs = arena.observe(state)
+    obs = arena.observe(state) if obs is None else obs
     acts = []
     for role in roles_of(arena.n_predators):
         pin, an = (params or {}).get(role, (None, None))
@@ -132,10 +133,11 @@ def collect(
     feats = {r: ([], [], []) for r in roles}
     pos, heading, present = [state.pos[0]], [state.heading[0]], [state.present[0]]
     with torch.no_grad():
+        obs = arena.observe(state)
         for _ in range(steps):
-            a, _ = act(arena, state, policies, None, generator)
+            a, _ = act(arena, state, policies, None, generator, obs=obs)
             state = arena.step(state, a)
-            obs = arena.observe(state)
+            obs = arena.observe(state)  # recorded, and the input of the next action
             for r in roles:
                 feats[r][0].append(obs[r].x[0])
                 feats[r][1].append(obs[r].mask[0])
@@ -203,10 +205,11 @@ def evaluate_population(
     buf = {r: ([], [], []) for r in roles}
     pos, heading, present = [state.pos], [state.heading], [state.present]
     with torch.no_grad():
+        obs = arena.observe(state)
         for _ in range(steps):
-            a, _ = act(arena, state, policies, params, generator, shared_noise=shared_noise)
+            a, _ = act(arena, state, policies, params, generator, shared_noise=shared_noise, obs=obs)
             state = arena.step(state, a)
-            obs = arena.observe(state)
+            obs = arena.observe(state)  # scored, and the input of the next action
             for r in roles:
                 buf[r][0].append(obs[r].x)
                 buf[r][1].append(obs[r].mask)

@@ -257,6 +257,64 @@ def _apply_corrections(df: pd.DataFrame, corr: pd.DataFrame, report: dict) -> tu
     return df, pd.DataFrame(attacks, columns=["recording", "start_frame", "end_frame"])
 
 
+def link_fragments(df: pd.DataFrame, max_gap: int, max_dist: float, vel_frames: int = 5,
+                   max_overlap: int = 3) -> tuple[pd.DataFrame, int]:
+    """Join track fragments of one identity: a prey track that ends and one that starts
+    ``-max_overlap .. max_gap`` frames later where the first one's constant-velocity
+    extrapolation lands within ``max_dist`` px (scaled by ``1 + gap/10``) of the start.
+    One Hungarian assignment of ends to starts per recording (chains allowed); on overlap the
+    later fragment's rows win. Returns ``(table, links)``."""
+    from scipy.optimize import linear_sum_assignment
+
+    links = 0
+    out = []
+    for _, g in df.groupby("recording", sort=False):
+        prey = g[g["role"].astype(str) == "prey"].sort_values(["track_id", "frame"])
+        if prey["track_id"].nunique() < 2:
+            out.append(g)
+            continue
+        grp = prey.groupby("track_id")
+        first, last = grp["frame"].min(), grp["frame"].max()
+        ids = first.index.to_numpy()
+        head = grp.head(vel_frames + 1).groupby("track_id")
+        tail = grp.tail(vel_frames + 1).groupby("track_id")
+        ps = head[["x", "y"]].first().to_numpy()
+        pe = tail[["x", "y"]].last().to_numpy()
+        te = tail["frame"]
+        ve = (pe - tail[["x", "y"]].first().to_numpy()) / np.maximum((te.last() - te.first()).to_numpy(), 1)[:, None]
+        s, e = first.to_numpy(), last.to_numpy()
+        gap = s[None, :] - e[:, None]                         # [ends, starts]
+        pred = pe[:, None, :] + ve[:, None, :] * gap[..., None]
+        cost = np.hypot(*(pred - ps[None]).transpose(2, 0, 1))
+        ok = (gap >= -max_overlap) & (gap <= max_gap) & (e[:, None] < e[None, :]) & (s[:, None] < s[None, :])
+        ok &= cost <= max_dist * (1 + np.maximum(gap, 0) / 10)
+        np.fill_diagonal(ok, False)
+        if not ok.any():
+            out.append(g)
+            continue
+        big = 1e9
+        r, c = linear_sum_assignment(np.where(ok, cost, big))
+        sel = ok[r, c]
+        parent = {int(b): int(a) for a, b in zip(ids[r[sel]], ids[c[sel]], strict=True)}
+
+        def root(i):
+            while i in parent:
+                i = parent[i]
+            return i
+
+        links += len(parent)
+        g = g.copy()
+        tid = g["track_id"].to_numpy().copy()
+        is_prey = (g["role"].astype(str) == "prey").to_numpy()
+        new = np.array([root(int(i)) if p else int(i) for i, p in zip(tid, is_prey, strict=True)])
+        g["track_id"] = new
+        # overlap: keep the later fragment's row on frames where both exist
+        g["_late"] = tid != new
+        g = g.sort_values("_late", ascending=False).drop_duplicates(["frame", "track_id"], keep="first")
+        out.append(g.drop(columns="_late"))
+    return pd.concat(out, ignore_index=True) if out else df, links
+
+
 def _steps(df: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     """Per row: step length to the previous row of the same track and the frame gap."""
     same = (df["recording"].to_numpy()[1:] == df["recording"].to_numpy()[:-1]) & \
@@ -317,6 +375,13 @@ def clean_tracks(df: pd.DataFrame, opts: dict, corrections: pd.DataFrame | None 
         df = df.sort_values(["recording", "track_id", "frame"], kind="stable").reset_index(drop=True)
         is_pred = (df["role"].astype(str) == "predator").to_numpy()
     report["split_at_jumps"] = {"split_speed_px_per_frame": split_speed, "splits": int(jump.sum())}
+    # 2b. link fragments of one identity (lost during a merge or a wall bounce)
+    if int(opts.get("link_gap", 0)) > 0:
+        df, n_links = link_fragments(df, int(opts["link_gap"]), float(opts.get("link_dist", 15.0)))
+        df = df.sort_values(["recording", "track_id", "frame"], kind="stable").reset_index(drop=True)
+        is_pred = (df["role"].astype(str) == "predator").to_numpy()
+        report["linking"] = {"link_gap": int(opts["link_gap"]), "link_dist_px": float(opts.get("link_dist", 15.0)),
+                             "links": int(n_links)}
     # 3. speed clipping (sequential within a track: only rows above the limit are touched)
     step, gaps = _steps(df)
     over = np.flatnonzero(np.nan_to_num(step / np.maximum(gaps, 1)) > ms)
