@@ -128,3 +128,19 @@ def test_vicreg_on_tiny_dataset_does_not_collapse():
     assert {"encoder/prey/invariance", "encoder/prey/variance", "encoder/prey/covariance",
             "encoder/prey/loss", "encoder/prey/embedding_std", "encoder/prey/val_loss"} <= set(logged[-1])
     assert not any(p.requires_grad for p in res.encoder.parameters())  # frozen
+
+
+def test_checkpointed_chunks_give_the_same_values_and_gradients():
+    torch.manual_seed(0)
+    enc = TransitionEncoder(5, embed_dim=6, z_dim=3, hidden=8)
+    x, mask = _windows(b=6, t=3, a=3, n=5)
+    res = []
+    for chunk_rows in (10**9, 45):  # whole batch vs one window (45 rows) per chunk
+        enc.chunk_rows = chunk_rows
+        enc.zero_grad()
+        h = enc(x, mask)
+        (h ** 2).sum().backward()
+        res.append((h.detach(), [p.grad.clone() for p in enc.parameters()]))
+    torch.testing.assert_close(res[0][0], res[1][0], rtol=1e-6, atol=1e-7)
+    for ga, gb in zip(res[0][1], res[1][1], strict=True):
+        torch.testing.assert_close(ga, gb, rtol=1e-5, atol=1e-7)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import torch
 from torch import nn
+from torch.utils.checkpoint import checkpoint
 
 from ppgail.models.mlp import MLP
 
@@ -49,6 +50,7 @@ class TransitionEncoder(nn.Module):
         self.attn = MLP(self.in_features, (self.hidden,), 1)
         self.embed = MLP(self.in_features, (self.hidden,), self.embed_dim)
         self.agent = MLP(self.embed_dim, (self.hidden,), self.z_dim)
+        self.chunk_rows = 16384  # neighbour rows per checkpointed chunk in training (pool)
 
     @property
     def out_dim(self) -> int:
@@ -77,8 +79,25 @@ class TransitionEncoder(nn.Module):
             )
 
     def pool(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """Neighbour level: ``x [..., N, F]``, ``mask [..., N]`` -> ``[..., embed_dim]``."""
+        """Neighbour level: ``x [..., N, F]``, ``mask [..., N]`` -> ``[..., embed_dim]``.
+
+        With autograd and more than ``chunk_rows`` neighbour rows, the leading dimension is
+        processed in chunks under activation checkpointing: each chunk's wide hidden
+        activations are recomputed in the backward pass instead of stored, so they stay
+        in cache (same values and gradients, about 2x less time on CPU for 32 x 32 agents).
+        """
         self._check(x, mask)
+        n, f = x.shape[-2], x.shape[-1]
+        if (torch.is_grad_enabled() and x[..., 0].numel() > self.chunk_rows
+                and any(p.requires_grad for p in self.parameters())):
+            per = max(1, self.chunk_rows // max(1, n))  # focal agents per chunk
+            xf, mf = x.reshape(-1, n, f), mask.reshape(-1, n)
+            outs = [checkpoint(self._pool, xc, mc, use_reentrant=False)
+                    for xc, mc in zip(xf.split(per), mf.split(per), strict=True)]
+            return torch.cat(outs).view(*x.shape[:-2], self.embed_dim)
+        return self._pool(x, mask)
+
+    def _pool(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         # masked rows -> zero features first (on the narrow input), so whatever they held
         # cannot reach the output; their weight below is exactly zero
         x = x.masked_fill(~mask[..., None], 0.0)

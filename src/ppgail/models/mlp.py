@@ -55,12 +55,24 @@ class MLP(nn.Sequential):
         for k, (i, o) in enumerate(shapes):
             mods.append(nn.Linear(i, o))
             if k < len(shapes) - 1:
-                mods.append(nn.ReLU(inplace=True))  # safe: Linear's backward keeps its input
+                mods.append(nn.ReLU())  # (forward below applies it in place)
         super().__init__(*mods)
         self.in_features = int(in_features)
         self.hidden = tuple(int(h) for h in hidden)
         self.out_features = int(out_features)
         self.shapes = shapes
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x [..., in] -> [..., out]``: per layer one ``mm`` on the rows flattened to 2-D,
+        the bias added in place (no broadcast copy as in ``addmm``), ReLU in place."""
+        lead = x.shape[:-1]
+        h = x.reshape(-1, x.shape[-1])
+        lins = self.linears
+        for k, lin in enumerate(lins):
+            h = torch.mm(h, lin.weight.t()).add_(lin.bias)
+            if k < len(lins) - 1:
+                h = h.relu_()
+        return h.view(*lead, h.shape[-1])
 
     @property
     def linears(self) -> list[nn.Linear]:

@@ -441,57 +441,30 @@ def render_video(
     video_path: str | Path,
     style: Style,
     gt_path: str | Path | None = None,
-    labels_dir: str | Path | None = None,
-    labelled: np.ndarray | None = None,
-    val_fraction: float = 0.2,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Render ``scene`` as an mp4 (``mp4v``) plus ground truth and YOLO labels.
+    """Render ``scene`` as an mp4 (``mp4v``) and write its ground truth (tracks table, px).
 
-    Returns a summary dict (paths, frame count, sizes). Every file is written atomically.
+    Returns a summary dict (paths, frame count, sizes). Files are written atomically.
     """
     video_path = Path(video_path)
     r = AquariumRenderer(style)
     W, H = style.width, style.height
-    pos = np.nan_to_num(scene.pos)
-    vel = np.zeros_like(pos)
-    vel[1:] = pos[1:] - pos[:-1]
-    vel[~scene.present] = 0
-    vel[1:][~scene.present[:-1]] = 0
-    labelled = np.asarray([] if labelled is None else labelled, dtype=int)
-    label_set = set(labelled.tolist())
-    n_val = int(round(val_fraction * len(labelled))) if len(labelled) > 1 else 0
-    val_set = set(labelled[:: max(1, len(labelled) // max(n_val, 1))][:n_val].tolist()) if n_val else set()
-    if labels_dir is not None and len(labelled):
-        labels_dir = Path(labels_dir)
-        for sub in ("images/train", "images/val", "labels/train", "labels/val"):
-            (labels_dir / sub).mkdir(parents=True, exist_ok=True)
+    pos, vel = _kinematics(scene)
     with atomic_path(video_path) as tmp:
         vw = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(style.fps), (W, H), True)
         if not vw.isOpened():
             raise RenderError(f"{video_path}: OpenCV cannot open an mp4v writer here")
         try:
             for t in tqdm(range(scene.n_frames), desc=f"render {scene.recording}", disable=not progress,
-                          leave=False):
+                          leave=False, unit="frame"):
                 gray = r.frame(t, pos[t], scene.heading[t], scene.present[t], scene.is_predator, vel[t])
-                bgr = r.to_bgr(gray)
-                vw.write(bgr)
-                if labels_dir is not None and t in label_set:
-                    split = "val" if t in val_set else "train"
-                    stem = f"{scene.recording}_{t:06d}"
-                    polys = r.polygons(pos[t], scene.heading[t], scene.present[t], scene.is_predator)
-                    cv2.imwrite(str(labels_dir / "images" / split / f"{stem}.jpg"), bgr,
-                                [cv2.IMWRITE_JPEG_QUALITY, 95])
-                    (labels_dir / "labels" / split / f"{stem}.txt").write_text(
-                        "\n".join(yolo_lines(polys, W, H)) + "\n")
+                vw.write(r.to_bgr(gray))
         finally:
             vw.release()
     out: dict[str, Any] = {"video": str(video_path), "frames": scene.n_frames, "width": W,
                            "height": H, "fps": style.fps, "prey_length_px": style.prey_length_px,
                            "predator_length_px": style.predator_length_px}
-    if labels_dir is not None and len(labelled):
-        out["data_yaml"] = str(write_data_yaml(Path(labels_dir)))
-        out["labelled_frames"] = len(labelled)
     if gt_path is not None:
         gt = ground_truth(scene, r)
         write_tracks(gt, gt_path, {scene.recording: make_recording_meta(
@@ -503,11 +476,57 @@ def render_video(
     return out
 
 
+def _kinematics(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    pos = np.nan_to_num(scene.pos)
+    vel = np.zeros_like(pos)
+    vel[1:] = pos[1:] - pos[:-1]
+    vel[~scene.present] = 0
+    vel[1:][~scene.present[:-1]] = 0
+    return pos, vel
+
+
+def render_labels(
+    scene: Scene,
+    labels_dir: str | Path,
+    style: Style,
+    frames: np.ndarray,
+    val_fraction: float = 0.2,
+) -> dict[str, Any]:
+    """Render only ``frames`` of ``scene`` as JPEG images with YOLO labels (classes 0 prey,
+    1 predator, 2 predator_head) under ``images/{train,val}``, ``labels/{train,val}``, plus
+    ``data.yaml``: the layout of a Label Studio YOLO export, ready for ultralytics."""
+    labels_dir = Path(labels_dir)
+    frames = np.asarray(frames, dtype=int)
+    if len(frames) == 0:
+        raise RenderError("no frames to label (video.labels.n_frames must be >= 1)")
+    r = AquariumRenderer(style)
+    pos, vel = _kinematics(scene)
+    n_val = int(round(val_fraction * len(frames))) if len(frames) > 1 else 0
+    val = set(frames[np.linspace(0, len(frames) - 1, n_val).round().astype(int)].tolist()) if n_val else set()
+    for sub in ("images/train", "images/val", "labels/train", "labels/val"):
+        (labels_dir / sub).mkdir(parents=True, exist_ok=True)
+    n_boxes = 0
+    for t in frames:
+        gray = r.frame(int(t), pos[t], scene.heading[t], scene.present[t], scene.is_predator, vel[t])
+        split = "val" if t in val else "train"
+        stem = f"{scene.recording}_{int(t):06d}"
+        lines = yolo_lines(r.polygons(pos[t], scene.heading[t], scene.present[t], scene.is_predator),
+                           style.width, style.height)
+        n_boxes += len(lines)
+        with atomic_path(labels_dir / "images" / split / f"{stem}.jpg") as tmp:
+            if not cv2.imwrite(str(tmp), r.to_bgr(gray), [cv2.IMWRITE_JPEG_QUALITY, 95]):
+                raise RenderError(f"{tmp}: cannot write a JPEG image")
+        with atomic_path(labels_dir / "labels" / split / f"{stem}.txt") as tmp:
+            tmp.write_text("\n".join(lines) + "\n")
+    return {"data_yaml": str(write_data_yaml(labels_dir)), "images": int(len(frames)),
+            "val_images": len(val), "boxes": n_boxes}
+
+
 def body_length_px(meta: dict) -> float | None:
     """The prey length recorded by the renderer in a ground-truth file's metadata."""
     return (meta.get("render") or {}).get("prey_length_px")
 
 
 __all__ = ["Style", "Scene", "AquariumRenderer", "RenderError", "scene_from_tracks",
-           "frames_per_step_for", "render_video", "ground_truth", "yolo_lines", "label_frames",
+           "frames_per_step_for", "render_video", "render_labels", "ground_truth", "yolo_lines", "label_frames",
            "write_data_yaml", "body_length_px", "CLASS_NAMES"]

@@ -1,0 +1,91 @@
+"""Stage ``detector_train``: train the YOLO detector from YOLO-format labels (§3.2.1).
+
+    python -m ppgail.stages.detector_train                         # the renderer's labels, 5 epochs, CPU
+    python -m ppgail.stages.detector_train detector.train.data=/exports/label_studio detector.train.epochs=50
+    python -m ppgail.stages.detector_train device=cuda detector.train.imgsz=1088
+
+Starts from a model built from ``detector.model_yaml`` (``yolo11n.yaml``: no weights
+download) or from a local ``detector.train.pretrained`` .pt; offline, ultralytics' own
+MLflow callback off, its runs under ``detector.train.project``. The best weights are copied
+(atomically) to ``detector.weights``, which ``detector=yolo`` loads.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from ppgail.config import CONF_DIR, setup_job
+from ppgail.data.schema import atomic_path
+from ppgail.video.labels import validate_dataset
+
+
+@dataclass
+class DetectorTrainResult:
+    weights: Path
+    metrics: dict
+    dataset: dict
+
+
+def _detector_node(cfg: DictConfig) -> DictConfig:
+    """The yolo detector config (also when the job's detector group is threshold)."""
+    if str(cfg.detector.get("kind")) == "yolo":
+        return cfg.detector
+    node = OmegaConf.load(CONF_DIR / "detector" / "yolo.yaml")
+    merged = OmegaConf.merge({"paths": cfg.paths}, {"d": node})
+    return merged.d
+
+
+def run(cfg: DictConfig) -> DetectorTrainResult:
+    device = setup_job(cfg)
+    det = _detector_node(cfg)
+    tr = det.train
+    dataset = validate_dataset(tr.data)
+    from ppgail.env_setup import configure_ultralytics
+
+    configure_ultralytics()
+    from ultralytics import YOLO
+
+    start = tr.get("pretrained") or det.model_yaml
+    if str(start).endswith(".pt") and not Path(start).exists():
+        raise FileNotFoundError(f"detector.train.pretrained={start}: no such file (nothing is downloaded)")
+    model = YOLO(str(start))
+    project = Path(tr.project).resolve()
+    dev = "cpu" if device.type == "cpu" else str(device.index or 0)
+    model.train(data=dataset["data_yaml"], epochs=int(tr.epochs), imgsz=int(tr.imgsz), batch=int(tr.batch),
+                workers=int(tr.workers), patience=int(tr.patience), device=dev, project=str(project),
+                name=str(tr.name), exist_ok=True, plots=False, amp=False, seed=int(cfg.seed),
+                deterministic=True, verbose=False, pretrained=False)
+    best = Path(model.trainer.best if Path(model.trainer.best).exists() else model.trainer.last)
+    weights = Path(det.weights)
+    with atomic_path(weights) as tmp:
+        shutil.copyfile(best, tmp)
+    metrics = {k: float(v) for k, v in (model.trainer.metrics or {}).items()}
+    report = weights.with_suffix(".json")
+    with atomic_path(report) as tmp:
+        tmp.write_text(json.dumps({"dataset": dataset, "metrics": metrics, "start": str(start),
+                                   "epochs": int(tr.epochs), "imgsz": int(tr.imgsz)}, indent=2))
+    from ppgail.tracking import make_tracker
+
+    tracker = make_tracker(cfg)
+    with tracker.start_run(cfg, stage="detector_train"):
+        tracker.log_metrics({"detector/" + k.replace("(B)", "").replace("metrics/", ""): v for k, v in metrics.items()})
+        tracker.log_artifact(report)
+    return DetectorTrainResult(weights=weights, metrics=metrics, dataset=dataset)
+
+
+@hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    res = run(cfg)
+    print(f"weights: {res.weights}")
+    for k, v in res.metrics.items():
+        print(f"  {k}: {v:.4f}")
+
+
+if __name__ == "__main__":
+    main()
