@@ -69,6 +69,14 @@ def test_masked_neighbours_do_not_change_the_action_bit_for_bit(deterministic):
     assert torch.equal(res[0], res[1])
 
 
+def test_garbage_in_masked_rows_cannot_reach_the_gradients():
+    pol = ModularPolicy(5, HIDDEN)
+    x, mask = _inputs()
+    x[~mask] = float("nan")
+    pol(x, mask, deterministic=True).sum().backward()
+    assert all(torch.isfinite(p.grad).all() for p in pol.parameters())
+
+
 def test_focal_without_neighbours_goes_straight_without_nan():
     pol = ModularPolicy(4, HIDDEN)
     x, mask = _inputs(f=4)

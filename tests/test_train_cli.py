@@ -67,3 +67,23 @@ def test_video_expert_with_shaped_reward(make_cfg):
     s = gail.run(cfg)
     assert set(s.baseline) == {"predator", "prey"} and s.generations == 2
     assert all(np.isfinite(v["sinkhorn"]) for v in s.final.values())
+
+
+def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
+    from ppgail.config import active_stabilisers, compose
+
+    t3 = compose(["experiment=thesis_prey_only"])
+    assert (t3.expert.name, t3.train.num_generations, t3.es.num_perturbations) == ("couzin_prey", 3000, 64)
+    assert (t3.es.prey.lr, t3.es.prey.sigma, t3.train.pert_steps, t3.train.init_steps) == (5e-4, 0.1, 100, 500)
+    assert dict(t3.critic.prey) == {"lr": 5e-4, "lambda_gp": 5.0, "noise": 0.005, "balance": 2}
+    assert "bc_pretrain" not in active_stabilisers(t3) and t3.reward.mode == "mean"
+    t4 = compose(["experiment=thesis_couzin_predator_prey"])
+    assert (t4.es.prey.lr, t4.es.predator.lr, t4.es.predator.sigma) == (2e-4, 1e-4, 0.08)
+    assert dict(t4.critic.predator) == {"lr": 2e-4, "lambda_gp": 10.0, "noise": 0.005, "balance": 2}
+    t5 = compose(["experiment=thesis_video"])
+    assert (t5.expert.name, t5.train.num_generations, t5.env.width, t5.env.max_turn) == ("video", 4000, 2160.0, 0.314)
+    assert t5.critic.predator.lr == 1e-4 and "bc_pretrain" in active_stabilisers(t5)
+    for name, missing in (("no_ema", "ema"), ("no_es_clip", "es_clip"), ("no_disc_noise", "disc_noise")):
+        c = compose([f"ablation={name}"])
+        assert missing not in active_stabilisers(c) and c.sweep == "ablation"
+    assert active_stabilisers(compose(["ablation=none"])) == []

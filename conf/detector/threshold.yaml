@@ -3,8 +3,10 @@
 kind: threshold
 roi: null                   # [x0, y0, x1, y1] rectangle, or [[x, y], ...] polygon, in pixels
 n_background: 40            # frames sampled across the video for the background model
-background_percentile: 50   # per-pixel percentile of those frames (50 = median)
-threshold: auto             # grey levels darker than the background; auto = Otsu above the noise floor
+background_percentile: 75   # per-pixel percentile of those frames: fish are dark, so a high one ignores slow fish
+threshold: auto             # grey levels darker than the background; auto = threshold_fraction x the
+                            # median darkest pixel of the blobs (fish; shadows stay below)
+threshold_fraction: 0.5
 prey_area: null             # px; null = median blob area of the sampled frames
 prey_length: null           # px; null = calibrated
 predator_area: null         # px; null = calibrated (a blob >= predator_min_ratio prey areas)

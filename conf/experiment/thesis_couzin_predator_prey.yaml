@@ -10,6 +10,7 @@ defaults:
 expert:
   max_steps: 500                            # max_steps
 train:
+  encoder_epochs: null                      # first-use VICReg with the full encoder.epochs
   num_generations: 3000                     # num_generations
   gamma: 0.999                              # gamma
   performance_eval: 5                       # performance_eval

@@ -8,6 +8,7 @@ defaults:
   - override /stabiliser: [bc_pretrain, ema, es_clip, disc_noise, param_decay]   # pretrain: True
 
 train:
+  encoder_epochs: null                      # first-use VICReg with the full encoder.epochs
   num_generations: 4000                     # num_generations
   gamma: 0.999                              # gamma
   performance_eval: 5                       # performance_eval

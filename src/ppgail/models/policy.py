@@ -143,7 +143,7 @@ class ModularPolicy(nn.Module):
         self.submodule(name).set_flat(v)
 
     def population_layers(self, name: str, flat: torch.Tensor | None, population: int):
-        """Batched layers ``[(W [P, in, out], b [P, 1, out])]`` of a submodule from a flat
+        """Batched layers ``[(W [P, out, in], b [P, out, 1])]`` of a submodule from a flat
         ``[P, D]`` batch, or the module's own parameters broadcast when ``flat`` is None."""
         mod = self.submodule(name)
         if flat is None:
@@ -185,6 +185,8 @@ class ModularPolicy(nn.Module):
     ):
         """``x [..., N, F]``, ``mask [..., N]`` -> action ``[...]`` in [0, 1] (, attention)."""
         self._check(x, mask, lead=0)
+        if mask is not None:  # masked rows -> 0, so their content cannot reach the gradients
+            x = x.masked_fill(~mask[..., None], 0.0)
         pin = self.pin(x)
         logits = self.an(x)[..., 0]
         return aggregate(pin[..., 0], pin[..., 1], logits, mask, self.sigma_min,

@@ -53,7 +53,8 @@ def target_actions(x: torch.Tensor, mask: torch.Tensor,
     return torch.nan_to_num(target), valid
 
 
-def _chunks(b: torch.Tensor, per_chunk: int):
+def window_chunks(b: torch.Tensor, per_chunk: int):
+    """Window indices ``b`` in chunks of ``per_chunk`` (views)."""
     return b.split(per_chunk) if len(b) > per_chunk else (b,)
 
 
@@ -61,7 +62,7 @@ def _sq_err_sum(policy, x, mask, agent_mask, idx, per_chunk) -> tuple[float, int
     """Sum of squared errors and count over windows ``idx`` (no grad)."""
     total, count = 0.0, 0
     with torch.no_grad():
-        for b in _chunks(idx, per_chunk):
+        for b in window_chunks(idx, per_chunk):
             xb, mb = x[b], mask[b]
             target, valid = target_actions(xb, mb, agent_mask[b])
             pred = policy(xb[..., :-1], mb, deterministic=True)
@@ -136,7 +137,7 @@ def fit_bc(
             if n_valid == 0:
                 continue
             opt.zero_grad(set_to_none=True)
-            for c in _chunks(b, per_chunk):  # gradient of the minibatch mean, chunk by chunk
+            for c in window_chunks(b, per_chunk):  # gradient of the minibatch mean, chunk by chunk
                 xb, mb = x[c], mask[c]
                 target, valid = target_actions(xb, mb, agent_mask[c])
                 pred = policy(xb[..., :-1], mb, deterministic=True)

@@ -69,13 +69,13 @@ def _make_deepsort(mot: dict, device: str):
     ds = DeepSort(
         max_age=int(mot.get("max_age", 30)), n_init=int(mot.get("n_init", 1)),
         max_iou_distance=float(mot.get("max_iou_distance", 0.7)),
-        max_cosine_distance=float(mot.get("max_cosine_distance", 0.2)),
-        nn_budget=mot.get("nn_budget", 3), gating_only_position=bool(mot.get("gating_only_position", True)),
+        max_cosine_distance=float(mot.get("max_cosine_distance", 1.0)),
+        nn_budget=mot.get("nn_budget", 1), gating_only_position=bool(mot.get("gating_only_position", True)),
         embedder=emb, half=False, bgr=True, embedder_gpu=str(device).startswith("cuda"),
     )
     kf = ds.tracker.kf
-    kf._std_weight_position = float(mot.get("std_weight_position", kf._std_weight_position))
-    kf._std_weight_velocity = float(mot.get("std_weight_velocity", kf._std_weight_velocity))
+    kf._std_weight_position = float(mot.get("std_weight_position", 0.05))
+    kf._std_weight_velocity = float(mot.get("std_weight_velocity", 0.02))
     return ds
 
 
@@ -115,7 +115,7 @@ def track_recording(
 
 
 def _track(det, prey, pred, rec, mot, n_frames, ref_len, ref_area, video, device, progress):
-    side = float(mot.get("box_scale", 1.0)) * ref_len
+    side = float(mot.get("box_scale", 1.5)) * ref_len
     use_mobilenet = mot.get("embedder") == "mobilenet"
     ds = _make_deepsort(mot, device)
     # frame -> row slice (detections sorted by frame)
@@ -386,14 +386,16 @@ def clean_tracks(df: pd.DataFrame, opts: dict, corrections: pd.DataFrame | None 
     step, gaps = _steps(df)
     over = np.flatnonzero(np.nan_to_num(step / np.maximum(gaps, 1)) > ms)
     x, y = df["x"].to_numpy(float).copy(), df["y"].to_numpy(float).copy()
-    for i in over:
+    clipped = 0
+    for i in over:   # in order, so a clipped outlier is not counted twice (the jump back is short)
         dx, dy = x[i] - x[i - 1], y[i] - y[i - 1]
         lim = ms * max(gaps[i], 1)
         d = math.hypot(dx, dy)
         if d > lim:
             x[i], y[i] = x[i - 1] + dx / d * lim, y[i - 1] + dy / d * lim
+            clipped += 1
     df["x"], df["y"] = x, y
-    report["speed_clipping"] = {"max_speed_px_per_frame": ms, "rows_clipped": int(len(over))}
+    report["speed_clipping"] = {"max_speed_px_per_frame": ms, "rows_clipped": clipped}
     # 4. gap filling
     max_gap = int(opts.get("max_gap", 5))
     step, gaps = _steps(df)

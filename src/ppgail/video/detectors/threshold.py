@@ -163,21 +163,31 @@ class ThresholdDetector:
         stack = np.stack(list(frames.values()))
         if len(stack) < 3:
             raise VideoError(f"{video}: need >= 3 decodable frames for the background model, got {len(stack)}")
-        pct = float(opts.get("background_percentile", 50))
+        pct = float(opts.get("background_percentile", 75))
         bg = np.percentile(stack, pct, axis=0).astype(np.uint8) if pct != 50 else np.median(stack, 0).astype(np.uint8)
         diffs = [cv2.subtract(bg, f) for f in stack[:: max(1, len(stack) // 12)]]
         d_all = np.concatenate([d.ravel() for d in diffs])
         noise = 1.4826 * float(np.median(np.abs(stack[0].astype(np.int16) - bg.astype(np.int16)))) + 0.5
         thr = opts.get("threshold", "auto")
         if thr in (None, "auto"):
+            # half the typical fish darkness: the median over blobs (mostly prey) of their
+            # darkest pixel, from blobs clearly above the noise floor; shadows stay below it
+            from scipy import ndimage
+
             floor = max(6 * noise, 8.0)
-            hi = d_all[d_all > floor]
-            if len(hi) < 20:
-                raise ThresholdError(f"{video}: no pixels darker than the background by > {floor:.0f} "
+            peaks = []
+            for d in diffs:
+                lab, n = ndimage.label(d > floor)
+                if n:
+                    idx = np.arange(1, n + 1)
+                    size = ndimage.sum_labels(np.ones_like(d), lab, idx)
+                    mx = ndimage.maximum(d, lab, idx)
+                    peaks.extend(mx[size >= 4].tolist())
+            if len(peaks) < 3:
+                raise ThresholdError(f"{video}: no blobs darker than the background by > {floor:.0f} "
                                      "grey levels in the sampled frames: no fish to calibrate on "
                                      "(set detector.threshold and detector.prey_area by hand)")
-            t, _ = cv2.threshold(hi.reshape(1, -1).astype(np.uint8), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-            thr = max(float(t), floor)
+            thr = max(floor, float(opts.get("threshold_fraction", 0.5)) * float(np.median(peaks)))
         thr = float(thr)
         contrast = float(np.percentile(d_all[d_all > thr], 90)) if (d_all > thr).sum() > 10 else 2 * thr
         # blob statistics of the sampled frames
@@ -257,9 +267,10 @@ class ThresholdDetector:
             blobs.append((sub, x, y))
         for sub, x, y in blobs:
             self._prey(out, sub, x, y, d[y:y + sub.shape[0], x:x + sub.shape[1]])
-        self._prev = np.stack([np.asarray(out["cx"]), np.asarray(out["cy"])], 1).reshape(-1, 2)
         if pred_cands:
             self._predator(out, pred_cands)
+        self._prev = np.stack([np.asarray(out["cx"]), np.asarray(out["cy"])], 1).reshape(-1, 2)[
+            np.asarray(out["cls"], dtype=int) == 0]
         return {k: np.asarray(v, dtype=np.float64 if k != "cls" else np.int64).reshape((-1, 4) if k == "box" else (-1,))
                 for k, v in out.items()}
 
@@ -363,6 +374,7 @@ class ThresholdDetector:
         c, ang, ln, wd = shape_of(xy, wts)
         axis = np.array([math.cos(ang), math.sin(ang)])
         proj = (xy - c) @ axis
+        self._drop_fragments(out, c, axis, proj.min(), proj.max())
         self._pred_hist.append(c)
         self._pred_hist = self._pred_hist[-6:]
         sign = 0.0
@@ -391,6 +403,25 @@ class ThresholdDetector:
         out["angle"].append((ang + (0 if sign > 0 else math.pi)) % (2 * math.pi))
         out["length"].append(ln)
         out["area"].append(float(full.sum()))
+
+    def _drop_fragments(self, out, c, axis, lo, hi) -> None:
+        """Small 'prey' blobs continuing the predator's body axis beyond its ends are pieces of
+        its faint tail or snout (thresholding cut them off), not fish."""
+        cal = self.cal
+        half_w = 0.5 * (cal.predator_width or 3 * cal.prey_width)
+        keep = []
+        for i, cls in enumerate(out["cls"]):
+            if cls != 0 or out["area"][i] >= 0.8 * cal.prey_area:
+                keep.append(i)
+                continue
+            r = np.array([out["cx"][i], out["cy"][i]]) - c
+            along, across = float(r @ axis), abs(float(r[0] * axis[1] - r[1] * axis[0]))
+            beyond = lo - cal.prey_length <= along <= lo or hi <= along <= hi + cal.prey_length
+            if not (beyond and across <= half_w):
+                keep.append(i)
+        if len(keep) < len(out["cls"]):
+            for k in out:
+                out[k] = [out[k][i] for i in keep]
 
     @staticmethod
     def _add(out, cls, c, ang, ln, area, conf, box) -> None:

@@ -1,0 +1,105 @@
+"""Threshold detector on tiny rendered videos: counts, touching fish, ROI, predator head."""
+
+import numpy as np
+import pandas as pd
+import pytest
+from video_helpers import lines, render
+
+from ppgail.video.detect import detect_video
+from ppgail.video.detections import DetectionsError, read_detections, write_detections
+from ppgail.video.roi import Roi, RoiError
+
+OPTS = {"kind": "threshold", "n_background": 20}
+
+
+def _match(det, gt, frame):
+    d = det[(det["frame"] == frame) & (det["class"] == "prey")]
+    g = gt[(gt["frame"] == frame) & (gt["role"] == "prey")]
+    dist = np.hypot(d["cx"].to_numpy()[:, None] - g["x"].to_numpy()[None],
+                    d["cy"].to_numpy()[:, None] - g["y"].to_numpy()[None])
+    return d, g, dist
+
+
+def test_finds_every_fish(tmp_path):
+    video, gtp, st, _ = render(tmp_path, lines(4, 20))
+    det, meta = detect_video(video, OPTS, recording="rec", progress=False)
+    gt = pd.read_parquet(gtp)
+    assert (det.groupby("frame").size() == 4).all() and det["frame"].nunique() == 20
+    for f in (0, 10, 19):
+        _, _, dist = _match(det, gt, f)
+        assert dist.min(0).max() < 1.5                     # each fish found within 1.5 px
+    assert meta["skipped_frames"] == 0 and meta["calibration"]["prey_area"] > 10
+
+
+def test_touching_fish_are_split(tmp_path):
+    paths = lines(3, 20, y0=15, gap=30)
+    # two parallel fish side by side, bodies touching (3.8 px apart laterally at 160^2)
+    x = 20 + 2.5 * np.arange(20)
+    paths[10] = np.stack([x, np.full(20, 80.0)], 1)
+    paths[11] = np.stack([x + 2.0, np.full(20, 82.6)], 1)
+    video, gtp, st, _ = render(tmp_path, paths)
+    from ppgail.video.io import read_frames
+
+    gray = read_frames(video, [8], gray=True)[8]
+    from ppgail.video.detectors.threshold import ThresholdDetector
+
+    d = ThresholdDetector.fit(str(video), OPTS)
+    mask = (np.clip(d.bg.astype(int) - gray, 0, 255) > d.cal.threshold).astype(np.uint8)
+    import cv2
+
+    n, lab, stats, cen = cv2.connectedComponentsWithStats(mask)
+    assert n - 1 == 4                                    # the pair is ONE blob
+    det, _ = detect_video(video, OPTS, recording="rec", progress=False)
+    gt = pd.read_parquet(gtp)
+    assert (det.groupby("frame").size() == 5).all()      # ... detected as two fish
+    from scipy.optimize import linear_sum_assignment
+
+    for f in (4, 8, 12):
+        _, _, dist = _match(det, gt, f)
+        r, c = linear_sum_assignment(dist)               # one detection per fish
+        assert dist[r, c].max() < 0.3 * st.prey_length_px
+
+
+def test_roi_drops_outside_and_rejects_outside_frame(tmp_path):
+    video, gtp, st, _ = render(tmp_path, lines(4, 20))
+    gt = pd.read_parquet(gtp)
+    top = gt[gt["track_id"] == 1]["y"].max()              # fish 1 swims on the top line
+    det, meta = detect_video(video, {**OPTS, "roi": [0, top + 8, 160, 160]}, recording="rec", progress=False)
+    assert (det.groupby("frame").size() == 3).all() and meta["dropped_outside_roi"] == 20
+    poly = [[0, top + 8], [160, top + 8], [160, 160], [0, 160]]
+    det2, _ = detect_video(video, {**OPTS, "roi": poly}, recording="rec", progress=False)
+    assert len(det2) == len(det)
+    with pytest.raises(RoiError, match=r"vertex \[150.0, 170.0\] lies outside the 160x160 frame"):
+        detect_video(video, {**OPTS, "roi": [0, 10, 150, 170]}, recording="rec", progress=False)
+    with pytest.raises(RoiError, match="x1 > x0"):
+        Roi.from_cfg([50, 50, 40, 60], 160, 160)
+    assert Roi.from_cfg([[0, 0], [100, 0], [0, 100]], 160, 160).contains(np.array([10, 90]), np.array([10, 90])).tolist() == [True, False]
+
+
+def test_predator_is_its_head_and_one_per_frame(tmp_path):
+    paths = lines(3, 30, y0=12, gap=14, speed=2.0)
+    paths[0] = np.stack([5 + 3.0 * np.arange(30), np.full(30, 75.0)], 1)  # a large, fast predator
+    video, gtp, st, _ = render(tmp_path, paths, predator=0)
+    det, meta = detect_video(video, OPTS, recording="rec", progress=False)
+    gt = pd.read_parquet(gtp)
+    pred = det[det["class"] == "predator"]
+    assert pred["frame"].is_unique and len(pred) == 30
+    assert (det[det["class"] == "prey"].groupby("frame").size() == 3).all()
+    g = gt[gt["role"] == "predator"].set_index("frame")
+    err = np.hypot(pred["cx"].to_numpy() - g.loc[pred["frame"], "x"].to_numpy(),
+                   pred["cy"].to_numpy() - g.loc[pred["frame"], "y"].to_numpy())
+    inside = g.loc[pred["frame"], "x"].to_numpy() < st.arena_px[2] - 0.1 * st.predator_length_px
+    assert np.median(err) < 3.0 and err[3:][inside[3:]].max() < 5.0   # head box centre, leading end
+
+
+def test_detections_table_round_trip(tmp_path):
+    video, _, _, _ = render(tmp_path, lines(2, 6))
+    det, meta = detect_video(video, OPTS, recording="rec", progress=False)
+    p = write_detections(det, tmp_path / "d.parquet", {"rec": meta})
+    back, m = read_detections(p)
+    pd.testing.assert_frame_equal(back.reset_index(drop=True), det.reset_index(drop=True), check_categorical=False)
+    assert m["recordings"]["rec"]["fps"] == 10.0
+    with pytest.raises(DetectionsError, match="missing column"):
+        write_detections(det.drop(columns=["cx"]), tmp_path / "e.parquet", {"rec": meta})
+    with pytest.raises(DetectionsError, match="no such detections file"):
+        read_detections(tmp_path / "none.parquet")

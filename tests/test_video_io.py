@@ -1,0 +1,103 @@
+"""Reading videos robustly, label-format checks and the offline YOLO path."""
+
+import cv2
+import numpy as np
+import pytest
+
+from ppgail.video.io import VideoError, VideoReader, probe
+from ppgail.video.labels import LabelError, check_label_file, validate_dataset
+
+
+def _write(path, n, fourcc="mp4v", size=(48, 48)):
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), 10, size, True)
+    for i in range(n):
+        f = np.full((size[1], size[0], 3), 200, np.uint8)
+        cv2.putText(f, str(i), (4, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 0), 2)
+        w.write(f)
+    w.release()
+    return path
+
+
+def test_reads_every_frame(tmp_path):
+    p = _write(tmp_path / "ok.mp4", 12)
+    info = probe(p)
+    assert (info.width, info.height, info.n_frames, info.fps) == (48, 48, 12, 10.0)
+    r = VideoReader(p, gray=True)
+    got = [i for i, f in r]
+    assert got == list(range(12)) and r.skipped == 0
+    assert [i for i, _ in VideoReader(p, start=3, stop=7)] == [3, 4, 5, 6]
+
+
+def test_missing_unreadable_zero_frame_and_truncated(tmp_path):
+    with pytest.raises(VideoError, match="no such video file"):
+        probe(tmp_path / "nope.mp4")
+    (tmp_path / "junk.mp4").write_text("not a video")
+    with pytest.raises(VideoError, match=r"junk\.mp4: cannot be opened as a video"):
+        probe(tmp_path / "junk.mp4")
+    (tmp_path / "empty.mp4").write_bytes(b"")
+    with pytest.raises(VideoError, match="empty.*no frames"):
+        probe(tmp_path / "empty.mp4")
+    z = _write(tmp_path / "zero.mp4", 0)
+    with pytest.raises(VideoError, match="zero.mp4: .*no frames"):
+        probe(z)
+    ok = _write(tmp_path / "full.mp4", 30).read_bytes()
+    (tmp_path / "cut.mp4").write_bytes(ok[: len(ok) // 2])
+    with pytest.raises(VideoError, match="cut.mp4: .*truncated"):
+        probe(tmp_path / "cut.mp4")
+    avi = _write(tmp_path / "full.avi", 30, "MJPG").read_bytes()
+    (tmp_path / "cut.avi").write_bytes(avi[: len(avi) // 2])
+    with pytest.raises(VideoError, match=r"cut\.avi: truncated video: .*frames missing"):
+        list(VideoReader(tmp_path / "cut.avi"))
+
+
+def test_corrupt_frame_mid_video_is_skipped_and_counted(tmp_path):
+    b = bytearray(_write(tmp_path / "ok.avi", 20, "MJPG", size=(64, 64)).read_bytes())
+    soi = [i for i in range(len(b) - 1) if b[i] == 0xFF and b[i + 1] == 0xD8]
+    assert len(soi) == 20
+    b[soi[9]: soi[9] + 200] = bytes(200)          # wipe the JPEG header of frame 9
+    (tmp_path / "bad.avi").write_bytes(bytes(b))
+    r = VideoReader(tmp_path / "bad.avi")
+    got = [i for i, _ in r]
+    assert r.skipped == 1 and r.skipped_frames == [9]
+    assert got == [i for i in range(20) if i != 9]
+
+
+def _labels(root, lines, names="[prey, predator, predator_head]"):
+    for split in ("train", "val"):
+        (root / "images" / split).mkdir(parents=True)
+        (root / "labels" / split).mkdir(parents=True)
+        cv2.imwrite(str(root / "images" / split / "a.jpg"), np.full((32, 32, 3), 200, np.uint8))
+        (root / "labels" / split / "a.txt").write_text(lines)
+    (root / "data.yaml").write_text(f"path: {root}\ntrain: images/train\nval: images/val\nnames: {names}\n")
+    return root / "data.yaml"
+
+
+def test_label_format_checks(tmp_path):
+    good = _labels(tmp_path / "good", "0 0.5 0.5 0.1 0.05\n2 0.2 0.2 0.05 0.05\n")
+    assert validate_dataset(good)["train"] == {"images": 1, "boxes": 2}
+    bad = tmp_path / "bad.txt"
+    bad.write_text("0 0.5 0.5 0.1\n")
+    with pytest.raises(LabelError, match=r"bad\.txt:1: expected 5 fields"):
+        check_label_file(bad, 3)
+    bad.write_text("0 0.5 0.5 0.1 0.1\n7 0.5 0.5 0.1 0.1\n")
+    with pytest.raises(LabelError, match=r"bad\.txt:2: class 7 is outside 0\.\.2"):
+        check_label_file(bad, 3)
+    bad.write_text("0 540 540 16 4\n")
+    with pytest.raises(LabelError, match="not normalised"):
+        check_label_file(bad, 3)
+    with pytest.raises(LabelError, match="lack \\['prey'\\]"):
+        validate_dataset(_labels(tmp_path / "names", "0 0.5 0.5 0.1 0.1\n", names="[fish]"))
+    with pytest.raises(LabelError, match="not a YOLO label folder"):
+        validate_dataset(tmp_path)
+
+
+def test_yolo_builds_offline_and_predicts(tmp_path):
+    from ppgail.video.detectors.yolo import YoloDetector, YoloError, load_yolo
+
+    model = load_yolo("yolo11n.yaml")              # architecture only: no download
+    res = model.predict(np.full((64, 64, 3), 220, np.uint8), imgsz=64, verbose=False, device="cpu")
+    assert len(res) == 1 and res[0].boxes.xyxy.shape[1] == 4
+    with pytest.raises(YoloError, match="no such YOLO weights file"):
+        load_yolo(tmp_path / "missing.pt")
+    with pytest.raises(YoloError, match="have no 'prey'"):
+        YoloDetector("yolo11n.yaml")                 # COCO class names
