@@ -8,7 +8,13 @@ from video_helpers import lines, render
 from ppgail.video.detect import detect_video
 from ppgail.video.evaluate import evaluate_tracks
 from ppgail.video.io import probe
-from ppgail.video.track import TrackError, clean_tracks, overlay_video, read_corrections, track_recording
+from ppgail.video.track import (
+    TrackError,
+    clean_tracks,
+    overlay_video,
+    read_corrections,
+    track_recording,
+)
 
 MOT = {"max_age": 30, "n_init": 1, "embedder": None}
 

@@ -2,7 +2,8 @@
 max_age: 30                 # frames a lost track coasts (thesis: 30 = 1 s at 30 fps)
 n_init: 1                   # matches before a track is confirmed
 embedder: null              # null | mobilenet (shipped weights, ~30 ms per crop on CPU)
-max_cosine_distance: 1.0    # appearance gate; >= 1 lets motion decide among gated candidates
+max_cosine_distance: 1.0    # gate on the combined cost (>= 1: only the Kalman gate rejects)
+motion_weight: 0.9          # DeepSORT eq. 5 lambda: cost = l * Mahalanobis/gate + (1 - l) * appearance
 nn_budget: 1                # appearance samples kept per track (1: the latest pose)
 max_iou_distance: 0.7
 gating_only_position: true  # Mahalanobis gate on (x, y) only

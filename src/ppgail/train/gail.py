@@ -257,7 +257,6 @@ class GailTrainer:
         return self._embed_dim(key)
 
     def _embed_dim(self, role: str) -> int:
-        w = self.ds.roles[role]
         return int(self.encoders[role].out_dim)
 
     # -- encoder / critic evaluation ----------------------------------------------------
@@ -491,7 +490,7 @@ class GailTrainer:
         col = self.collect_policy()                                  # line 5
         metrics = self.update_critics(col.windows, gen)              # lines 6-11
         metrics.update(self.es_step(gen))                            # lines 12-13
-        for r, e in self.emas.items():                               # line 14
+        for e in self.emas.values():                                 # line 14
             stab.ema_update(e, gen, self.stab.ema_start, self.stab.ema_every)
         if "param_decay" in self.stab:                               # line 15
             self.es = stab.param_decay(self.es, float(self.cfg.train.gamma))
@@ -640,10 +639,9 @@ def run(cfg: DictConfig, callback=None) -> Summary:
     run_id = None
     if bool(cfg.get("resume", False)):
         if last_path.exists():
-            state = _load(last_path)
-            trainer.load_state_dict(state["state"] if "state" in state and "generation" not in state else state)
-            run_id = trainer_state_run_id = (state.get("run_id") or state.get("state", {}).get("run_id"))
-            del trainer_state_run_id
+            state = _load(last_path)["state"]
+            trainer.load_state_dict(state)
+            run_id = state["run_id"]
             print(f"[gail] resuming {rdir} at generation {trainer.generation} (MLflow run {run_id})")
         else:
             print(f"[gail] resume=true but no checkpoint at {last_path}: starting a new run")

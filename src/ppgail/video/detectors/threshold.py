@@ -228,7 +228,7 @@ class ThresholdDetector:
             pa = float(np.median([c[0] for c in cands]))
         if pa is not None:
             ws = []
-            for a, lab, j, s in cands[:8]:
+            for _a, lab, j, s in cands[:8]:
                 x, y, w, h = s[:4]
                 ys, xs = np.nonzero(lab[y:y + h, x:x + w] == j)
                 ws.append(shape_of(np.stack([xs, ys], 1).astype(float), np.ones(len(xs)))[3])
