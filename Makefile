@@ -43,8 +43,7 @@ ui: $(STAMP)  ## browse every run: MLflow UI on http://$(HOST):$(PORT)
 	  --backend-store-uri sqlite:///outputs/mlflow.db --default-artifact-root outputs/mlartifacts
 
 repro: $(STAMP)  ## the DVC pipeline: render -> detect -> track -> tensors -> encoder -> bc -> gail -> evaluate
-	@test -d .dvc || $(BIN)/dvc init -q
-	$(BIN)/dvc repro $(ARGS)
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro $(ARGS)
 
 sweep: $(STAMP)  ## an example multirun: stabiliser subsets x seeds, each its own MLflow run
 	$(BIN)/python train.py -m 'stabiliser=[ema],[ema,es_clip]' seed=0,1 $(ARGS)

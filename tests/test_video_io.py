@@ -101,3 +101,40 @@ def test_yolo_builds_offline_and_predicts(tmp_path):
         load_yolo(tmp_path / "missing.pt")
     with pytest.raises(YoloError, match="have no 'prey'"):
         YoloDetector("yolo11n.yaml")                 # COCO class names
+
+
+def test_yolo_boxes_to_detections():
+    """Class mapping of YOLO outputs: prey centres, the most confident predator head only."""
+    import torch
+
+    from ppgail.video.detectors.yolo import YoloDetector
+
+    class Boxes:
+        def __init__(self, xyxy, cls, conf):
+            self.xyxy, self.cls, self.conf = torch.tensor(xyxy), torch.tensor(cls), torch.tensor(conf)
+
+        def __len__(self):
+            return len(self.cls)
+
+    class Result:
+        def __init__(self, boxes):
+            self.boxes = boxes
+
+    class Model:
+        names = {0: "prey", 1: "predator", 2: "predator_head"}
+
+        def predict(self, frames, **kw):
+            return [Result(Boxes([[10., 10., 26., 14.], [40., 40., 44., 56.], [60., 60., 120., 70.],
+                                  [100., 60., 120., 70.], [62., 60., 80., 70.]],
+                                 [0., 0., 1., 2., 2.], [0.9, 0.8, 0.95, 0.7, 0.4])) for _ in frames]
+
+    det = YoloDetector.__new__(YoloDetector)
+    det.model, det.prey, det.pred, det.head, det.kw = Model(), 0, 1, 2, {}
+    frame = np.full((128, 128, 3), 220, np.uint8)
+    cv2.rectangle(frame, (10, 11), (26, 13), (40, 40, 40), -1)      # a horizontal dark prey
+    (d,) = det.detect_batch([frame])
+    assert d["cls"].tolist() == [0, 0, 1]
+    np.testing.assert_allclose(d["cx"], [18, 42, 110])
+    np.testing.assert_allclose(d["cy"], [12, 48, 65])
+    assert d["conf"][2] == pytest.approx(0.7)                      # the best head, not the body box
+    assert d["angle"][0] == pytest.approx(0.0, abs=0.05) and d["length"][0] > 10

@@ -3,8 +3,9 @@
 * **MMD** (RBF kernel, unbiased U-statistic) "directly on sampled expert and policy batches":
   each sample is one focal agent's observed window, the state channels ``x[b, :, a]`` of a
   window flattened to ``[T * N * F]`` (missing neighbours are zero), one random present agent
-  per sampled window (:func:`window_samples`). Bandwidth: the median heuristic over the pooled
-  pairwise distances, or a configured value.
+  per sampled window (:func:`window_samples`). Bandwidth: a configured value, else the median
+  heuristic (:func:`median_bandwidth`); the trainer fixes it once per run on an expert batch
+  so the baseline and every evaluation use the same kernel.
 * **Sinkhorn** (geomloss ``SamplesLoss("sinkhorn", backend="tensorized")``, debiased, so the
   divergence of a set with itself is 0) "on the encoder transition embeddings": the point
   clouds are the ``[z_t, dz_t]`` vectors ``[T-1, 2z]`` of the same sampled (window, agent)

@@ -232,6 +232,7 @@ class GailTrainer:
         self.generation = 0
         self.best = {"score": math.inf, "generation": None, "values": {}}
         self.baseline: dict = {}
+        self.mmd_bw: dict[str, float] = {}
         self.pending: list[tuple[int, dict]] = []
         self.last: dict = {}
         # evaluation batch size: as large as train.eval_batch allows with disjoint expert halves
@@ -444,11 +445,12 @@ class GailTrainer:
     def _metric_pair(self, role: str, ew: Windows, pw: Windows, g: torch.Generator) -> dict:
         a_e = dist.pick_agents(ew.agent_mask, g)
         a_p = dist.pick_agents(pw.agent_mask, g)
-        bw = self.cfg.train.get("mmd_bandwidth")
-        mmd = dist.mmd_rbf(
-            dist.window_samples(ew.x, ew.mask, a_e), dist.window_samples(pw.x, pw.mask, a_p),
-            None if bw is None else float(bw),
-        )
+        xe = dist.window_samples(ew.x, ew.mask, a_e)
+        xp = dist.window_samples(pw.x, pw.mask, a_p)
+        if role not in self.mmd_bw:  # fixed for the whole run, so every value uses one kernel
+            bw = self.cfg.train.get("mmd_bandwidth")
+            self.mmd_bw[role] = dist.median_bandwidth(xe, xe) if bw is None else float(bw)
+        mmd = dist.mmd_rbf(xe, xp, self.mmd_bw[role])
         blur = float(self.cfg.train.get("sinkhorn_blur", 0.05))
         sk = dist.sinkhorn(
             dist.embedding_samples(self.encode(role, ew), a_e),
@@ -459,7 +461,9 @@ class GailTrainer:
 
     def compute_baseline(self) -> dict:
         """§4.6: the metrics between two disjoint random expert batches of the policy batch's
-        size, ``train.baseline_mc`` times; ``{role: {metric: Baseline}}``."""
+        size, ``train.baseline_mc`` times; ``{role: {metric: Baseline}}``. The MMD bandwidth
+        (median heuristic on the first expert batch, or ``train.mmd_bandwidth``) is fixed here
+        for the whole run."""
         g = torch.Generator().manual_seed(int(self.cfg.seed) + 7)
         out = {}
         for r in self.roles:
@@ -528,6 +532,7 @@ class GailTrainer:
             "baseline": {r: {k: b.__dict__ for k, b in d.items()} for r, d in self.baseline.items()},
             "pending": self.pending,
             "last": self.last,
+            "mmd_bandwidth": self.mmd_bw,
         }
 
     def load_state_dict(self, s: dict) -> None:
@@ -556,6 +561,7 @@ class GailTrainer:
         self.best = s["best"]
         self.baseline = {r: {k: dist.Baseline(**b) for k, b in d.items()} for r, d in s["baseline"].items()}
         self.pending = list(s.get("pending", []))
+        self.mmd_bw = dict(s.get("mmd_bandwidth", {}))
         self.last = dict(s.get("last", {}))
 
 
