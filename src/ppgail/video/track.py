@@ -161,7 +161,7 @@ def track_recording(
 
 
 def _track(det, prey, pred, rec, mot, n_frames, ref_len, ref_area, video, device, progress):
-    side = float(mot.get("box_scale", 1.5)) * ref_len
+    side = float(mot.get("box_scale", 2.0)) * ref_len
     use_mobilenet = mot.get("embedder") == "mobilenet"
     ds = _make_deepsort(mot, device)
     # frame -> row slice (detections sorted by frame)
