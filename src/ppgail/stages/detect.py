@@ -58,7 +58,7 @@ def run(cfg: DictConfig) -> DetectResult:
     summary = {n: {"frames_read": m["frames_read"], "skipped_frames": m["skipped_frames"],
                    "detections": int((det["recording"] == n).sum()),
                    "prey_per_frame": float((det[(det["recording"] == n) & (det["class"] == "prey")]
-                                            .groupby("frame").size().mean()) or 0.0),
+                                            .groupby("frame").size().sum()) / max(m["frames_read"], 1)),
                    "predator_frames": m["predator_frames"], "dropped_outside_roi": m["dropped_outside_roi"]}
                for n, m in metas.items()}
     with atomic_path(report) as tmp:

@@ -13,7 +13,7 @@ For clean top-down footage of dark fish on a light tank (thesis §3.1):
    prey's body but narrower than the predator's; what survives is the predator's body and
    the rest (prey touching it) goes back to the prey blobs. The predator is represented by its
    **head** (§3.2.1): the leading end along its body axis (the end it moves towards; while it
-   stands still, the end with more ink), a box around the front ``head_fraction`` of the body.
+   has not moved enough yet, the darker end), a box around the front ``head_fraction`` of the body.
 5. **Touching fish are split**: a prey blob whose area is ``k`` >= 2 times the median prey area
    (or that is much longer than a prey) is split into ``k`` fish by a weighted Gaussian mixture
    fit (EM on pixel coordinates weighted by ink, best of k-means / along-axis starts) - each
@@ -174,8 +174,9 @@ class ThresholdDetector:
             # darkest pixel, from blobs clearly above the noise floor; shadows stay below it
             from scipy import ndimage
 
+            # (area-weighted, so compression speckle and noise blobs do not count)
             floor = max(6 * noise, 8.0)
-            peaks = []
+            peaks, sizes = [], []
             for d in diffs:
                 lab, n = ndimage.label(d > floor)
                 if n:
@@ -183,11 +184,15 @@ class ThresholdDetector:
                     size = ndimage.sum_labels(np.ones_like(d), lab, idx)
                     mx = ndimage.maximum(d, lab, idx)
                     peaks.extend(mx[size >= 4].tolist())
+                    sizes.extend(size[size >= 4].tolist())
             if len(peaks) < 3:
                 raise ThresholdError(f"{video}: no blobs darker than the background by > {floor:.0f} "
                                      "grey levels in the sampled frames: no fish to calibrate on "
                                      "(set detector.threshold and detector.prey_area by hand)")
-            thr = max(floor, float(opts.get("threshold_fraction", 0.5)) * float(np.median(peaks)))
+            order = np.argsort(peaks)
+            cum = np.cumsum(np.asarray(sizes, float)[order])
+            typical = float(np.asarray(peaks)[order][np.searchsorted(cum, cum[-1] / 2)])
+            thr = max(floor, float(opts.get("threshold_fraction", 0.5)) * typical)
         thr = float(thr)
         contrast = float(np.percentile(d_all[d_all > thr], 90)) if (d_all > thr).sum() > 10 else 2 * thr
         # blob statistics of the sampled frames
@@ -382,11 +387,11 @@ class ThresholdDetector:
             v = self._pred_hist[-1] - self._pred_hist[0]
             if np.linalg.norm(v) / (len(self._pred_hist) - 1) > float(o.get("predator_min_speed", 0.5)):
                 sign = float(np.sign(v @ axis))
-        if sign == 0.0:  # standing still: the head end carries more ink (wider, darker)
+        if sign == 0.0:  # too little motion yet: the head end is the darker one
             lo, hi = proj.min(), proj.max()
             span = hi - lo
-            front = wts[proj > hi - 0.3 * span].sum()
-            back = wts[proj < lo + 0.3 * span].sum()
+            front = wts[proj > hi - 0.3 * span].mean()
+            back = wts[proj < lo + 0.3 * span].mean()
             sign = 1.0 if front >= back else -1.0
         proj = proj * sign
         span = proj.max() - proj.min()
