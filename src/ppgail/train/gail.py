@@ -612,7 +612,8 @@ def _sweep_name(cfg: DictConfig) -> str | None:
 
 
 def _band_text(summary: Summary) -> str:
-    lines = []
+    lines = [f"  values at the best checkpoint (generation {summary.best_generation}, chosen by "
+             "Sinkhorn relative to its band) and at the final generation:"]
     for r, vals in summary.best.items():
         b = summary.baseline.get(r, {})
         for k in ("sinkhorn", "mmd"):
@@ -621,7 +622,7 @@ def _band_text(summary: Summary) -> str:
             ok = "WITHIN" if vals[k] <= b[k]["mean"] + 2 * b[k]["std"] else "outside"
             lines.append(
                 f"  {r:8s} {k:8s} final {summary.final.get(r, {}).get(k, float('nan')):.4g}  "
-                f"best {vals[k]:.4g}  expert band mean {b[k]['mean']:.4g} +/- 2x{b[k]['std']:.3g} "
+                f"best-ckpt {vals[k]:.4g}  expert band mean {b[k]['mean']:.4g} +/- 2x{b[k]['std']:.3g} "
                 f"(<= {b[k]['mean'] + 2 * b[k]['std']:.4g}): {ok}"
             )
     return "\n".join(lines)
