@@ -6,7 +6,7 @@
     python train.py -m 'stabiliser=[ema],[ema,es_clip]' seed=0,1
     python train.py resume=true                       # continue the last checkpoint of this config
 
-Everything happens in ``ppgail.train.gail.run`` (see docs/sections/train.md).
+Everything happens in ``ppgail.train.gail.run`` (see README "Training (GAIL)").
 """
 
 import hydra

@@ -31,7 +31,7 @@ per transition, of the predator's embedding and the mean of the prey embeddings
 (``[z_t, dz_t]`` of each role's frozen encoder), trained with the ``critic.prey`` settings;
 its score is the fitness of both roles (needs a predator-prey expert).
 
-Metrics (to the tracker, step = generation; names in ``docs/sections/train.md``) are
+Metrics (to the tracker, step = generation; names in README "Training (GAIL)") are
 buffered and flushed right after each checkpoint is written, so a killed run resumed with
 ``resume=true`` continues the same MLflow run with every generation logged exactly once.
 """
