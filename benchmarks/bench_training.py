@@ -25,7 +25,7 @@ from ppgail.config import CONF_DIR
 from ppgail.models.encoder import TransitionEncoder, transition_mask
 from ppgail.models.policy import ModularPolicy
 from ppgail.train.augment import augment_view
-from ppgail.train.bc import window_chunks, target_actions
+from ppgail.train.bc import target_actions, window_chunks
 from ppgail.train.vicreg import build_projector, vicreg_loss
 
 
