@@ -38,7 +38,7 @@ stabiliser: {}               # scaffold: `stabiliser=[]` leaves an empty node (n
 train:
   # The embedded default (`python train.py`) is sized for <= 15 min on 2 CPU cores; the thesis
   # values (appendix C) are in conf/experiment/thesis_*.yaml. See README "Training (GAIL)".
-  num_generations: 100       # thesis tables 3-5: 3000-4000
+  num_generations: 200       # thesis tables 3-5: 3000-4000; 200 x ~2 s + setup ~ 9 min on 2 cores
   performance_eval: 5        # evaluate MMD / Sinkhorn every k generations (table 3)
   checkpoint_every: 10       # last.pt every k generations (metrics are flushed with it)
   gamma: 0.999               # decay factor of ES lr and sigma (param_decay, table 3)
