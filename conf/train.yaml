@@ -55,6 +55,9 @@ train:
   encoder_epochs: 3          # VICReg epochs when this job trains a missing encoder; null = encoder.epochs
 
 hydra:
+  callbacks:
+    prepare_store:           # create the MLflow store before parallel multirun jobs start
+      _target_: ppgail.tracking.PrepareStoreCallback
   run:
     dir: ${paths.outputs}/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

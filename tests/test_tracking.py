@@ -128,3 +128,12 @@ def test_real_mlflow_server_on_loopback(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert proc.poll() is not None
+
+
+def test_prepare_store_callback_creates_the_experiment_before_a_sweep(make_cfg):
+    from ppgail.tracking import PrepareStoreCallback
+
+    cfg = make_cfg("tracker=mlflow")
+    PrepareStoreCallback().on_multirun_start(config=cfg)
+    exp = MlflowClient(cfg.paths.mlflow_uri).get_experiment_by_name("ppgail")
+    assert exp is not None and exp.lifecycle_stage == "active"

@@ -223,3 +223,23 @@ class MlflowTracker(NullTracker):
     def logged_steps(self, key: str) -> list[int]:
         """Steps already logged for ``key`` in this run (used by resume to avoid duplicates)."""
         return sorted(m.step for m in self.client.get_metric_history(self.run_id, key))
+
+
+def _hydra_callback_base():
+    from hydra.experimental.callback import Callback
+
+    return Callback
+
+
+class PrepareStoreCallback(_hydra_callback_base()):
+    """Hydra callback: create the MLflow store and experiment once, before a multirun starts.
+
+    Parallel launchers (joblib, submitit) start jobs at the same time; each would otherwise
+    run MLflow's sqlite schema migrations concurrently, which races (DESIGN.md, conventions).
+    """
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        tracker = config.get("tracker")
+        if tracker is None or not str(tracker.get("_target_", "")).endswith("MlflowTracker"):
+            return
+        make_tracker(config).experiment_id()
