@@ -77,15 +77,10 @@ class NonFiniteError(FloatingPointError):
 # ------------------------------------------------------------------------------------------
 def ensure_expert(cfg: DictConfig, device: torch.device):
     """The expert dataset ``paths.tensors``; generated on first use through the simulate
-    (Couzin experts) and tensors stages."""
-    from ppgail.data.tensors import load_dataset
+    (Couzin experts) and tensors stages (the one implementation: ``ppgail.stages.inputs``)."""
+    from ppgail.stages.inputs import expert_dataset
 
-    path = Path(cfg.paths.tensors)
-    if not path.exists():
-        from ppgail.stages import tensors as tensors_stage
-
-        tensors_stage.run(cfg)  # simulates the Couzin expert first when its tracks are missing
-    return load_dataset(path, device)
+    return expert_dataset(cfg, device)
 
 
 def ensure_encoders(cfg: DictConfig, ds, device: torch.device) -> dict:
