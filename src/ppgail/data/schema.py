@@ -224,8 +224,12 @@ def write_tracks(
         absent = [k for k in RECORDING_META_KEYS if k not in meta]
         if absent:
             raise TracksError(f"{path}: metadata of recording {name!r} lacks {absent}")
-    table = pa.Table.from_pandas(df, preserve_index=False)
-    meta = {"recordings": recordings, **(extra or {})}
+    return write_parquet_with_meta(df, path, {"recordings": recordings, **(extra or {})})
+
+
+def write_parquet_with_meta(df: pd.DataFrame, path: str | os.PathLike, meta: dict) -> Path:
+    """Write ``df`` as Parquet (atomically) with ``meta`` as JSON in the schema metadata."""
+    table = pa.Table.from_pandas(df.reset_index(drop=True), preserve_index=False)
     table = table.replace_schema_metadata(
         {**(table.schema.metadata or {}), META_KEY: json.dumps(meta).encode()}
     )
@@ -235,18 +239,28 @@ def write_tracks(
     return path
 
 
-def read_tracks(path: str | os.PathLike) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Read and validate a tracks Parquet file; return ``(table, metadata)``."""
+def read_parquet_with_meta(
+    path: str | os.PathLike, error: type[Exception], what: str, hint: str = ""
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Read a Parquet file written by :func:`write_parquet_with_meta`: ``(frame, meta)``.
+
+    A missing or unreadable file raises ``error`` naming the file."""
     path = Path(path)
     if not path.exists():
-        raise TracksError(f"{path}: no such tracks file")
+        raise error(f"{path}: no such {what} file{hint}")
     try:
         table = pq.read_table(path)
     except (pa.ArrowInvalid, OSError) as e:
-        raise TracksError(f"{path}: not a readable Parquet file ({e})") from e
+        raise error(f"{path}: not a readable Parquet file ({e})") from e
     raw = (table.schema.metadata or {}).get(META_KEY)
-    meta = json.loads(raw) if raw else {"recordings": {}}
-    df = validate_tracks(table.to_pandas(), source=path)
+    return table.to_pandas(), (json.loads(raw) if raw else {"recordings": {}})
+
+
+def read_tracks(path: str | os.PathLike) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Read and validate a tracks Parquet file; return ``(table, metadata)``."""
+    path = Path(path)
+    raw, meta = read_parquet_with_meta(path, TracksError, "tracks")
+    df = validate_tracks(raw, source=path)
     missing = sorted(set(df["recording"].unique()) - set(meta.get("recordings", {})))
     if missing:
         raise TracksError(

@@ -84,19 +84,9 @@ def disc_noise_std(base: float, generation: int, num_generations: int, until_fra
     return decayed_noise(generation, num_generations, base, until_fraction)
 
 
-def add_state_noise(
-    x: torch.Tensor,
-    std: float,
-    mask: torch.Tensor | None = None,
-    flag_channel: int | None = None,
-    generator: torch.Generator | None = None,
-) -> torch.Tensor:
-    """Gaussian noise on the state channels ``x [..., N, F_state]`` of present neighbours
-    (never the predator flag; the action channel is stripped by the caller);
-    ``std == 0`` returns ``x`` unchanged (``ppgail.train.augment.add_state_noise``)."""
-    from ppgail.train.augment import add_state_noise as _add
-
-    return _add(x, std, mask, flag_channel, generator)
+# ``add_state_noise`` (Gaussian noise on the state channels of present neighbours, never the
+# predator flag) is the VICReg augmentation's; ``disc_noise`` applies it to the critic inputs.
+from ppgail.train.augment import add_state_noise  # noqa: E402,F401
 
 
 # --- ema ------------------------------------------------------------------------------------

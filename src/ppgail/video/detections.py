@@ -20,17 +20,14 @@ frames, detector settings) sits in the Parquet schema under ``ppgail``.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
 
-from ppgail.data.schema import META_KEY, atomic_path
+from ppgail.data.schema import read_parquet_with_meta, write_parquet_with_meta
 
 CLASSES = ("prey", "predator")
 FLOAT_COLUMNS = ("x0", "y0", "x1", "y1", "cx", "cy", "confidence", "angle", "length", "area")
@@ -86,26 +83,14 @@ def write_detections(df: pd.DataFrame, path: str | os.PathLike, recordings: dict
     missing = sorted(set(df["recording"].unique()) - set(recordings))
     if missing:
         raise DetectionsError(f"{path}: no metadata for recording(s) {missing}")
-    table = pa.Table.from_pandas(df.reset_index(drop=True), preserve_index=False)
-    meta = {"recordings": recordings, **(extra or {})}
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}), META_KEY: json.dumps(meta).encode()})
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        pq.write_table(table, tmp)
-    return path
+    return write_parquet_with_meta(df, path, {"recordings": recordings, **(extra or {})})
 
 
 def read_detections(path: str | os.PathLike) -> tuple[pd.DataFrame, dict[str, Any]]:
     path = Path(path)
-    if not path.exists():
-        raise DetectionsError(f"{path}: no such detections file (run python -m ppgail.stages.detect)")
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as e:
-        raise DetectionsError(f"{path}: not a readable Parquet file ({e})") from e
-    raw = (table.schema.metadata or {}).get(META_KEY)
-    meta = json.loads(raw) if raw else {"recordings": {}}
-    df = coerce_detections(table.to_pandas(), path)
+    raw, meta = read_parquet_with_meta(path, DetectionsError, "detections",
+                                       " (run python -m ppgail.stages.detect)")
+    df = coerce_detections(raw, path)
     missing = sorted(set(df["recording"].unique()) - set(meta.get("recordings", {})))
     if missing:
         raise DetectionsError(f"{path}: recording(s) {missing} have no metadata; write with write_detections")
