@@ -103,3 +103,52 @@ def test_detections_table_round_trip(tmp_path):
         write_detections(det.drop(columns=["cx"]), tmp_path / "e.parquet", {"rec": meta})
     with pytest.raises(DetectionsError, match="no such detections file"):
         read_detections(tmp_path / "none.parquet")
+
+
+def _ink(centres, angle, length=16.0, width=4.0, size=64):
+    """Pixels and ink weights of elongated fish (ellipses) drawn into one blob."""
+    import cv2
+
+    img = np.zeros((size, size), np.float32)
+    for c in centres:
+        one = np.zeros_like(img)
+        centre = tuple(int(v) for v in np.round(np.asarray(c) * 16))     # shift=4: 1/16 px units
+        cv2.ellipse(one, centre, (int(length * 8), int(width * 8)), float(np.degrees(angle)), 0, 360,
+                    1.0, -1, cv2.LINE_AA, 4)
+        img = np.maximum(img, one)
+    ys, xs = np.nonzero(img > 0.5)
+    return np.stack([xs, ys], 1).astype(float), img[ys, xs].astype(float)
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.7])
+def test_side_by_side_fish_split_across_the_blob(angle):
+    """Two fish overlapping side by side (3 px apart across their axes, one 16 x 7 px blob):
+    the fish-shaped prior splits it into two thin fish at the true centres, not into a front
+    and a back half."""
+    from ppgail.video.detectors.threshold import _axes, gmm_split
+
+    u = np.array([np.cos(angle), np.sin(angle)])
+    n = np.array([-u[1], u[0]])
+    truth = np.array([[32.0, 32.0] + 1.5 * n, [32.0, 32.0] - 1.5 * n])
+    xy, w = _ink(truth, angle)
+    mus, covs = gmm_split(xy, w, 2, length=16.0, width=4.0, shape_prior=1.0)
+    err = np.hypot(*(mus[:, None] - truth[None]).transpose(2, 0, 1))
+    assert err.min(1).max() < 1.0, mus
+    for c in covs:                                        # each component is a thin fish along u
+        ang, ln, wd = _axes(c)
+        assert ln / wd > 2.0
+        assert abs(np.cos(ang - angle)) > 0.95
+
+
+def test_crossing_fish_keep_their_own_axes():
+    """Two fish crossing at 60 deg through one point split into the two body axes."""
+    from ppgail.video.detectors.threshold import _axes, gmm_split
+
+    xy1, w1 = _ink([(32.0, 32.0)], 0.0)
+    xy2, w2 = _ink([(33.0, 32.0)], np.pi / 3)
+    xy, idx = np.unique(np.concatenate([xy1, xy2]), axis=0, return_index=True)
+    w = np.concatenate([w1, w2])[idx]
+    _, covs = gmm_split(xy, w, 2, length=16.0, width=4.0, shape_prior=1.0)
+    angles = sorted(_axes(c)[0] for c in covs)
+    assert angles[0] == pytest.approx(0.0, abs=0.15) or angles[1] == pytest.approx(np.pi, abs=0.15)
+    assert any(abs(a - np.pi / 3) < 0.15 for a in angles)

@@ -21,3 +21,4 @@ split_ratio: 1.5            # a blob of >= this many prey areas holds round(area
 split_length: 1.6           # ... or one longer than this many prey lengths
 prior_ratio: 1.2            # blobs >= this many prey areas keep the previous frame's fish count
 max_split: 8
+split_shape_prior: 1.0      # MAP split: each fish a prey-shaped Gaussian (0 = plain EM)

@@ -71,12 +71,19 @@ def _axes(cov: np.ndarray) -> tuple[float, float, float]:
 
 
 def gmm_split(xy: np.ndarray, w: np.ndarray, k: int, length: float, iters: int = 25,
-              seed: int = 0, init: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+              seed: int = 0, init: np.ndarray | None = None, width: float | None = None,
+              shape_prior: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Weighted EM fit of ``k`` 2-D Gaussians; returns means [k, 2] and covariances [k, 2, 2].
 
     Starts: ``init`` (e.g. where the fish were in the previous frame), k-means on the pixels,
-    and k points spread along the blob's major axis; the fit with the highest weighted
-    log-likelihood wins.
+    and k points spread along the blob's major and along its minor axis; the fit with the
+    highest weighted log-likelihood wins.
+
+    ``shape_prior`` > 0 makes it a MAP fit with a fish-shaped prior on each covariance (an
+    inverse-Wishart-like shrinkage towards ``R(θ_k) diag((L/4)², (W/4)²) R(θ_k)ᵀ`` at the
+    component's own orientation θ_k, with ``shape_prior`` times the component's pixel weight
+    as prior weight): two fish overlapping side by side then split across the blob into two
+    thin fish instead of along it into two round halves.
     """
     n = len(xy)
     w = w / w.sum()
@@ -85,7 +92,7 @@ def gmm_split(xy: np.ndarray, w: np.ndarray, k: int, length: float, iters: int =
     cov0 = (d0 * w[:, None]).T @ d0
     evals, evecs = np.linalg.eigh(cov0)
     starts = [np.asarray(init, dtype=np.float64)] if init is not None and len(init) == k else []
-    for axis in (evecs[:, 1],):
+    for axis in (evecs[:, 1], evecs[:, 0]):
         proj = d0 @ axis
         qs = np.quantile(proj, (np.arange(k) + 0.5) / k)
         starts.append(c + qs[:, None] * axis[None])
@@ -96,6 +103,7 @@ def gmm_split(xy: np.ndarray, w: np.ndarray, k: int, length: float, iters: int =
         starts.append(centres.astype(np.float64))
     best = (-np.inf, None, None)
     x, y = xy[:, 0], xy[:, 1]
+    wd = max(float(width) if width else length / 4, 1.5)
     for mu in starts:
         mx, my = mu[:, 0].copy(), mu[:, 1].copy()
         sxx = np.full(k, (length / 4) ** 2)
@@ -119,6 +127,13 @@ def gmm_split(xy: np.ndarray, w: np.ndarray, k: int, length: float, iters: int =
             sxx = (r * dx * dx).sum(0) / nk + 0.3
             syy = (r * dy * dy).sum(0) / nk + 0.3
             sxy = (r * dx * dy).sum(0) / nk
+            if shape_prior > 0:
+                th = 0.5 * np.arctan2(2 * sxy, sxx - syy)          # each component's body axis
+                c2, s2 = np.cos(th) ** 2, np.sin(th) ** 2
+                la, lb = ((length - 1) / 4) ** 2, ((wd - 1) / 4) ** 2   # length = 4 sd + 1 (_axes)
+                px, py, pxy = la * c2 + lb * s2, la * s2 + lb * c2, (la - lb) * np.cos(th) * np.sin(th)
+                a = shape_prior / (1 + shape_prior)
+                sxx, syy, sxy = (1 - a) * sxx + a * px, (1 - a) * syy + a * py, (1 - a) * sxy + a * pxy
             logpi = np.log(nk / nk.sum())
             if ll - prev < 1e-4:
                 break
@@ -354,7 +369,8 @@ class ThresholdDetector:
         ys, xs = np.nonzero(sub)
         xy = np.stack([xs + x, ys + y], 1).astype(np.float64)
         wts = dcrop[ys, xs].astype(np.float64)
-        mus, covs = gmm_split(xy, wts, k, cal.prey_length, init=init)
+        mus, covs = gmm_split(xy, wts, k, cal.prey_length, init=init, width=cal.prey_width,
+                              shape_prior=float(o.get("split_shape_prior", 0.0)))
         # assign pixels to components for per-fish boxes and areas
         dd = xy[:, None, :] - mus[None]
         inv = np.linalg.inv(covs)
