@@ -37,8 +37,10 @@ def test_arena_units_map_inside_the_tank_and_upsampling():
     st = Style.from_cfg(TINY)
     df, meta = tracks_from_paths({1: np.array([[0.0, 0.0], [100.0, 100.0], [50.0, 50.0]])})
     sc = scene_from_tracks(df, meta, st)
-    x0, y0, x1, y1 = st.arena_px
+    x0, y0, x1, y1 = st.swim_px
     np.testing.assert_allclose(sc.pos[:, 0, 0], [x0, x1, (x0 + x1) / 2], atol=1e-6)
+    # a fish at the arena boundary touches the tank wall, its body does not lie over it
+    assert x0 - st.arena_px[0] == pytest.approx(st.wall_clearance * st.prey_length_px)
     up = scene_from_tracks(df, meta, st, frames_per_step=4)
     assert up.n_frames == 9                          # (3 - 1) * 4 + 1
     np.testing.assert_allclose(up.pos[::4, 0], sc.pos[:, 0], atol=1e-6)   # knots kept

@@ -33,6 +33,7 @@ render:                                 # ppgail.video.render.Style; sizes are f
   shadow: true
   motion_blur: true
   glare: true
+  wall_clearance: 0.5                   # fish centres stay >= this many prey lengths inside the walls
   noise_std: 2.5
 
 clean:                                  # ppgail.video.track.clean_tracks

@@ -95,7 +95,7 @@ def demo_scene(cfg: DictConfig, seed: int, recording: str, device: torch.device)
     style = Style.from_cfg(OmegaConf.to_container(v.render, resolve=True), seed=int(seed))
     sim_cfg = expert_config(str(v.demo.expert), seed, {"n_prey": v.demo.n_prey})
     env = sim_cfg.env
-    x0, _, x1, _ = style.arena_px
+    x0, _, x1, _ = style.swim_px
     step_px = float(env.prey_speed) * float(env.step_size) * (x1 - x0) / float(env.width)
     k = frames_per_step_for(step_px, style, float(v.demo.prey_speed_bl))
     frames = int(v.demo.frames)

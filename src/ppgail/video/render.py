@@ -69,6 +69,7 @@ class Style:
     glare_spots: int = 4
     glare_strength: float = 18.0    # grey levels added at a spot's centre
     walls: bool = True
+    wall_clearance: float = 0.5     # fish centres stay this many prey lengths inside the walls
     seed: int = 0
 
     @classmethod
@@ -104,6 +105,15 @@ class Style:
         """(x0, y0, x1, y1) of the arena (inside the tank walls) in pixels."""
         m = self.margin * min(self.width, self.height)
         return (m, m, self.width - m, self.height - m)
+
+    @property
+    def swim_px(self) -> tuple[float, float, float, float]:
+        """(x0, y0, x1, y1) that the simulated arena maps onto: the tank interior inset by
+        ``wall_clearance`` prey lengths, so a fish at the simulation's boundary touches the
+        wall instead of lying half over it (a body cannot enter the wall)."""
+        c = self.wall_clearance * self.prey_length_px
+        x0, y0, x1, y1 = self.arena_px
+        return (x0 + c, y0 + c, x1 - c, y1 - c)
 
 
 # ----------------------------------------------------------------------------- scene
@@ -151,7 +161,7 @@ def scene_from_tracks(
     """Scale one recording of a tracks table into the arena of ``style`` (pixels).
 
     Arena units map linearly onto the pixel arena inside the tank walls (recording metadata
-    ``width``/``height``). ``frames_per_step`` > 1 renders each simulation step as that many
+    ``width``/``height``), inset by ``style.wall_clearance`` prey lengths (``Style.swim_px``). ``frames_per_step`` > 1 renders each simulation step as that many
     video frames (cubic Catmull-Rom interpolation of the positions), so a coarse simulation
     step becomes realistic per-frame motion; ``start``/``max_frames`` cut a stretch.
     """
@@ -178,7 +188,7 @@ def scene_from_tracks(
     is_pred = roles == "predator"
     if is_pred.sum() > 1:
         raise RenderError(f"recording {recording!r} has {is_pred.sum()} predator tracks; at most 1 is rendered")
-    x0, y0, x1, y1 = style.arena_px
+    x0, y0, x1, y1 = style.swim_px
     sx = (x1 - x0) / float(rmeta["width"])
     sy = (y1 - y0) / float(rmeta["height"])
     pos = np.stack([x0 + pos[..., 0] * sx, y0 + pos[..., 1] * sy], -1)
