@@ -1,8 +1,9 @@
 """Keep tool state inside the project and offline (run once by ``make venv``, and on import
 of the video/tracking modules).
 
-* ultralytics: settings file under ``.cache/ultralytics`` (``YOLO_CONFIG_DIR``), its own
-  MLflow callback off (it would write ``./mlflow.db`` and ``./mlruns``), offline.
+* ultralytics: settings file under ``.cache/ultralytics`` (``YOLO_CONFIG_DIR``), offline; its
+  own MLflow callback only on inside ``detector_train``, pointed at the project's store (left
+  on by default it would write ``./mlflow.db`` and ``./mlruns``).
 * matplotlib: ``MPLCONFIGDIR`` under ``.cache``; MLflow/DVC telemetry off.
 """
 
@@ -29,14 +30,21 @@ def configure_environment(root: Path | None = None) -> None:
         Path(os.environ[key]).mkdir(parents=True, exist_ok=True)
 
 
-def configure_ultralytics() -> None:
-    """Turn off ultralytics' MLflow callback, hub sync and other online features."""
+def configure_ultralytics(mlflow: bool = False) -> None:
+    """Settings inside the project; hub sync and every other online/logging integration off.
+
+    ``mlflow=True`` turns on ultralytics' own MLflow callback (``detector_train`` does, with the
+    project's store and run set through ``MLFLOW_*`` variables); ultralytics reads the setting
+    per trainer, so it applies to the next ``train`` call.
+    """
     configure_environment()
     from ultralytics import settings
 
     off = ("mlflow", "sync", "clearml", "comet", "dvc", "raytune", "tensorboard", "wandb",
            "neptune", "hub", "vscode_msg", "openvino_msg")
     updates = {k: False for k in off if k in settings}
+    if "mlflow" in settings:
+        updates["mlflow"] = bool(mlflow)
     cache = Path(os.environ["YOLO_CONFIG_DIR"])
     updates.update(runs_dir=str(cache / "runs"), weights_dir=str(cache / "weights"),
                    datasets_dir=str(cache / "datasets"))

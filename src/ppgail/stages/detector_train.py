@@ -5,14 +5,18 @@
     python -m ppgail.stages.detector_train device=cuda detector.train.imgsz=1088
 
 Starts from a model built from ``detector.model_yaml`` (``yolo11n.yaml``: no weights
-download) or from a local ``detector.train.pretrained`` .pt; offline, ultralytics' own
-MLflow callback off, its runs under ``detector.train.project``. The best weights are copied
+download) or from a local ``detector.train.pretrained`` .pt; offline, its runs under
+``detector.train.project``. With ``tracker=mlflow`` ultralytics' own MLflow callback logs the
+per-epoch losses, learning rates and validation metrics (``metrics/mAP50B``, ...) and the
+weights into this stage's run of the project's store (``stage=detector_train``). The best weights are copied
 (atomically) to ``detector.weights``, which ``detector=yolo`` loads.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,37 +50,71 @@ def run(cfg: DictConfig) -> DetectorTrainResult:
     det = _detector_node(cfg)
     tr = det.train
     dataset = validate_dataset(tr.data)
-    from ppgail.env_setup import configure_ultralytics
-
-    configure_ultralytics()
-    from ultralytics import YOLO
-
     start = tr.get("pretrained") or det.model_yaml
     if str(start).endswith(".pt") and not Path(start).exists():
         raise FileNotFoundError(f"detector.train.pretrained={start}: no such file (nothing is downloaded)")
-    model = YOLO(str(start))
-    project = Path(tr.project).resolve()
-    dev = "cpu" if device.type == "cpu" else str(device.index or 0)
-    model.train(data=dataset["data_yaml"], epochs=int(tr.epochs), imgsz=int(tr.imgsz), batch=int(tr.batch),
-                workers=int(tr.workers), patience=int(tr.patience), device=dev, project=str(project),
-                name=str(tr.name), exist_ok=True, plots=False, amp=False, seed=int(cfg.seed),
-                deterministic=True, verbose=False, pretrained=False)
-    best = Path(model.trainer.best if Path(model.trainer.best).exists() else model.trainer.last)
-    weights = Path(det.weights)
-    with atomic_path(weights) as tmp:
-        shutil.copyfile(best, tmp)
-    metrics = {k: float(v) for k, v in (model.trainer.metrics or {}).items()}
-    report = weights.with_suffix(".json")
-    with atomic_path(report) as tmp:
-        tmp.write_text(json.dumps({"dataset": dataset, "metrics": metrics, "start": str(start),
-                                   "epochs": int(tr.epochs), "imgsz": int(tr.imgsz)}, indent=2))
-    from ppgail.tracking import make_tracker
+    from ppgail.tracking import MlflowTracker, make_tracker
 
     tracker = make_tracker(cfg)
     with tracker.start_run(cfg, stage="detector_train"):
-        tracker.log_metrics({"detector/" + k.replace("(B)", "").replace("metrics/", ""): v for k, v in metrics.items()})
+        with _ultralytics_mlflow(tracker if isinstance(tracker, MlflowTracker) else None):
+            from ultralytics import YOLO
+
+            model = YOLO(str(start))
+            project = Path(tr.project).resolve()
+            dev = "cpu" if device.type == "cpu" else str(device.index or 0)
+            model.train(data=dataset["data_yaml"], epochs=int(tr.epochs), imgsz=int(tr.imgsz),
+                        batch=int(tr.batch), workers=int(tr.workers), patience=int(tr.patience),
+                        device=dev, project=str(project), name=str(tr.name), exist_ok=True,
+                        plots=False, amp=False, seed=int(cfg.seed), deterministic=True, verbose=False,
+                        pretrained=False)
+        best = Path(model.trainer.best if Path(model.trainer.best).exists() else model.trainer.last)
+        weights = Path(det.weights)
+        with atomic_path(weights) as tmp:
+            shutil.copyfile(best, tmp)
+        metrics = {k: float(v) for k, v in (model.trainer.metrics or {}).items()}
+        report = weights.with_suffix(".json")
+        with atomic_path(report) as tmp:
+            tmp.write_text(json.dumps({"dataset": dataset, "metrics": metrics, "start": str(start),
+                                       "epochs": int(tr.epochs), "imgsz": int(tr.imgsz)}, indent=2))
+        tracker.log_metrics({"detector/" + k.replace("(B)", "").replace("metrics/", ""): v
+                             for k, v in metrics.items()}, step=int(tr.epochs))
         tracker.log_artifact(report)
     return DetectorTrainResult(weights=weights, metrics=metrics, dataset=dataset)
+
+
+@contextlib.contextmanager
+def _ultralytics_mlflow(tracker):
+    """Ultralytics' own MLflow callback, logging into this stage's run of the project store.
+
+    The callback logs to the *active* fluent MLflow run (per-epoch losses, learning rates,
+    validation mAP; the weights and result files at the end) and only closes runs it opened,
+    so the stage's run is made active around ``train`` and closed by the stage's tracker.
+    With ``tracker=none`` the callback stays off (it would write ``./mlruns``).
+    """
+    from ppgail.env_setup import configure_ultralytics
+
+    configure_ultralytics(mlflow=tracker is not None)
+    if tracker is None:
+        yield
+        return
+    import mlflow
+
+    keys = ("MLFLOW_TRACKING_URI", "MLFLOW_EXPERIMENT_NAME", "MLFLOW_RUN")
+    saved = {k: os.environ.get(k) for k in keys}
+    os.environ.update(MLFLOW_TRACKING_URI=tracker.uri, MLFLOW_EXPERIMENT_NAME=tracker.experiment,
+                      MLFLOW_RUN=tracker.run_id)
+    mlflow.set_tracking_uri(tracker.uri)
+    try:
+        with mlflow.start_run(run_id=tracker.run_id):
+            yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        configure_ultralytics(mlflow=False)
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")

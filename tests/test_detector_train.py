@@ -1,0 +1,56 @@
+"""``detector_train``: YOLO built from yaml, trained offline on the renderer's labels, with
+ultralytics' own MLflow callback logging into the stage's run of the project store."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from video_helpers import lines, render
+
+from ppgail.video.render import label_frames, render_labels
+
+
+def _labels(tmp_path):
+    paths = lines(3, 8)
+    paths[0] = np.stack([30 + 2 * np.arange(8), np.full(8, 80.0)], 1)
+    _, _, st, scene = render(tmp_path, paths, predator=0)
+    render_labels(scene, tmp_path / "labels", st, label_frames(scene.n_frames, 4, seed=0), val_fraction=0.25)
+    return tmp_path / "labels" / "data.yaml"
+
+
+def test_mlflow_callback_logs_yolo_training_into_the_stage_run(tmp_path, make_cfg):
+    """One epoch at 64 px: weights + report written, and the epoch's losses and validation
+    metrics (from ultralytics' callback) sit in the same MLflow run as the stage's summary."""
+    from mlflow.tracking import MlflowClient
+
+    from ppgail.stages import detector_train
+
+    data = _labels(tmp_path)
+    cfg = make_cfg("tracker=mlflow", "detector=yolo", f"detector.train.data={data}",
+                   "detector.train.epochs=1", "detector.train.imgsz=64", "detector.train.batch=2")
+    res = detector_train.run(cfg)
+    assert res.weights.exists() and res.weights.stat().st_size > 100_000
+    report = json.loads(res.weights.with_suffix(".json").read_text())
+    assert report["epochs"] == 1 and report["dataset"]["train"]["images"] == 3
+    assert "metrics/mAP50(B)" in res.metrics
+    client = MlflowClient(tracking_uri=cfg.tracker.uri)
+    runs = client.search_runs([client.get_experiment_by_name(cfg.tracker.experiment).experiment_id])
+    assert len(runs) == 1                                    # no second run opened by ultralytics
+    run = runs[0]
+    assert run.info.status == "FINISHED" and run.data.tags["stage"] == "detector_train"
+    keys = set(run.data.metrics)
+    assert {"train/box_loss", "metrics/mAP50B", "detector/mAP50"} <= keys, sorted(keys)
+    arts = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert "weights" in arts                                  # best.pt / last.pt from the callback
+
+
+def test_missing_pretrained_weights_name_the_file(tmp_path, make_cfg):
+    from ppgail.stages import detector_train
+
+    data = _labels(tmp_path)
+    cfg = make_cfg("detector=yolo", f"detector.train.data={data}",
+                   f"detector.train.pretrained={tmp_path / 'nope.pt'}")
+    with pytest.raises(FileNotFoundError, match="nope.pt: no such file"):
+        detector_train.run(cfg)
