@@ -88,6 +88,16 @@ def test_fragments_of_one_fish_are_linked():
     out, rep, _ = clean_tracks(_table(rows), {"link_gap": 10, "link_dist": 5.0, "max_gap": 5, "min_length": 1})
     assert rep["linking"]["links"] == 1 and set(out["track_id"]) == {1, 2}
     assert out[out["track_id"] == 1]["frame"].tolist() == list(range(40))   # gap filled too
+    # link_dist: auto is in body lengths: the same scene at twice the resolution links too
+    big = _table([(r, t, i, ro, 2 * x, 2 * y, c) for r, t, i, ro, x, y, c in rows])
+    auto = {"link_gap": 10, "link_dist": "auto", "link_dist_bl": 0.6, "max_gap": 5, "min_length": 1}
+    for table, bl in ((_table(rows), 8.0), (big, 16.0)):
+        _, rep_a, _ = clean_tracks(table, auto, body_length=bl)
+        assert rep_a["linking"]["links"] == 1 and rep_a["linking"]["link_dist_px"] == pytest.approx(0.6 * bl)
+    _, rep_far, _ = clean_tracks(big, auto, body_length=1.0)   # 0.6 px (x1.5 for the gap) < 1 px offset
+    assert rep_far["linking"]["links"] == 0
+    with pytest.raises(TrackError, match="link_dist=auto needs the prey body length"):
+        clean_tracks(big, auto)
 
 
 def test_manual_corrections(tmp_path):

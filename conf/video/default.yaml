@@ -42,7 +42,8 @@ clean:                                  # ppgail.video.track.clean_tracks
   speed_factor: 1.5
   split_speed: null                     # px/frame; null = 3 x max_speed
   link_gap: 10                          # join fragments up to this many frames apart (0 = off)
-  link_dist: 10.0                       # px at the extrapolated position
+  link_dist: auto                       # px at the extrapolated position; auto = link_dist_bl prey lengths
+  link_dist_bl: 0.6                     # (the median prey length of the detections)
   max_gap: 5                            # interpolate gaps up to this many frames
   min_length: 10                        # drop prey tracks shorter than this (frames)
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import hydra
+import numpy as np
 import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 
@@ -51,7 +52,10 @@ def run(cfg: DictConfig) -> TrackResult:
         recs[name] = make_recording_meta(fps=float(m["fps"]), dt=1.0, width=float(m["width"]),
                                          height=float(m["height"]), source="video", units="px")
     raw = pd.concat(parts, ignore_index=True)
-    tracks, report, attacks = clean_tracks(raw, clean, corr)
+    prey_len = det.loc[det["class"] == "prey", "length"]
+    body_length = float(np.nanmedian(prey_len)) if prey_len.notna().any() else None
+    tracks, report, attacks = clean_tracks(raw, clean, corr, body_length=body_length)
+    report["body_length_px"] = body_length
     report["tracking"] = stats
     out = write_tracks(tracks, Path(cfg.video.tracks), recs,
                        extra={"video": {"detections": str(cfg.video.detections), "mot": mot, "clean": clean}})

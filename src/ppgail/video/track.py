@@ -373,8 +373,8 @@ def _steps(df: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     return step, gaps
 
 
-def clean_tracks(df: pd.DataFrame, opts: dict, corrections: pd.DataFrame | None = None
-                 ) -> tuple[pd.DataFrame, dict[str, Any], pd.DataFrame]:
+def clean_tracks(df: pd.DataFrame, opts: dict, corrections: pd.DataFrame | None = None,
+                 body_length: float | None = None) -> tuple[pd.DataFrame, dict[str, Any], pd.DataFrame]:
     """Clean a tracks table; returns ``(tracks, report, attack_intervals)``.
 
     Steps (counts in ``report``), in order:
@@ -389,6 +389,8 @@ def clean_tracks(df: pd.DataFrame, opts: dict, corrections: pd.DataFrame | None 
        linearly (``confidence`` NaN: not detected);
     5. **short fragments**: tracks with fewer than ``min_length`` rows are removed.
     The predator keeps its identity (never split or removed as a fragment).
+    ``body_length`` (px, the median prey length of the detections) scales ``link_dist: auto``
+    (``link_dist_bl`` body lengths), so linking behaves the same at any resolution.
     """
     report: dict[str, Any] = {"rows_in": int(len(df)), "tracks_in": int(df.groupby(["recording", "track_id"]).ngroups)}
     attacks = pd.DataFrame(columns=["recording", "start_frame", "end_frame"])
@@ -423,11 +425,17 @@ def clean_tracks(df: pd.DataFrame, opts: dict, corrections: pd.DataFrame | None 
     report["split_at_jumps"] = {"split_speed_px_per_frame": split_speed, "splits": int(jump.sum())}
     # 2b. link fragments of one identity (lost during a merge or a wall bounce)
     if int(opts.get("link_gap", 0)) > 0:
-        df, n_links = link_fragments(df, int(opts["link_gap"]), float(opts.get("link_dist", 15.0)))
+        link_dist = opts.get("link_dist", "auto")
+        if link_dist in (None, "auto"):
+            if not body_length or not np.isfinite(body_length):
+                raise TrackError("video.clean.link_dist=auto needs the prey body length in px "
+                                 "(from the detections); set video.clean.link_dist in px instead")
+            link_dist = float(opts.get("link_dist_bl", 0.6)) * float(body_length)
+        link_dist = float(link_dist)
+        df, n_links = link_fragments(df, int(opts["link_gap"]), link_dist)
         df = df.sort_values(["recording", "track_id", "frame"], kind="stable").reset_index(drop=True)
         is_pred = (df["role"].astype(str) == "predator").to_numpy()
-        report["linking"] = {"link_gap": int(opts["link_gap"]), "link_dist_px": float(opts.get("link_dist", 15.0)),
-                             "links": int(n_links)}
+        report["linking"] = {"link_gap": int(opts["link_gap"]), "link_dist_px": link_dist, "links": int(n_links)}
     # 3. speed clipping (sequential within a track: only rows above the limit are touched)
     step, gaps = _steps(df)
     over = np.flatnonzero(np.nan_to_num(step / np.maximum(gaps, 1)) > ms)
