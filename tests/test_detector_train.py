@@ -54,3 +54,17 @@ def test_missing_pretrained_weights_name_the_file(tmp_path, make_cfg):
                    f"detector.train.pretrained={tmp_path / 'nope.pt'}")
     with pytest.raises(FileNotFoundError, match="nope.pt: no such file"):
         detector_train.run(cfg)
+
+
+def test_training_on_native_resolution_tiles(tmp_path, make_cfg):
+    """detector.train.tile: the 160 px frames are cut into 64 px crops (3 x 3 per frame) and the
+    model trains at imgsz 64 on them."""
+    from ppgail.stages import detector_train
+
+    data = _labels(tmp_path)
+    cfg = make_cfg("detector=yolo", f"detector.train.data={data}", "detector.train.epochs=1",
+                   "detector.train.batch=4", "detector.train.tile=64")
+    res = detector_train.run(cfg)
+    report = json.loads(res.weights.with_suffix(".json").read_text())
+    assert report["tile"] == 64 and report["imgsz"] == 64
+    assert res.dataset["tiles"]["train"]["images"] == 3 * 9 and res.dataset["tiles"]["val"]["images"] == 9

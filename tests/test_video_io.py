@@ -138,3 +138,44 @@ def test_yolo_boxes_to_detections():
     np.testing.assert_allclose(d["cy"], [12, 48, 65])
     assert d["conf"][2] == pytest.approx(0.7)                      # the best head, not the body box
     assert d["angle"][0] == pytest.approx(0.0, abs=0.05) and d["length"][0] > 10
+
+
+def test_tile_dataset_keeps_boxes_at_native_pixels(tmp_path):
+    """Tiles of a 100 x 60 labelled image at 48 px: every box fully inside a tile reappears
+    there with the same pixel size and position; boxes mostly outside a tile are dropped."""
+    import yaml
+
+    from ppgail.video.labels import tile_dataset
+
+    root = tmp_path / "src"
+    boxes = [(0, 20.0, 15.0, 8.0, 4.0), (1, 75.0, 40.0, 12.0, 6.0), (2, 47.0, 30.0, 10.0, 10.0)]  # class, cx, cy, w, h px
+    for split in ("train", "val"):
+        (root / "images" / split).mkdir(parents=True)
+        (root / "labels" / split).mkdir(parents=True)
+        img = np.full((60, 100, 3), 200, np.uint8)
+        cv2.imwrite(str(root / "images" / split / "f.png"), img)
+        (root / "labels" / split / "f.txt").write_text(
+            "".join(f"{c} {x / 100} {y / 60} {w / 100} {h / 60}\n" for c, x, y, w, h in boxes))
+    (root / "data.yaml").write_text(yaml.safe_dump({"path": str(root), "train": "images/train", "val": "images/val",
+                                                    "names": ["prey", "predator", "predator_head"]}))
+    y = tile_dataset(root / "data.yaml", tmp_path / "tiles", tile=48, overlap=0.25)
+    rep = validate_dataset(y)
+    tiles = sorted((tmp_path / "tiles" / "images" / "train").glob("*.png"))
+    # x starts 0, 36, 52; y starts 0, 12 -> 6 tiles of 48 x 48
+    assert rep["train"]["images"] == 6 and len(tiles) == 6
+    assert all(cv2.imread(str(t)).shape[:2] == (48, 48) for t in tiles)
+    seen = set()
+    for t in tiles:
+        _, tx, ty = t.stem.rsplit("_", 2)
+        for line in (tmp_path / "tiles" / "labels" / "train" / f"{t.stem}.txt").read_text().splitlines():
+            c, x, yy, w, h = (float(v) for v in line.split())
+            px, py = x * 48 + int(tx), yy * 48 + int(ty)
+            match = [b for b in boxes if b[0] == c and abs(b[1] - px) < 1e-3 and abs(b[2] - py) < 1e-3]
+            if match:                                      # an uncut box: same place, same size
+                assert (w * 48, h * 48) == pytest.approx(match[0][3:], abs=1e-3)
+                seen.add(int(c))
+            else:                                          # a cut box keeps >= half its area
+                assert w * h * 48 * 48 >= 0.5 * min(b[3] * b[4] for b in boxes if b[0] == c) - 1e-6
+    assert seen == {0, 1, 2}
+    with pytest.raises(LabelError, match="tile size must be >= 32"):
+        tile_dataset(root / "data.yaml", tmp_path / "t2", tile=16)

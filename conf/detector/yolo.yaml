@@ -19,3 +19,6 @@ train:                      # python -m ppgail.stages.detector_train
   project: ${paths.data}/detector/runs
   name: train
   pretrained: null          # optional local .pt to fine-tune from; null = from model_yaml
+  tile: null                # e.g. 320: train on native-resolution crops of this size (imgsz = tile);
+                            # then detect at detector.imgsz = the frame size (1088 for 1080^2)
+  tile_overlap: 0.25

@@ -3,6 +3,11 @@
     python -m ppgail.stages.detector_train                         # the renderer's labels, 5 epochs, CPU
     python -m ppgail.stages.detector_train detector.train.data=/exports/label_studio detector.train.epochs=50
     python -m ppgail.stages.detector_train device=cuda detector.train.imgsz=1088
+    python -m ppgail.stages.detector_train detector.train.tile=320 detector.train.epochs=30   # then detector.imgsz=1088
+
+``detector.train.tile``: train on native-resolution crops of the labelled frames
+(``ppgail.video.labels.tile_dataset``) instead of frames shrunk to ``imgsz``: small fish keep
+their pixel size and a training step costs a crop; detect with ``detector.imgsz`` = the frame size.
 
 Starts from a model built from ``detector.model_yaml`` (``yolo11n.yaml``: no weights
 download) or from a local ``detector.train.pretrained`` .pt; offline, its runs under
@@ -26,7 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ppgail.config import CONF_DIR, setup_job
 from ppgail.data.schema import atomic_path
-from ppgail.video.labels import validate_dataset
+from ppgail.video.labels import tile_dataset, validate_dataset
 
 
 @dataclass
@@ -50,6 +55,13 @@ def run(cfg: DictConfig) -> DetectorTrainResult:
     det = _detector_node(cfg)
     tr = det.train
     dataset = validate_dataset(tr.data)
+    data_yaml = dataset["data_yaml"]
+    if tr.get("tile"):
+        tiles = Path(tr.project) / f"{tr.name}_tiles{int(tr.tile)}"
+        if tiles.exists():
+            shutil.rmtree(tiles)
+        data_yaml = str(tile_dataset(data_yaml, tiles, int(tr.tile), float(tr.get("tile_overlap", 0.25))))
+        dataset["tiles"] = validate_dataset(data_yaml)
     start = tr.get("pretrained") or det.model_yaml
     if str(start).endswith(".pt") and not Path(start).exists():
         raise FileNotFoundError(f"detector.train.pretrained={start}: no such file (nothing is downloaded)")
@@ -63,7 +75,7 @@ def run(cfg: DictConfig) -> DetectorTrainResult:
             model = YOLO(str(start))
             project = Path(tr.project).resolve()
             dev = "cpu" if device.type == "cpu" else str(device.index or 0)
-            model.train(data=dataset["data_yaml"], epochs=int(tr.epochs), imgsz=int(tr.imgsz),
+            model.train(data=data_yaml, epochs=int(tr.epochs), imgsz=int(tr.tile or tr.imgsz),
                         batch=int(tr.batch), workers=int(tr.workers), patience=int(tr.patience),
                         device=dev, project=str(project), name=str(tr.name), exist_ok=True,
                         plots=False, amp=False, seed=int(cfg.seed), deterministic=True, verbose=False,
@@ -76,7 +88,8 @@ def run(cfg: DictConfig) -> DetectorTrainResult:
         report = weights.with_suffix(".json")
         with atomic_path(report) as tmp:
             tmp.write_text(json.dumps({"dataset": dataset, "metrics": metrics, "start": str(start),
-                                       "epochs": int(tr.epochs), "imgsz": int(tr.imgsz)}, indent=2))
+                                       "epochs": int(tr.epochs), "imgsz": int(tr.tile or tr.imgsz),
+                                       "tile": tr.get("tile")}, indent=2))
         tracker.log_metrics({"detector/" + k.replace("(B)", "").replace("metrics/", ""): v
                              for k, v in metrics.items()}, step=int(tr.epochs))
         tracker.log_artifact(report)
