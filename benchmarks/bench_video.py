@@ -29,6 +29,7 @@ def main() -> None:
     ap.add_argument("--detectors", nargs="+", default=["threshold", "yolo"])
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--weights", default=str(ROOT / "data" / "detector" / "best.pt"))
+    ap.add_argument("--imgsz", default=None, help="YOLO inference size (default: the config's; 'native')")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads))
     import cv2
@@ -59,6 +60,8 @@ def main() -> None:
                 if kind == "yolo":
                     from ppgail.video.detectors.yolo import YoloDetector
 
+                    if args.imgsz:
+                        opts["imgsz"] = args.imgsz if args.imgsz == "native" else int(args.imgsz)
                     if Path(args.weights).exists():
                         opts["weights"] = args.weights
                     else:  # timing only: an untrained model with the project's class names
@@ -67,7 +70,8 @@ def main() -> None:
 
                         det.model = load_yolo("yolo11n.yaml")
                         det.prey, det.pred, det.head = 0, 1, 2
-                        det.kw = {"conf": 0.25, "imgsz": int(opts["imgsz"]), "iou": 0.5, "max_det": 300,
+                        sz = int(-(-size // 32) * 32) if opts["imgsz"] == "native" else int(opts["imgsz"])
+                        det.kw = {"conf": 0.25, "imgsz": sz, "iou": 0.5, "max_det": 300,
                                   "device": "cpu", "verbose": False}
                         detector = det
                         note = " (untrained yolo11n.yaml, timing only)"

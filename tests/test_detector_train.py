@@ -68,3 +68,11 @@ def test_training_on_native_resolution_tiles(tmp_path, make_cfg):
     report = json.loads(res.weights.with_suffix(".json").read_text())
     assert report["tile"] == 64 and report["imgsz"] == 64
     assert res.dataset["tiles"]["train"]["images"] == 3 * 9 and res.dataset["tiles"]["val"]["images"] == 9
+    # detect on whole frames at their native size with the tile-trained weights
+    from ppgail.video.detect import detect_video, make_detector
+
+    video = tmp_path / "v.mp4"
+    opts = {"kind": "yolo", "weights": str(res.weights), "imgsz": "native", "conf": 0.001}
+    assert make_detector(opts, video).kw["imgsz"] == 160
+    det, meta = detect_video(video, opts, recording="v", progress=False)
+    assert meta["frames_read"] == 8 and set(det["class"].unique()) <= {"prey", "predator"}

@@ -5,7 +5,8 @@ weights: ${paths.data}/detector/best.pt
 model_yaml: yolo11n.yaml    # architecture that detector_train builds offline (no weights download)
 conf: 0.25
 iou: 0.5
-imgsz: 640                  # inference size (multiple of 32); match detector.train.imgsz
+imgsz: 640                  # inference size (multiple of 32); match detector.train.imgsz, or `native`
+                            # (the frame size rounded up to 32) for a model trained with train.tile
 batch: 8                    # frames per predict call
 max_det: 300
 roi: null                   # [x0, y0, x1, y1] or [[x, y], ...] in pixels

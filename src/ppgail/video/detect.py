@@ -7,6 +7,7 @@ only the highest-confidence predator per frame is kept.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Iterable
 from pathlib import Path
@@ -77,7 +78,11 @@ def make_detector(opts: dict, video: Path, device: str = "cpu"):
     if kind == "yolo":
         from ppgail.video.detectors.yolo import YoloDetector
 
-        return YoloDetector(opts["weights"], conf=opts.get("conf", 0.25), imgsz=opts.get("imgsz", 1088),
+        imgsz = opts.get("imgsz", 1088)
+        if imgsz == "native":          # the frame's own size (a model trained on native-resolution tiles)
+            info = probe(video)
+            imgsz = int(math.ceil(max(info.width, info.height) / 32) * 32)
+        return YoloDetector(opts["weights"], conf=opts.get("conf", 0.25), imgsz=int(imgsz),
                             iou=opts.get("iou", 0.5), device=device, max_det=opts.get("max_det", 300))
     raise ValueError(f"detector.kind must be 'threshold' or 'yolo', got {kind!r}")
 
