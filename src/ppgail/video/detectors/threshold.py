@@ -16,8 +16,10 @@ For clean top-down footage of dark fish on a light tank (thesis §3.1):
    has not moved enough yet, the darker end), a box around the front ``head_fraction`` of the body.
 5. **Touching fish are split**: a prey blob whose area is ``k`` >= 2 times the median prey area
    (or that is much longer than a prey) is split into ``k`` fish by a weighted Gaussian mixture
-   fit (EM on pixel coordinates weighted by ink, best of k-means / along-axis starts) - each
-   fish is an elongated Gaussian, so side-by-side, end-to-end and crossing pairs all separate.
+   fit (EM on pixel coordinates weighted by ink, best of previous-frame / k-means / major- and
+   minor-axis starts) - each fish is an elongated Gaussian, MAP-shrunk towards a prey's
+   length x width at its own orientation (``split_shape_prior``), so side-by-side,
+   end-to-end and crossing pairs all separate.
 
 Sizes (prey area, length and width, predator area and width) are calibrated from the
 sampled frames unless given in the config.
