@@ -162,8 +162,9 @@ def scene_from_tracks(
 
     Arena units map linearly onto the pixel arena inside the tank walls (recording metadata
     ``width``/``height``), inset by ``style.wall_clearance`` prey lengths (``Style.swim_px``).
-    ``frames_per_step`` > 1 renders each simulation step as that many video frames (cubic Catmull-Rom interpolation of the positions), so a coarse simulation
-    step becomes realistic per-frame motion; ``start``/``max_frames`` cut a stretch.
+    ``frames_per_step`` > 1 renders each simulation step as that many video frames (cubic
+    Catmull-Rom interpolation of the positions), so a coarse simulation step becomes realistic
+    per-frame motion; ``start``/``max_frames`` cut a stretch.
     """
     recs = list(pd.unique(df["recording"]))
     if not recs:
