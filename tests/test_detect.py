@@ -152,3 +152,40 @@ def test_crossing_fish_keep_their_own_axes():
     angles = sorted(_axes(c)[0] for c in covs)
     assert angles[0] == pytest.approx(0.0, abs=0.15) or angles[1] == pytest.approx(np.pi, abs=0.15)
     assert any(abs(a - np.pi / 3) < 0.15 for a in angles)
+
+
+def test_prey_just_ahead_of_the_predator_is_a_prey_not_its_snout(tmp_path):
+    """The attack moment: a prey swimming right in front of the predator's head, touching it.
+    It is detected as a prey, and the predator's head stays at the predator's head."""
+    n = 48
+    t = np.arange(n)
+    paths = lines(3, n, speed=1.5, y0=10, gap=18)                    # a school away from them
+    # predator + prey ahead of it: along y = 80 (+x), then back along y = 60 (-x), so neither
+    # line is covered in most frames (the background model must see the floor)
+    px = np.where(t < 16, 20 + 2.0 * t, 80 - 2.0 * (t - 16))
+    py = np.where(t < 16, 80.0, 60.0)
+    ahead = np.where(t < 16, 28.0, -28.0)
+    paths[0] = np.stack([px, py], 1)                               # predator
+    paths[9] = np.stack([px + ahead, py], 1)                       # prey touching its snout
+    video, gtp, st, _ = render(tmp_path, paths, predator=0)
+    gt = pd.read_parquet(gtp)
+    frames = [f for f in range(4, 42) if not 16 <= f < 22]         # heading known, prey in the tank
+
+    def errors(opts):
+        det, _ = detect_video(video, {"kind": "threshold", **opts}, recording="rec", progress=False)
+        prey_err, head_err = [], []
+        for f in frames:
+            g = gt[gt["frame"] == f].set_index("track_id")
+            d = det[det["frame"] == f]
+            p = d[d["class"] == "prey"][["cx", "cy"]].to_numpy()
+            h = d[d["class"] == "predator"][["cx", "cy"]].to_numpy()
+            prey_err.append(np.hypot(*(p - g.loc[9, ["x", "y"]].to_numpy(float)).T).min() if len(p) else np.inf)
+            head_err.append(np.hypot(*(h[0] - g.loc[0, ["x", "y"]].to_numpy(float))) if len(h) else np.inf)
+        return np.array(prey_err), np.array(head_err)
+
+    L = st.prey_length_px
+    prey_err, head_err = errors({})
+    assert (prey_err < 0.3 * L).all(), prey_err.round(1)
+    assert (head_err < 0.5 * L).all(), head_err.round(1)
+    old_prey, old_head = errors({"chased_min_area": 1e9})          # absorbed as the snout
+    assert (old_prey > 0.3 * L).mean() > 0.5 and (old_head > 0.5 * L).mean() > 0.5

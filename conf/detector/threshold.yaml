@@ -13,6 +13,7 @@ predator_area: null         # px; null = calibrated (a blob >= predator_min_rati
 predator_min_ratio: 4.0
 predator_kernel: 1.3        # opening disc that separates the predator, in prey widths
 head_fraction: 0.3          # front fraction of the predator's body that is its head box
+chased_min_area: 0.6        # a piece cut off beyond the head end this many prey areas big is a prey
 predator_min_speed: 0.5     # px/frame; slower, the head is the darker end
 min_area_frac: 0.3          # blobs below this fraction of a prey area are noise
 min_elongation: 1.3         # single-fish blobs must be this elongated (length / width)

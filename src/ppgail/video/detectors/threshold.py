@@ -311,6 +311,7 @@ class ThresholdDetector:
         full = cv2.dilate(core, self.kernel) & sub
         rest = sub & (1 - cv2.dilate(full, np.ones((3, 3), np.uint8)))
         nr, rlab, rst, rcen = cv2.connectedComponentsWithStats(rest, connectivity=8)
+        tips = []   # (mask, along): axial pieces; at the head end a prey-sized one is a prey
         if nr > 1:
             ys, xs = np.nonzero(core)
             c, ang, ln, _ = shape_of(np.stack([xs, ys], 1).astype(float), np.ones(len(xs)))
@@ -321,10 +322,12 @@ class ThresholdDetector:
                 r = rcen[rj] - c
                 along, across = float(r @ u), abs(float(r[0] * u[1] - r[1] * u[0]))
                 if across <= half_w and abs(along) >= 0.35 * ln:   # the tail (or snout) tip
-                    full |= (rlab == rj).astype(np.uint8)
+                    piece = (rlab == rj).astype(np.uint8)
+                    full |= piece
+                    tips.append((piece, along * u))
                 elif area >= self.min_area:
                     blobs.append(((rlab == rj).astype(np.uint8), x, y))
-        return (full.astype(bool), x, y, d[y:y + sub.shape[0], x:x + sub.shape[1]])
+        return (full.astype(bool), x, y, d[y:y + sub.shape[0], x:x + sub.shape[1]], tips)
 
     def _prey(self, out, sub, x, y, dcrop) -> None:
         cal, o = self.cal, self.o
@@ -390,7 +393,7 @@ class ThresholdDetector:
     def _predator(self, out, cands) -> None:
         """The largest candidate is the predator; its head is the leading end of the body."""
         cal, o = self.cal, self.o
-        full, x, y, dcrop = max(cands, key=lambda c: c[0].sum())
+        full, x, y, dcrop, tips = max(cands, key=lambda c: c[0].sum())
         ys, xs = np.nonzero(full)
         xy = np.stack([xs + x, ys + y], 1).astype(np.float64)
         wts = dcrop[ys, xs].astype(np.float64)
@@ -411,6 +414,20 @@ class ThresholdDetector:
             front = wts[proj > hi - 0.3 * span].mean()
             back = wts[proj < lo + 0.3 * span].mean()
             sign = 1.0 if front >= back else -1.0
+        # a prey-sized piece cut off beyond the head end is a prey swimming just ahead of the
+        # predator (the attack moment), not its snout: the predator's head is its wide end
+        chased = [m for m, along in tips if sign * float(along @ axis) > 0
+                  and m.sum() >= float(o.get("chased_min_area", 0.6)) * cal.prey_area]
+        if chased:
+            for m in chased:
+                full = full & ~m.astype(bool)
+                self._prey(out, m, x, y, dcrop)
+            ys, xs = np.nonzero(full)
+            xy = np.stack([xs + x, ys + y], 1).astype(np.float64)
+            wts = dcrop[ys, xs].astype(np.float64)
+            c2, _, ln, _ = shape_of(xy, wts)
+            proj = (xy - c2) @ axis
+            self._pred_hist[-1] = c2
         proj = proj * sign
         span = proj.max() - proj.min()
         head = proj >= proj.max() - float(o.get("head_fraction", 0.3)) * span
