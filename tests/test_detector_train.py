@@ -28,7 +28,7 @@ def test_mlflow_callback_logs_yolo_training_into_the_stage_run(tmp_path, make_cf
     from ppgail.stages import detector_train
 
     data = _labels(tmp_path)
-    cfg = make_cfg("tracker=mlflow", "detector=yolo", f"detector.train.data={data}",
+    cfg = make_cfg("tracker=mlflow", "detector=yolo", f"detector.train.data={data}", "detector.train.tile=null",
                    "detector.train.epochs=1", "detector.train.imgsz=64", "detector.train.batch=2")
     res = detector_train.run(cfg)
     assert res.weights.exists() and res.weights.stat().st_size > 100_000

@@ -5,21 +5,21 @@ weights: ${paths.data}/detector/best.pt
 model_yaml: yolo11n.yaml    # architecture that detector_train builds offline (no weights download)
 conf: 0.25
 iou: 0.5
-imgsz: 640                  # inference size (multiple of 32); match detector.train.imgsz, or `native`
-                            # (the frame size rounded up to 32) for a model trained with train.tile
+imgsz: native               # inference size: `native` = the frame size rounded up to 32 (for weights
+                            # trained on tiles, the default), or a multiple of 32 = detector.train.imgsz
 batch: 8                    # frames per predict call
 max_det: 300
 roi: null                   # [x0, y0, x1, y1] or [[x, y], ...] in pixels
 train:                      # python -m ppgail.stages.detector_train
   data: ${paths.video}/labels/data.yaml   # YOLO-format labels (Label Studio export or the renderer's)
-  epochs: 5                 # few: CPU training is slow
+  epochs: 8                 # 8 x 2000 tiles: 35 min on 2 CPU cores, val mAP50 0.81 (README)
   imgsz: 640
-  batch: 8
+  batch: 16
   workers: 0
   patience: 50
   project: ${paths.data}/detector/runs
   name: train
   pretrained: null          # optional local .pt to fine-tune from; null = from model_yaml
-  tile: null                # e.g. 320: train on native-resolution crops of this size (imgsz = tile);
-                            # then detect at detector.imgsz = the frame size (1088 for 1080^2)
+  tile: 320                 # train on native-resolution crops of this size (imgsz = tile); null =
+                            # whole frames shrunk to imgsz (then set detector.imgsz to the same)
   tile_overlap: 0.25
