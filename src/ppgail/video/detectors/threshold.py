@@ -418,7 +418,7 @@ class ThresholdDetector:
         # predator (the attack moment), not its snout: the predator's head is its wide end
         chased = [m for m, along in tips if sign * float(along @ axis) > 0
                   and m.sum() >= float(o.get("chased_min_area", 0.6)) * cal.prey_area]
-        if chased:
+        if chased and (full.sum() - sum(int(m.sum()) for m in chased)) >= 0.3 * (cal.predator_area or 0):
             for m in chased:
                 full = full & ~m.astype(bool)
                 self._prey(out, m, x, y, dcrop)
