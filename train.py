@@ -6,7 +6,7 @@
     python train.py -m 'stabiliser=[ema],[ema,es_clip]' seed=0,1
     python train.py resume=true                       # continue the last checkpoint of this config
 
-Everything happens in ``ppgail.train.gail.run`` (see README "Training (GAIL)").
+Everything happens in ``ppgail.stages.gail.run`` (the job) over ``ppgail.train.gail`` (Algorithm 1).
 """
 
 import hydra
@@ -17,7 +17,7 @@ from ppgail.config import CONF_DIR
 
 @hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    from ppgail.train.gail import run
+    from ppgail.stages.gail import run
 
     run(cfg)
 

@@ -5,7 +5,7 @@ For each configuration and thread count this measures, in one process:
 * ``gen_s``: seconds of one full generation (``GailTrainer.generation_step``: EMA rollout,
   critic updates, ES ask + batched rollout + scoring + tell, swarm metrics; no MMD/Sinkhorn);
 * ``rollout_s`` / ``rollout_gflops``: the batched population rollout alone
-  (``ppgail.train.rollout.evaluate_population`` with a zero score, i.e. arena + features +
+  (``ppgail.sim.rollout.evaluate_population`` with a zero score, i.e. arena + features +
   ``population_forward`` of both roles for all ``P`` members x ``E`` episodes), and its
   achieved GFLOP/s counting the PIN + AN matmul FLOPs (``ModularPolicy.matmul_flops``);
 * ``naive_s``: the same rollout as a Python loop over the ``P`` members (``P = 1`` each, same
@@ -37,8 +37,8 @@ import torch
 from ppgail.config import compose
 from ppgail.data.tensors import load_dataset
 from ppgail.models.encoder import TransitionEncoder
+from ppgail.sim.rollout import evaluate_population, initial_state
 from ppgail.train.gail import GailTrainer
-from ppgail.train.rollout import evaluate_population, initial_state
 
 CONFIGS = {
     "thesis": ["experiment=thesis_couzin_predator_prey"],
@@ -82,7 +82,10 @@ def bench(name: str, threads: int, device: str, root: str, naive_members: int, e
     dev = tr.device
     c = tr.cfg.train
     steps, T = int(c.pert_steps), tr.T
-    params, _, _, pop = tr.ask_population()
+    from ppgail.train import es as es_mod
+
+    tr.es, params, layout = es_mod.ask_population(tr.es, tr.roles, ('pin', 'an'), tr.g_dev)
+    pop = layout.size
     init = initial_state(tr.ds, tr.ds.sample("train", int(c.episodes), generator=tr.g_cpu), dev)
 
     def zero_score(win, p):
@@ -108,12 +111,10 @@ def bench(name: str, threads: int, device: str, root: str, naive_members: int, e
     _sync(dev)
     naive_s = (time.perf_counter() - t0) * pop / k
 
-    tr.baseline = {}
-    tr.cfg.train.performance_eval = 10**9  # no MMD/Sinkhorn inside the timed generation
     tr.generation = 1
     _sync(dev)
     t0 = time.perf_counter()
-    tr.generation_step()
+    tr.generation_step(None)  # no evaluator: no MMD/Sinkhorn inside the timed generation
     _sync(dev)
     gen_s = time.perf_counter() - t0
     flops = rollout_flops(tr, pop, int(c.episodes), steps)

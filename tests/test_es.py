@@ -73,7 +73,7 @@ def test_tell_rejects_nan_and_state_roundtrip():
 def test_mirrored_pairs_share_initial_states_in_the_batched_rollout():
     from ppgail.models.policy import ModularPolicy
     from ppgail.sim.arena import Arena
-    from ppgail.train.rollout import evaluate_population
+    from ppgail.sim.rollout import evaluate_population
 
     arena = Arena(20.0, 20.0, n_prey=4, n_predators=0, prey_speed=1.0, pred_speed=1.0,
                   step_size=1.0, max_turn=0.5, max_speed=1.0)
@@ -101,3 +101,27 @@ def test_mirrored_pairs_share_initial_states_in_the_batched_rollout():
     # identical parameters + common action noise -> identical rollouts; mirrored ones differ
     torch.testing.assert_close(res.pos[4], res.pos[0])
     assert not torch.allclose(res.pos[0], res.pos[2])
+
+
+def test_population_layout_ask_tell_round_trip():
+    from ppgail.train.es import ask_population, init_state, tell_population
+
+    states = {f"{r}/{m}": init_state(torch.zeros(d), 0.1, 0.5, 3) for r, d in (("predator", 4), ("prey", 5))
+              for m in ("pin", "an")}
+    g = torch.Generator().manual_seed(0)
+    states, params, pop = ask_population(states, ("predator", "prey"), ("pin", "an"), g)
+    assert pop.size == 24 and params["prey"][0].shape == (24, 5)
+    # block 2 = prey/pin: only its rows are perturbed; every other row keeps theta (zeros)
+    rows = pop.rows(2)
+    assert params["prey"][0][rows].abs().sum() > 0
+    assert params["prey"][0][: rows.start].abs().sum() == 0 and params["prey"][0][rows.stop :].abs().sum() == 0
+    assert params["predator"][1][pop.rows(1)].abs().sum() > 0 and params["predator"][1][pop.rows(2)].abs().sum() == 0
+    assert pop.members("prey").tolist() == list(range(12, 24))
+    # fitness = +1 for the "+" half of prey/pin: the step follows the mean direction of eps
+    fit = {"prey": torch.zeros(24)}
+    fit["prey"][rows.start : rows.start + 3] = 1.0
+    eps = states["prey/pin"].eps.clone()
+    new, infos = tell_population(states, pop, fit, roles=("prey",))
+    assert set(infos) == {"prey/pin", "prey/an"}
+    assert torch.dot(new["prey/pin"].theta, eps.sum(0)) > 0
+    assert torch.equal(new["predator/pin"].theta, states["predator/pin"].theta)  # not told

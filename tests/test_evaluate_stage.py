@@ -9,8 +9,7 @@ import pytest
 import torch
 
 from ppgail.config import compose
-from ppgail.stages import evaluate
-from ppgail.train import gail
+from ppgail.stages import evaluate, gail
 
 EXPERT = "expert=couzin_predator_prey"
 SMALL = ["evaluate.mc_samples=40", "evaluate.leadership_steps=4", "evaluate.movie_steps=12",

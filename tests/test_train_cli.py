@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from ppgail.data.schema import make_recording_meta, write_tracks
-from ppgail.train import gail
+from ppgail.stages import gail
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -65,8 +65,8 @@ def test_video_expert_with_shaped_reward(make_cfg):
     cfg = make_cfg("expert=video", "reward=shaped", "train.num_generations=2")
     _video_tracks(Path(cfg.expert.tracks))
     s = gail.run(cfg)
-    assert set(s.baseline) == {"predator", "prey"} and s.generations == 2
-    assert all(np.isfinite(v["sinkhorn"]) for v in s.final.values())
+    assert set(s.in_band) == {"predator", "prey"} and s.generations == 2
+    assert all(np.isfinite(s.final[f"final/last/{r}/sinkhorn_mean"]) for r in ("predator", "prey"))
 
 
 def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():

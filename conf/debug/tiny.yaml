@@ -14,6 +14,7 @@ train:
   episodes: 2
   eval_batch: 16
   baseline_mc: 3
+  final_batches: 3
 windows:
   length: 4
   stride: 1

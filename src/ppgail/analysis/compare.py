@@ -26,7 +26,7 @@ from ppgail.analysis.style import save_figure, source_color, use_style
 from ppgail.data.features import turn_from_action
 from ppgail.metrics import swarm
 from ppgail.sim.arena import Arena, ArenaState, Rollout
-from ppgail.train.rollout import act, broadcast
+from ppgail.sim.rollout import act, broadcast  # noqa: F401  (policy_rollout lives in sim.rollout)
 
 # name: (title, y-label; "{u}" becomes the arena unit)
 METRICS: dict[str, tuple[str, str]] = {

@@ -49,7 +49,7 @@ from ppgail.analysis.style import save_figure
 from ppgail.config import CONF_DIR, setup_job
 from ppgail.data.schema import atomic_path
 from ppgail.sim.arena import Arena, ArenaState
-from ppgail.train.rollout import roles_of
+from ppgail.sim.rollout import roles_of
 
 ROLE_NODES = ("env", "expert", "policy", "windows", "encoder", "train")
 
@@ -289,7 +289,7 @@ def _pick(ds, n: int, seed: int) -> torch.Tensor:
 
 def run_compare(cfg, ds, arena, pols: dict, out: Outputs, units: str, device) -> None:
     """§6.1: expert windows vs policy and Couzin rollouts from the same frame-0 states."""
-    from ppgail.train.rollout import initial_state
+    from ppgail.sim.rollout import initial_state
 
     idx = _pick(ds, int(cfg.evaluate.episodes), int(cfg.seed))
     e = len(idx)
@@ -408,7 +408,7 @@ def run_prediction(cfg, ds, arena, pols: dict, out: Outputs, units: str, name: s
 
 def run_leadership(cfg, ds, arena, named: dict, out: Outputs, units: str, device) -> None:
     """§6.4: attention graphs and movies for each policy set (GAIL, BC)."""
-    from ppgail.train.rollout import initial_state
+    from ppgail.sim.rollout import initial_state
 
     steps = int(cfg.evaluate.leadership_steps)
     w = _pick(ds, 1, int(cfg.seed))
@@ -449,8 +449,8 @@ def run_leadership(cfg, ds, arena, named: dict, out: Outputs, units: str, device
 
 def run_clusters(cfg, ds, arena, pols: dict, out: Outputs, name: str, device) -> None:
     """§5.4 / appendix D: PCA + KMeans/GMM of encoder transition embeddings."""
+    from ppgail.sim.rollout import collect, initial_state
     from ppgail.train import vicreg
-    from ppgail.train.rollout import collect, initial_state
 
     path = Path(cfg.paths.encoder)
     if not path.exists():

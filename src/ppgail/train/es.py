@@ -136,3 +136,69 @@ def tell(
 def decay(state: ESState, gamma: float) -> ESState:
     """Multiply ``lr`` and ``sigma`` by ``gamma`` (Algorithm 1 line 15, the ``param_decay`` stabiliser)."""
     return replace(state, lr=state.lr * gamma, sigma=state.sigma * gamma)
+
+
+# --- the population block layout of one generation ------------------------------------------
+@dataclass
+class Population:
+    """Layout of one generation's batched population (thesis §4.4): block ``b`` holds the
+    ``2n`` mirrored candidates of submodule ``blocks[b] = (role, submodule)`` in rows
+    ``2n*b .. 2n*(b+1)``; every other submodule of those rows keeps its current parameters, so
+    one arena rollout evaluates every candidate of every submodule at once."""
+
+    blocks: tuple[tuple[str, str], ...]
+    n: int
+
+    @property
+    def size(self) -> int:
+        return 2 * self.n * len(self.blocks)
+
+    def rows(self, b: int) -> slice:
+        return slice(2 * self.n * b, 2 * self.n * (b + 1))
+
+    def members(self, role: str, device: torch.device | str = "cpu") -> torch.Tensor:
+        """Rows whose candidates perturb one of ``role``'s submodules."""
+        idx = [torch.arange(self.rows(b).start, self.rows(b).stop) for b, (r, _) in enumerate(self.blocks)
+               if r == role]
+        return torch.cat(idx).to(device) if idx else torch.zeros(0, dtype=torch.long, device=device)
+
+
+def ask_population(
+    states: dict[str, ESState],
+    roles: tuple[str, ...],
+    submodules: tuple[str, ...],
+    generator: torch.Generator | None = None,
+) -> tuple[dict[str, ESState], dict[str, tuple[torch.Tensor, ...]], Population]:
+    """``ask`` for every ``states["<role>/<submodule>"]`` at once. Returns the states (with their
+    directions pending), the population parameters ``{role: (flat [P, D_m] per submodule)}``
+    in the :class:`Population` layout, and the layout."""
+    n = {s.num_perturbations for s in states.values()}
+    if len(n) != 1:
+        raise ValueError(f"every submodule needs the same es.num_perturbations, got {sorted(n)}")
+    pop = Population(tuple((r, m) for r in roles for m in submodules), n.pop())
+    params = {r: [states[f"{r}/{m}"].theta.expand(pop.size, -1).clone() for m in submodules]
+              for r in roles}
+    states = dict(states)
+    for b, (r, m) in enumerate(pop.blocks):
+        key = f"{r}/{m}"
+        states[key], cand = ask(states[key], generator)
+        params[r][submodules.index(m)][pop.rows(b)] = cand
+    return states, {r: tuple(v) for r, v in params.items()}, pop
+
+
+def tell_population(
+    states: dict[str, ESState],
+    pop: Population,
+    fitness: dict[str, torch.Tensor],
+    clip: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+    roles: tuple[str, ...] | None = None,
+) -> tuple[dict[str, ESState], dict[str, ESInfo]]:
+    """``tell`` every block of ``roles`` (default: all, in block order) the fitnesses of its
+    rows, ``fitness = {role: [P]}``. Returns the new states and ``{"<role>/<submodule>": ESInfo}``."""
+    states, infos = dict(states), {}
+    for b, (r, m) in enumerate(pop.blocks):
+        if roles is not None and r not in roles:
+            continue
+        key = f"{r}/{m}"
+        states[key], infos[key] = tell(states[key], fitness[r][pop.rows(b)], clip=clip)
+    return states, infos

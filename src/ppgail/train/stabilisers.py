@@ -10,7 +10,7 @@ stabiliser      function                                            where in the
 ``ema``         :func:`make_ema`, :func:`ema_update`                 after both ES steps (l. 14)
 ``es_clip``     :func:`es_clip`                                      inside ``es.tell`` (l. 12-13)
 ``disc_noise``  :func:`disc_noise_std`, :func:`add_state_noise`      critic updates (l. 6-11)
-``bc_pretrain`` :func:`bc_pretrain`                                  before the loop (l. 1)
+``bc_pretrain`` the trainer starts from the BC policies it is given    before the loop (l. 1)
 ``param_decay`` :func:`param_decay`                                  end of a generation (l. 15)
 ==============  ==================================================  ==========================
 """
@@ -18,7 +18,6 @@ stabiliser      function                                            where in the
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import torch
 from omegaconf import DictConfig
@@ -126,22 +125,3 @@ def ema_ready(ema) -> bool:
 def param_decay(states: dict, gamma: float) -> dict:
     """Decay ``lr`` and ``sigma`` of every ES state by ``gamma`` (Algorithm 1 line 15)."""
     return {k: es_mod.decay(s, gamma) for k, s in states.items()}
-
-
-# --- bc_pretrain ----------------------------------------------------------------------------
-def bc_pretrain(cfg: DictConfig, ds, policies: dict, device: torch.device) -> dict:
-    """Start from the BC-pretrained policies (§4.5, Algorithm 1 line 1): load ``cfg.paths.bc``
-    when it exists, else train them with ``ppgail.train.bc`` (which writes ``cfg.paths.bc``).
-    Returns the policies with the BC weights loaded in place."""
-    from ppgail.train import bc as bc_mod
-
-    path = Path(cfg.paths.bc)
-    if path.exists():
-        state = bc_mod.load_bc(path, ds=ds, device=device)
-    else:
-        state = bc_mod.train_bc(cfg, ds, device=device)
-    for role, pol in policies.items():
-        if role not in state:
-            raise KeyError(f"BC checkpoint {path} has no '{role}' policy (has {sorted(state)})")
-        pol.load_state_dict(state[role].state_dict() if isinstance(state[role], torch.nn.Module) else state[role])
-    return policies

@@ -1,4 +1,5 @@
-"""Batched rollouts of a whole ES generation (thesis §4.4, DESIGN "Performance stance").
+"""The one rollout implementation: policies acting in the batched arena (thesis §4.4,
+DESIGN "Performance stance"). Training, evaluation and analysis all call it.
 
 Every perturbation x episode of a generation runs in ONE arena rollout: states carry a
 leading population axis ``P`` (one member per ES candidate) and an episode axis ``E`` (the
@@ -8,24 +9,27 @@ step through ``ModularPolicy.population_forward`` with per-member flat parameter
 = the module's own parameters broadcast over ``P``). Observations come from
 ``arena.observe`` (``ppgail.data.features.scene_features``, the expert's feature code).
 
-Two consumers:
+Every consumer runs the same step loop (:func:`run_steps`: observe, act, step):
 
 * :func:`collect` keeps the whole trajectory of one policy (``P = 1``; the EMA policies of
   Algorithm 1 line 5) and cuts it into windows of length ``T`` with the expert's stride, for
   the critic updates and the distribution metrics;
 * :func:`evaluate_population` streams the perturbed rollouts: every ``T`` generated frames
   form one (non-overlapping) window per member and episode, handed to ``score_fn`` at once,
-  so memory stays at ``T`` frames whatever the rollout length.
+  so memory stays at ``T`` frames whatever the rollout length;
+* :func:`policy_rollout` returns the raw states of one policy set as a
+  :class:`ppgail.sim.arena.Rollout` (evaluation and analysis).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 
 import torch
 
-from ppgail.sim.arena import Arena, ArenaState
+from ppgail.data.features import turn_from_action
+from ppgail.sim.arena import Arena, ArenaState, Rollout
 
 ROLES = ("predator", "prey")
 
@@ -112,6 +116,30 @@ def act(
     return torch.cat(acts, dim=-1), obs
 
 
+def run_steps(
+    arena: Arena,
+    state: ArenaState,
+    policies: dict,
+    params: dict | None,
+    steps: int,
+    generator: torch.Generator | None = None,
+    shared_noise: bool = False,
+    deterministic: bool = False,
+) -> Iterator[tuple[ArenaState, dict, torch.Tensor]]:
+    """The step loop every rollout shares: from ``state [P, E, A]``, ``steps`` times act on the
+    current observations, step the arena, and yield ``(new state, its observations, action)``
+    (the observations are also the input of the next action). No gradients."""
+    with torch.no_grad():
+        obs = arena.observe(state)
+    for _ in range(steps):
+        with torch.no_grad():  # not held across the yield: the caller keeps its grad mode
+            a, _ = act(arena, state, policies, params, generator, deterministic=deterministic,
+                       shared_noise=shared_noise, obs=obs)
+            state = arena.step(state, a)
+            obs = arena.observe(state)
+        yield state, obs, a
+
+
 def collect(
     arena: Arena,
     policies: dict,
@@ -132,19 +160,14 @@ def collect(
     roles = roles_of(arena.n_predators)
     feats = {r: ([], [], []) for r in roles}
     pos, heading, present = [state.pos[0]], [state.heading[0]], [state.present[0]]
-    with torch.no_grad():
-        obs = arena.observe(state)
-        for _ in range(steps):
-            a, _ = act(arena, state, policies, None, generator, obs=obs)
-            state = arena.step(state, a)
-            obs = arena.observe(state)  # recorded, and the input of the next action
-            for r in roles:
-                feats[r][0].append(obs[r].x[0])
-                feats[r][1].append(obs[r].mask[0])
-                feats[r][2].append(obs[r].agent_mask[0])
-            pos.append(state.pos[0])
-            heading.append(state.heading[0])
-            present.append(state.present[0])
+    for state, obs, _ in run_steps(arena, state, policies, None, steps, generator):  # noqa: B020
+        for r in roles:
+            feats[r][0].append(obs[r].x[0])
+            feats[r][1].append(obs[r].mask[0])
+            feats[r][2].append(obs[r].agent_mask[0])
+        pos.append(state.pos[0])
+        heading.append(state.heading[0])
+        present.append(state.present[0])
     starts = torch.arange(0, steps - length + 1, stride, device=init.pos.device)
     offs = starts[:, None] + torch.arange(length, device=init.pos.device)  # [W, T]
     windows = {}
@@ -204,26 +227,53 @@ def evaluate_population(
     counts = {r: torch.zeros(p, device=dev) for r in roles}
     buf = {r: ([], [], []) for r in roles}
     pos, heading, present = [state.pos], [state.heading], [state.present]
-    with torch.no_grad():
-        obs = arena.observe(state)
-        for _ in range(steps):
-            a, _ = act(arena, state, policies, params, generator, shared_noise=shared_noise, obs=obs)
-            state = arena.step(state, a)
-            obs = arena.observe(state)  # scored, and the input of the next action
-            for r in roles:
-                buf[r][0].append(obs[r].x)
-                buf[r][1].append(obs[r].mask)
-                buf[r][2].append(obs[r].agent_mask)
-            pos.append(state.pos)
-            heading.append(state.heading)
-            present.append(state.present)
-            if len(buf[roles[0]][0]) == length:
-                win = {
-                    r: Windows(*(torch.stack(v, dim=2).flatten(0, 1) for v in buf[r]))
-                    for r in roles
-                }
+    for state, obs, _ in run_steps(arena, state, policies, params, steps, generator, shared_noise):  # noqa: B020
+        for r in roles:
+            buf[r][0].append(obs[r].x)
+            buf[r][1].append(obs[r].mask)
+            buf[r][2].append(obs[r].agent_mask)
+        pos.append(state.pos)
+        heading.append(state.heading)
+        present.append(state.present)
+        if len(buf[roles[0]][0]) == length:
+            win = {
+                r: Windows(*(torch.stack(v, dim=2).flatten(0, 1) for v in buf[r]))
+                for r in roles
+            }
+            with torch.no_grad():
                 for r, (s, c) in score_fn(win, p).items():
                     sums[r] += s
                     counts[r] += c
-                buf = {r: ([], [], []) for r in roles}
+            buf = {r: ([], [], []) for r in roles}
     return PopulationResult(sums, counts, torch.stack(pos, 2), torch.stack(heading, 2), torch.stack(present, 2))
+
+
+def policy_rollout(
+    arena: Arena,
+    policies: Mapping[str, torch.nn.Module],
+    init: ArenaState,
+    steps: int,
+    generator: torch.Generator | None = None,
+    deterministic: bool = False,
+) -> Rollout:
+    """Roll ``policies`` ({role: ModularPolicy}) from ``init [E, A]`` for ``steps`` steps in one
+    batched arena rollout; ``pos [E, steps+1, A, 2]`` etc. (``turn``/``action`` ``[E, steps, A]``)."""
+    if steps < 0:
+        raise ValueError(f"steps must be >= 0, got {steps}")
+    state = broadcast(init, 1)  # [1, E, A]: act() wants a leading population axis
+    pos, heading, actions = [init.pos], [init.heading], []
+    for state, _, a in run_steps(arena, state, dict(policies), None, steps, generator,  # noqa: B020
+                                 deterministic=deterministic):
+        pos.append(state.pos[0])
+        heading.append(state.heading[0])
+        actions.append(a[0].clamp(0.0, 1.0))
+    t = init.pos.dim() - 2  # time axis goes before the agent axis
+    action = torch.stack(actions, t) if actions else init.heading.new_zeros(
+        (*init.batch_shape, 0, init.n_agents))
+    return Rollout(
+        pos=torch.stack(pos, t),
+        heading=torch.stack(heading, t),
+        present=init.present.unsqueeze(t).expand(*init.batch_shape, steps + 1, init.n_agents),
+        turn=turn_from_action(action, arena.max_turn),
+        action=action,
+    )
