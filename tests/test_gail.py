@@ -172,3 +172,16 @@ def test_sustained_counts_only_the_last_fifth():
     hist = [(g, {"eval/prey/sinkhorn": v}) for g, v in enumerate([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1])]
     assert sustained(hist, "eval/prey/sinkhorn", 0.5, 10) == 0.5
     assert math.isnan(sustained(hist[:5], "eval/prey/sinkhorn", 0.5, 10))
+
+
+def test_critic_balance_skips_steps_while_the_gap_is_above_max_gap(make_cfg):
+    cfg = make_cfg("critic.max_gap=-1.0")  # any gap is above -1: no critic step at all
+    tr = job.build(cfg, torch.device("cpu"))
+    before = [q.clone() for q in tr.critics["prey"].parameters()]
+    m = tr.update_critics(tr.collect_policy().windows, 0)
+    assert m["critic/prey/updates"] == 0.0 and m["critic/prey/grad_norm"] > 0
+    assert all(torch.equal(a, b) for a, b in zip(before, tr.critics["prey"].parameters(), strict=True))
+    tr2 = job.build(make_cfg(), torch.device("cpu"))
+    m2 = tr2.update_critics(tr2.collect_policy().windows, 0)
+    assert m2["critic/prey/updates"] == float(tr2.cfg.critic.prey.balance)
+    assert any(not torch.equal(a, b) for a, b in zip(before, tr2.critics["prey"].parameters(), strict=True))

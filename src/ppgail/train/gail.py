@@ -252,6 +252,8 @@ class GailTrainer:
 
         metrics = {}
         bs = int(self.cfg.critic.batch_size)
+        max_gap = self.cfg.critic.get("max_gap")
+        max_gap = None if max_gap is None else float(max_gap)
         for k in self.critic_keys:  # predator first (roles are ordered predator, prey)
             ccfg = self.critic_cfg(k)
             std = (
@@ -278,7 +280,12 @@ class GailTrainer:
                 finite(f"critic/{k} loss", loss.detach(), gen)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
-                opt.step()
+                st["critic/grad_norm"] = float(torch.nn.utils.clip_grad_norm_(critic.parameters(), math.inf))
+                # critic balance: a critic already ahead by more than max_gap skips its step,
+                # so the policy can catch up instead of the gap running away
+                st["critic/updates"] = float(max_gap is None or st["critic/gap"] <= max_gap)
+                if st["critic/updates"]:
+                    opt.step()
                 rows.append(st)
             mean = {key: float(np.mean([r_[key] for r_ in rows])) for key in rows[0]}
             metrics.update({
@@ -288,6 +295,9 @@ class GailTrainer:
                 f"critic/{k}/gap": mean["critic/gap"],
                 f"critic/{k}/gp": mean["critic/gp"],
                 f"critic/{k}/input_noise": std,
+                f"critic/{k}/grad_norm": mean["critic/grad_norm"],
+                f"critic/{k}/updates": mean["critic/updates"] * int(ccfg.balance),
+                f"critic/{k}/weight_norm": float(torch.cat([q.detach().flatten() for q in critic.parameters()]).norm()),
             })
         return metrics
 
