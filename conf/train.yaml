@@ -53,6 +53,8 @@ train:
   sinkhorn_blur: 0.05        # geomloss blur (entropic regularisation scale)
   score_chunk: 256           # windows per encoder/critic call (memory bound of the ES rollout)
   run_dir: null              # checkpoints; null = ${paths.gail}/<run_name or expert-confighash>
+  bc_weight: 0.0            # >0: ES fitness minus bc_weight x BC MSE of each candidate (BC loss kept during training)
+  bc_batch: 16               # expert windows of that BC term per generation
   encoder_epochs: 3          # VICReg epochs when this job trains a missing encoder; null = encoder.epochs
 
 hydra:

@@ -185,3 +185,25 @@ def test_critic_balance_skips_steps_while_the_gap_is_above_max_gap(make_cfg):
     m2 = tr2.update_critics(tr2.collect_policy().windows, 0)
     assert m2["critic/prey/updates"] == float(tr2.cfg.critic.prey.balance)
     assert any(not torch.equal(a, b) for a, b in zip(before, tr2.critics["prey"].parameters(), strict=True))
+
+
+def _bc_mse(tr):
+    idx = tr.ds.split["train"]
+    params = (tr.policies["prey"].get_flat("pin")[None], tr.policies["prey"].get_flat("an")[None])
+    return float(tr.population_bc_mse("prey", params, idx)[0])
+
+
+@pytest.mark.parametrize("lr", [0.1, 0.0])
+def test_es_with_a_kept_bc_loss_moves_towards_the_expert_actions(make_cfg, lr):
+    cfg = make_cfg("train.bc_weight=1000", "train.bc_batch=64", f"es.prey.lr={lr}",
+                   "stabiliser=[]", "es.num_perturbations=8")
+    tr = job.build(cfg, torch.device("cpu"))
+    start = _bc_mse(tr)
+    for g in range(14):
+        tr.generation = g
+        m, _ = tr.generation_step(None)
+    assert "es/prey/bc_mse" in m
+    if lr > 0:
+        assert _bc_mse(tr) < 0.9 * start
+    else:  # the update switched off: nothing moves
+        assert _bc_mse(tr) == pytest.approx(start)

@@ -332,11 +332,17 @@ class GailTrainer:
         )
         metrics = {}
         clip = (lambda s, t: stab.es_clip(s, t, self.stab.clip_alpha)) if "es_clip" in self.stab else None
+        bc_w = float(c.get("bc_weight", 0.0) or 0.0)
+        bc_idx = self.ds.sample("train", int(c.get("bc_batch", 16)), generator=self.g_cpu) if bc_w > 0 else None
         for r in self.roles:  # predator first, then prey (Algorithm 1 lines 12-13)
             fit = rw.role_reward(
                 self.cfg.reward, r, res.mean(r)[:, None], None, res.pos, res.present,
                 int(self.ds.n_predators), self.arena.dist_scale,
             )
+            if bc_w > 0:  # the BC loss kept during training (issue "Learn the chase", lever 5)
+                mse = self.population_bc_mse(r, params[r], bc_idx)
+                metrics[f"es/{r}/bc_mse"] = float(mse[member_idx[r]].mean())
+                fit = fit - bc_w * mse
             finite(f"{r} ES reward", fit[member_idx[r]], gen)
             self.es, infos = es_mod.tell_population(self.es, pop, {r: fit}, clip=clip, roles=(r,))
             for key, info in infos.items():
@@ -348,6 +354,24 @@ class GailTrainer:
                 metrics[f"es/{key}/lr"] = self.es[key].lr
             metrics[f"es/{r}/reward_mean"] = float(fit[member_idx[r]].mean())
         return metrics
+
+    def population_bc_mse(self, role: str, params: tuple, idx: torch.Tensor) -> torch.Tensor:
+        """BC mean squared error ``[P]`` of every population member's deterministic action
+        against the expert action on the first frame of expert windows ``idx``."""
+        from ppgail.train.bc import target_actions
+
+        w = self.ds.roles[role]
+        idx = idx.to(w.x.device)
+        x = w.x[idx][:, :1].to(self.device).float()                 # [B, 1, A, N, F+1]
+        m, am = w.mask[idx][:, :1].to(self.device), w.agent_mask[idx][:, :1].to(self.device)
+        target, valid = target_actions(x, m, am)                      # [B, 1, A]
+        p = params[0].shape[0]
+        xs = x[..., :-1].unsqueeze(0).expand(p, *x[..., :-1].shape)
+        ms = m.unsqueeze(0).expand(p, *m.shape)
+        with torch.no_grad():
+            pred = self.policies[role].population_forward(params[0], params[1], xs, ms, deterministic=True)
+        v = valid.unsqueeze(0).float()
+        return (((pred - target.unsqueeze(0)) ** 2) * v).flatten(1).sum(1) / v.sum().clamp_min(1.0)
 
     # -- one generation ------------------------------------------------------------------
     def generation_step(self, evaluator=None) -> tuple[dict, dict]:
