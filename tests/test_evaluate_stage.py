@@ -15,7 +15,8 @@ from ppgail.train import gail
 EXPERT = "expert=couzin_predator_prey"
 SMALL = ["evaluate.mc_samples=40", "evaluate.leadership_steps=4", "evaluate.movie_steps=12",
          "evaluate.map_grid=9", "evaluate.map_dirs=4", "evaluate.episodes=3",
-         "evaluate.cluster_points=200"]
+         "evaluate.cluster_points=200", "evaluate.horizon=20", "evaluate.horizon_episodes=4",
+         "evaluate.feature_repeats=3", "evaluate.feature_points=300"]
 
 
 @pytest.fixture(scope="module")

@@ -36,3 +36,14 @@ evaluate:
     chase_radius: 300.0
     fov_deg: 270.0
     turn_rate: ${env.max_turn}
+  # Long-horizon comparison (issue 11; docs/evaluation-metrics.md): every source rolled out for
+  # `horizon` steps from `horizon_episodes` validation initial states.
+  horizon: 200
+  horizon_episodes: 16
+  threat_radius: null       # prey closer than this to the predator are "threatened"; null = quantile
+  contact_distance: null    # predator-prey contact; null = quantile of the expert distance
+  threat_quantile: 0.5      # of the expert's predator -> nearest-prey distance (train windows)
+  contact_quantile: 0.05
+  feature_k: 3              # same-role neighbours in the encoder-free transition features
+  feature_points: 2000      # points per side of each feature Sinkhorn / energy evaluation
+  feature_repeats: 10       # half splits of the initial states (mean ± sd; the band)

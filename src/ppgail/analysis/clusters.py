@@ -183,3 +183,68 @@ def plot_clusters(results: dict[str, Clustering], attack: dict[str, np.ndarray |
         ax.set_ylabel("PC 2")
     fig.tight_layout()
     return fig
+
+
+# ----------------------------------------------------------------------------- section
+def report(ctx, out, name: str = "gail") -> None:
+    """Section "Latent transition clusters (§5.4, appendix D)": PCA + KMeans/GMM of the encoder
+    transition embeddings of expert windows and of ``name`` rollouts (skipped without an
+    encoder at ``paths.encoder``)."""
+    from pathlib import Path
+
+    from ppgail.analysis.report import markdown_table
+    from ppgail.train import vicreg
+    from ppgail.train.rollout import collect, initial_state, roles_of
+
+    cfg, ds, device = ctx.cfg, ctx.ds, ctx.device
+    path = Path(cfg.paths.encoder)
+    if not path.exists():
+        out.skipped["clusters"] = f"no encoder at {path} (train it with the encoder stage)"
+        return
+    encoders = vicreg.load_encoders(path, ds=ds, device=device)
+    idx = ctx.windows(int(cfg.evaluate.episodes), "clusters")
+    steps = max(int(cfg.evaluate.compare_steps or cfg.train.pert_steps), ds.length)
+    col = collect(ctx.arena, ctx.named[name], initial_state(ds, idx, device), steps, ds.length,
+                  stride=ds.length, generator=ctx.generator("clusters"))
+    results, attack, rows = {}, {}, []
+    k = int(cfg.evaluate.clusters)
+    for role in roles_of(int(ds.n_predators)):
+        rt = ds.roles[role]
+        sources = {
+            "expert": (rt.x[..., :-1], rt.mask, rt.agent_mask, ds.attack.cpu().numpy()),
+            name: (col.windows[role].x, col.windows[role].mask, col.windows[role].agent_mask,
+                   None),
+        }
+        for src, (x, m, am, att) in sources.items():
+            h, win = transition_embeddings(encoders[role], x, m, am)
+            key = f"{src} / {role}"
+            try:
+                res = cluster_embeddings(h, k, max_points=int(cfg.evaluate.cluster_points),
+                                         seed=int(cfg.seed))
+            except ValueError as err:
+                out.skipped[f"clusters {key}"] = str(err)
+                continue
+            results[key] = res
+            attack[key] = att[win] if att is not None else None
+            row = {"source": src, "role": role, "transitions": len(h), "pcs_used": res.n_used,
+                   "pc1_ratio": float(res.explained[0]),
+                   "silhouette_kmeans": res.silhouette["kmeans"],
+                   "silhouette_gmm": res.silhouette["gmm"]}
+            if att is not None and att[win].any():
+                _, conc = attack_concentration(res.labels["kmeans"], att[win])
+                row["attacks_concentrate"] = conc
+            rows.append(row)
+            out.log({f"eval_final/clusters/{src}/{role}/silhouette_{m_}": res.silhouette[m_]
+                     for m_ in ("kmeans", "gmm")})
+    if not results:
+        return
+    tab = pd.DataFrame(rows)
+    out.csv(tab, "clusters.csv")
+    out.fig(plot_scree(results), "clusters_scree.png")
+    out.fig(plot_clusters(results, attack, "kmeans", seed=int(cfg.seed)), "clusters_kmeans.png")
+    note = ("Attack windows: none labelled in this dataset." if not bool(ds.attack.any())
+            else "`attacks_concentrate`: one KMeans cluster holds >= half of the attack "
+                 "transitions at >= twice the base rate.")
+    out.section("Latent transition clusters (§5.4, appendix D)",
+                "![scree](clusters_scree.png)\n\n![clusters](clusters_kmeans.png)\n\n"
+                + markdown_table(tab, ".3f") + "\n\n" + note)

@@ -25,18 +25,10 @@ import torch
 from ppgail.analysis.style import save_figure, source_color, use_style
 from ppgail.data.features import turn_from_action
 from ppgail.metrics import swarm
+from ppgail.metrics.labels import label
 from ppgail.sim.arena import Arena, ArenaState, Rollout
 from ppgail.train.rollout import act, broadcast
 
-# name: (title, y-label; "{u}" becomes the arena unit)
-METRICS: dict[str, tuple[str, str]] = {
-    "polarization": ("Polarization", "polarization [0, 1]"),
-    "angular_momentum": ("Angular momentum", "|mean r × v̂| [{u}]"),
-    "sparsity": ("Degree of sparsity", "dist. to centre [{u}]"),
-    "predator_prey_distance": ("Mean predator-prey distance", "distance [{u}]"),
-    "nearest_prey_distance": ("Predator → nearest prey", "distance [{u}]"),
-    "escape_alignment": ("Escape alignment", "cos(heading, away) [-1, 1]"),
-}
 SWARM_METRICS = ("polarization", "angular_momentum", "sparsity")
 PREDATOR_METRICS = ("predator_prey_distance", "nearest_prey_distance", "escape_alignment")
 
@@ -177,10 +169,10 @@ def plot_comparison(
             t = np.arange(mu.shape[0])
             ax.plot(t, mu, color=source_color(source), lw=1.8,
                     ls="-" if source != "expert" else (0, (4, 1.5)), label=f"{source} (mean)")
-        name, ylabel = METRICS[metric]
+        name, ylabel = label(metric, units)
         ax.set_title(name)
         ax.set_xlabel("time step")
-        ax.set_ylabel(ylabel.format(u=units))
+        ax.set_ylabel(ylabel)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
     handles, labels = axes.flat[0].get_legend_handles_labels()
@@ -204,3 +196,46 @@ def write_comparison(table: pd.DataFrame, fig, out_dir, name: str = "compare"):
         table.to_csv(tmp, index=False, float_format="%.6g")
     png = save_figure(fig, out_dir / f"{name}.png")
     return csv, png
+
+
+# ----------------------------------------------------------------------------- section
+def report(ctx, out) -> None:
+    """Section "Swarm and predator metrics (§6.1)" of ``summary.md``: expert windows vs
+    policy and Couzin rollouts of ``evaluate.compare_steps`` (default ``train.pert_steps``)
+    from the same frame-0 states; the band is pooled over every expert window."""
+    from ppgail.analysis.report import markdown_table
+    from ppgail.analysis.runs import couzin_model
+    from ppgail.train.rollout import initial_state
+
+    cfg, ds, device = ctx.cfg, ctx.ds, ctx.device
+    idx = ctx.windows(int(cfg.evaluate.episodes), "compare")
+    steps = int(cfg.evaluate.compare_steps or cfg.train.pert_steps)
+    init = initial_state(ds, idx, device)
+    g = ctx.generator("compare")
+    npred = int(ds.n_predators)
+    i = idx.to(ds.pos.device)
+    series = {"expert": metric_series(ds.pos[i], ds.heading[i], ds.present[i], npred)}
+    for name, p in ctx.named.items():
+        ro = policy_rollout(ctx.arena, p, init, steps, g)
+        series[name] = metric_series(ro.pos, ro.heading, ro.present, npred)
+    try:
+        ro = couzin_rollout(couzin_model(cfg, ds, device), init, steps, g)
+        series["couzin"] = metric_series(ro.pos, ro.heading, ro.present, npred)
+    except (ValueError, KeyError, AttributeError) as err:
+        out.skipped["couzin baseline"] = str(err)
+    band = expert_band(metric_series(ds.pos, ds.heading, ds.present, npred))
+    tab = compare_table(series, band)
+    names = metric_names(npred)
+    fig = plot_comparison(series, band, names, ctx.units,
+                          f"{cfg.expert.name}: swarm{' and predator' if npred else ''} metrics "
+                          f"({len(idx)} initial states, {steps} steps)")
+    out.add(*write_comparison(tab, fig, out.dir, "compare"))
+    out.log(table_metrics(tab))
+    show = tab.pivot(index="metric", columns="source", values="in_band").reindex(names)
+    out.section(
+        "Swarm and predator metrics (§6.1)",
+        f"![compare](compare.png)\n\nTable: [compare.csv](compare.csv). Fraction of time "
+        f"inside the expert band (mean ± std pooled over all {ds.n_windows} expert windows; "
+        f"{steps}-step rollouts, see the long-horizon section for the held-out comparison):\n\n"
+        + markdown_table(show.reset_index(), ".2f"),
+    )

@@ -271,3 +271,47 @@ def stack_attention(
         for s in states
     ])
 
+
+
+# ----------------------------------------------------------------------------- section
+def report(ctx, out) -> None:
+    """Section "Leadership (§6.4)": attention graphs and movies of each policy set (GAIL, BC)
+    over ``evaluate.leadership_steps`` steps from one validation state."""
+    from ppgail.analysis.compare import policy_rollout
+    from ppgail.sim.arena import ArenaState
+    from ppgail.train.rollout import initial_state
+
+    cfg, ds = ctx.cfg, ctx.ds
+    steps = int(cfg.evaluate.leadership_steps)
+    init = initial_state(ds, ctx.windows(1, "leadership"), ctx.device)
+    g = ctx.generator("leadership")
+    frames, links = {}, []
+    power = float(cfg.evaluate.importance_power)
+    npred = int(ds.n_predators)
+    walls = (ds.scaling["width"], ds.scaling["height"])
+    for name, pols in ctx.named.items():
+        ro = policy_rollout(ctx.arena, pols, init, steps, g)
+        states = [ArenaState(ro.pos[:, t], ro.heading[:, t], ro.present[:, t])
+                  for t in range(ro.pos.shape[1])]
+        wts = stack_attention(pols, ctx.arena, states)[:, 0]  # [T, A, A]
+        pos, hd = ro.pos[0].cpu().numpy(), ro.heading[0].cpu().numpy()
+        pr, wn = ro.present[0].cpu().numpy(), wts.cpu().numpy()
+        frames[name] = (pos[-1], hd[-1], wn[-1], pr[-1])
+        mp4 = attention_movie(pos, hd, wn, pr, npred, out.dir / f"leadership_{name}.mp4",
+                              fps=int(cfg.evaluate.fps) // 2 or 1, power=power,
+                              units=ctx.units, title=f"{name}:", arena=walls)
+        out.add(mp4)
+        imp = importance(wts, "all", npred).cpu().numpy()
+        top = imp[:, npred:].max(-1) / np.maximum(imp[:, npred:].sum(-1), 1e-12)
+        out.log({f"eval_final/leadership/{name}/leader_share": float(top.mean())})
+        links.append(f"[leadership_{name}.mp4](leadership_{name}.mp4) (mean share of the "
+                     f"prey importance held by the leader: {top.mean():.2f})")
+    out.fig(plot_attention_graphs(frames, npred, power, ctx.units, walls), "leadership.png")
+    out.section(
+        "Leadership (§6.4)",
+        f"Last frame of a {steps}-step rollout of each policy set from the same expert state. "
+        "Importance = sum of incoming attention weights (sums to the number of focal fish), "
+        f"shown as (I / max I)^{power:g} by transparency and size; the leader (most important "
+        "prey) is ringed in yellow; edge transparency ~ weight², each fish's strongest edge "
+        "bold.\n\n![leadership](leadership.png)\n\n" + "\n\n".join(links),
+    )

@@ -159,3 +159,31 @@ def movie_still(
         if not cv2.imwrite(str(tmp), np.concatenate(tiles, axis=1)):
             raise RuntimeError(f"cv2.imwrite failed for {path}")
     return path
+
+
+# ----------------------------------------------------------------------------- section
+def report(ctx, out, name: str = "gail") -> None:
+    """Section "Movie": the chained expert clip (``evaluate.movie_steps`` + 1 frames at most)
+    and the ``name`` policies from the clip's first state, side by side."""
+    from ppgail.analysis.compare import policy_rollout
+    from ppgail.sim.arena import ArenaState
+
+    cfg, ds, device = ctx.cfg, ctx.ds, ctx.device
+    seq = expert_sequence(ds, int(cfg.evaluate.movie_steps) + 1)
+    t = seq["pos"].shape[0]
+    init = ArenaState(seq["pos"][:1].to(device).float(), seq["heading"][:1].to(device).float(),
+                      seq["present"][:1].to(device))
+    ro = policy_rollout(ctx.arena, ctx.named[name], init, t - 1, ctx.generator("movie"))
+    panels = {"expert": (seq["pos"].cpu().numpy(), seq["heading"].cpu().numpy(),
+                         seq["present"].cpu().numpy()),
+              name: (ro.pos[0].cpu().numpy(), ro.heading[0].cpu().numpy(),
+                     ro.present[0].cpu().numpy())}
+    sc = ds.scaling
+    mp4 = side_by_side_movie(panels, int(ds.n_predators), sc["width"], sc["height"],
+                             out.dir / "movie.mp4", fps=int(cfg.evaluate.fps))
+    still = movie_still(panels, int(ds.n_predators), sc["width"], sc["height"], t - 1,
+                        out.dir / "movie_still.png")
+    out.add(mp4, still)
+    out.section("Movie", f"[movie.mp4](movie.mp4): {t} frames, expert (left) and {name} (right) "
+                "from the same first state; predator = red triangle, prey = blue, fading trails."
+                "\n\n![last frame](movie_still.png)")

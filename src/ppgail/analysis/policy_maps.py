@@ -197,3 +197,30 @@ MAP_TITLES = {
     "prey": "Prey policy: response to one prey neighbour",
     "prey_predator": "Prey policy: response to the predator (one-to-one)",
 }
+
+
+# ----------------------------------------------------------------------------- section
+def report(ctx, out, name: str = "gail") -> None:
+    """Section "Policy maps (§6.2)": PIN turn and AN weight maps of the ``name`` policies per
+    role (and prey-predator), on ``evaluate.map_grid`` points over ``evaluate.map_extent``."""
+    cfg, ds = ctx.cfg, ctx.ds
+    sc = ds.scaling
+    extent = cfg.evaluate.map_extent or 0.25 * min(sc["width"], sc["height"])
+    maps = role_maps(
+        ctx.named[name], int(ds.n_predators), float(extent), sc["dist_scale"], sc["max_turn"],
+        sc["prey_speed"] / sc["max_speed"], sc["pred_speed"] / sc["max_speed"],
+        int(cfg.evaluate.map_grid), int(cfg.evaluate.map_dirs))
+    links = []
+    for key, pm in maps.items():
+        fig = plot_policy_map(pm, f"{name.upper()} — {MAP_TITLES[key]}", ctx.units)
+        out.fig(fig, f"maps_{key}.png")
+        links.append(f"![maps {key}](maps_{key}.png)")
+        out.log({f"eval_final/maps/{key}/turn_abs_mean_deg": float(np.abs(pm.turn_deg).mean()),
+                 f"eval_final/maps/{key}/weight_mean": float(pm.weight.mean())})
+    out.section(
+        "Policy maps (§6.2)",
+        "One neighbour on a grid around the focal fish (white triangle, heading up), averaged "
+        f"over {cfg.evaluate.map_dirs} neighbour headings. Left: the turn the focal fish makes "
+        "(red = left, blue = right). Right: the attention weight sigmoid(logit) = the softmax "
+        "weight against a reference neighbour of logit 0.\n\n" + "\n\n".join(links),
+    )

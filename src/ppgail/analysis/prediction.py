@@ -246,3 +246,58 @@ def plot_fan(
     fig.legend(handles, labels, loc="lower center", ncol=3, frameon=False)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
     return fig
+
+
+# ----------------------------------------------------------------------------- section
+def report(ctx, out, name: str = "gail") -> None:
+    """Section "Monte-Carlo trajectory prediction (§6.3, appendix E)": ``evaluate.mc_samples``
+    stochastic rollouts of the ``name`` policies and of random ones from one validation window."""
+    from ppgail.models.checkpoint import random_policies
+
+    cfg, ds, units = ctx.cfg, ctx.ds, ctx.units
+    idx = ds.split.get("val")
+    idx = idx if idx is not None and idx.numel() else torch.arange(ds.n_windows)
+    w = int(idx[int(cfg.evaluate.mc_window) % idx.numel()])
+    n = int(cfg.evaluate.mc_samples)
+    g = ctx.generator("prediction")
+    pols = ctx.named[name]
+    base = ctx.sources.get("random") or random_policies(pols, ctx.generator("random", "cpu"))
+    res = {name: mc_prediction(ctx.arena, pols, ds.pos[w], ds.heading[w], ds.present[w], n, g),
+           "random": mc_prediction(ctx.arena, base, ds.pos[w], ds.heading[w], ds.present[w],
+                                   n, g)}
+    tables, md = {}, []
+    for pol_name, r in res.items():
+        for role in r.pos_err:
+            tab = prediction_table(r.pos_err[role], r.heading_err[role])
+            tables[f"{pol_name}_{role}"] = tab
+            last = tab.iloc[-1]
+            k = f"eval_final/prediction/{pol_name}/{role}"
+            out.log({f"{k}/position_error_final": last.position_error_mean,
+                     f"{k}/heading_error_final_deg": last.heading_error_mean_deg,
+                     f"{k}/position_error_per_step": last.position_error_mean / max(1, last.step),
+                     f"{k}/heading_error_per_step_deg":
+                         last.heading_error_mean_deg / max(1, last.step)})
+            md.append(f"**{pol_name}, {role}** ([csv](prediction_{pol_name}_{role}.csv))\n\n"
+                      + table_markdown(tab, units))
+    out.add(*write_tables(tables, out.dir, units))
+    speed = max(ds.scaling["prey_speed"], ds.scaling["pred_speed"]) * ds.scaling["step_size"]
+    figs = []
+    for role in res[name].pos_err:
+        out.fig(plot_errors(res, role, units, bound_per_step=2 * speed), f"prediction_{role}.png")
+        figs.append(f"![prediction {role}](prediction_{role}.png)")
+    present0 = ds.present[w, 0].cpu().numpy()
+    agents = {}
+    if ds.n_predators and present0[0]:
+        agents["predator"] = 0
+    prey = [a for a in range(int(ds.n_predators), ds.n_agents) if present0[a]]
+    if prey:
+        agents["prey"] = prey[0]
+    out.fig(plot_fan(res, ds.pos[w].cpu().numpy(), ds.heading[w].cpu().numpy(), agents, units),
+            "prediction_fan.png")
+    out.section(
+        "Monte-Carlo trajectory prediction (§6.3, appendix E)",
+        f"Expert window {w} (frame 0 shared), {n} stochastic rollouts over {ds.length - 1} steps; "
+        f"errors are mean ± std over rollouts; `random` = freshly initialised policies. Worst "
+        f"case: {2 * speed:g} {units} per step.\n\n" + "\n\n".join(figs)
+        + "\n\n![fan](prediction_fan.png)\n\n" + "\n\n".join(md),
+    )

@@ -190,3 +190,102 @@ def load_modules(path: str | os.PathLike, expect: Mapping | None = None,
             )
         out[role] = build_module(entry, device)
     return out
+
+
+# -- policies of a GAIL / BC checkpoint ----------------------------------------------------
+def _roles(n_predators: int) -> tuple[str, ...]:
+    return ("predator", "prey") if int(n_predators) else ("prey",)
+
+
+def read_checkpoint(path: str | os.PathLike, ds=None, dataset: str = "the dataset"
+                    ) -> tuple[dict, dict, dict]:
+    """``(state, config, meta)`` of a checkpoint written by :func:`save_checkpoint`. With
+    ``ds`` (an ``ExpertDataset``, named ``dataset`` in messages) the recorded roles and
+    feature layout must match it: otherwise a :class:`CheckpointError` naming the checkpoint,
+    the dataset and both layouts."""
+    blob = load_checkpoint(path, None)
+    meta = dict(blob.get("meta") or {})
+    if ds is not None and "layout" in meta:
+        want = feature_layout(ds)
+        have = meta["layout"] if isinstance(meta["layout"], Mapping) else {}
+        if sorted(have) != sorted(want):
+            raise CheckpointError(
+                f"checkpoint {path} has roles {sorted(have)} but {dataset} has roles "
+                f"{sorted(want)} ({int(ds.n_predators)} predator(s)): it was trained for another "
+                "expert; pass the matching checkpoint or expert")
+        try:
+            load_checkpoint(path, {"layout": want})
+        except CheckpointError as e:
+            raise CheckpointError(
+                f"{e} [checkpoint {path} vs {dataset}: checkpoint layout "
+                f"{ {r: have[r].get('channels') for r in have} }, dataset layout "
+                f"{ {r: want[r]['channels'] for r in want} }]") from None
+    return dict(blob.get("state") or {}), dict(blob.get("config") or {}), meta
+
+
+def build_policies(state: Mapping, ds, policy_cfg, device, where: str,
+                   dataset: str = "the dataset") -> dict[str, nn.Module]:
+    """``{role: ModularPolicy}`` of every role of ``ds`` from a checkpoint payload: either
+    ``{"modules": {role: module_entry}}`` (:func:`save_modules`, e.g. BC) or
+    ``{"policies": {role: state_dict}}`` with ``"policy_kwargs"`` (the GAIL trainer), falling
+    back to the ``policy`` config for the constructor. A missing role or a policy whose input
+    width differs from the dataset's raises :class:`CheckpointError` naming both."""
+    from ppgail.models.policy import ModularPolicy
+
+    entries = state.get("modules")
+    sds = state.get("policies")
+    if not isinstance(entries, Mapping) and not isinstance(sds, Mapping):
+        raise CheckpointError(
+            f"{where}: the checkpoint holds neither 'modules' nor 'policies' (keys: {sorted(state)})")
+    kwargs = state.get("policy_kwargs") or {}
+    have = entries if isinstance(entries, Mapping) else sds
+    out = {}
+    for role in _roles(ds.n_predators):
+        if role not in have:
+            raise CheckpointError(
+                f"{where}: no {role} policy in the checkpoint (it has {sorted(have)}), but "
+                f"{dataset} has roles {list(_roles(ds.n_predators))}")
+        f_in = int(ds.roles[role].x.shape[-1]) - 1
+        if isinstance(entries, Mapping):
+            pol = build_module(entries[role])
+        else:
+            pol = (ModularPolicy(**kwargs[role]) if role in kwargs
+                   else ModularPolicy.from_cfg(policy_cfg, f_in))
+        if not isinstance(pol, ModularPolicy) or pol.in_features != f_in:
+            raise CheckpointError(
+                f"{where}: the {role} entry is a {type(pol).__name__} with "
+                f"{getattr(pol, 'in_features', '?')} input channels, but {dataset} has "
+                f"{f_in} {role} state channels {list(ds.roles[role].channels[:f_in])}")
+        if not isinstance(entries, Mapping):
+            pol.load_state_dict(sds[role])
+        out[role] = pol.to(device).eval()
+    return out
+
+
+def load_policies(path: str | os.PathLike, ds, policy_cfg=None, device="cpu",
+                  dataset: str = "the dataset") -> tuple[dict[str, nn.Module], dict]:
+    """``({role: ModularPolicy}, meta)`` of a GAIL (``best.pt`` / ``last.pt``) or BC checkpoint,
+    checked against ``ds`` (:func:`read_checkpoint`, :func:`build_policies`)."""
+    state, _, meta = read_checkpoint(path, ds, dataset)
+    return build_policies(state, ds, policy_cfg, device, str(path), dataset), meta
+
+
+@torch.no_grad()
+def random_policies(ref: Mapping[str, nn.Module], generator: torch.Generator,
+                    device=None) -> dict[str, nn.Module]:
+    """Freshly initialised policies with the architecture of ``ref`` (the random baseline of
+    appendix E): every weight and bias ~ U(-1/sqrt(fan_in), 1/sqrt(fan_in)) (the
+    ``nn.Linear`` default range), drawn from ``generator`` (CPU)."""
+    from ppgail.models.policy import ModularPolicy
+
+    out = {}
+    for role, p in ref.items():
+        pol = ModularPolicy(**p.init_kwargs())
+        for mod in pol.modules():
+            if isinstance(mod, nn.Linear):
+                bound = 1.0 / float(mod.in_features) ** 0.5
+                mod.weight.uniform_(-bound, bound, generator=generator)
+                if mod.bias is not None:
+                    mod.bias.uniform_(-bound, bound, generator=generator)
+        out[role] = pol.to(device if device is not None else next(p.parameters()).device).eval()
+    return out

@@ -1,0 +1,281 @@
+"""Long-horizon comparison from held-out initial states (issue 11, item 5).
+
+Every source is rolled out for ``evaluate.horizon`` steps (default 200) from the frame-0
+states of ``evaluate.horizon_episodes`` distinct VALIDATION windows:
+
+* ``expert``: the reference. For a Couzin expert, the Couzin model of the expert's own config
+  rolled out from the same states for the same horizon. For a video expert, the expert tracks
+  themselves (windows of the same recording and identities chained from each initial window);
+  when the tracks do not provide ``horizon`` frames after enough initial windows the horizon
+  is truncated to what they provide and the section says so (fewer than 2 steps: an error);
+* ``gail_best`` / ``gail_last``: the run's ``best.pt`` / ``last.pt``; ``bc``: ``paths.bc`` when
+  it exists; ``random``: freshly initialised policies of the same architecture.
+
+Metrics: the swarm metrics of §6.1 and the inter-group series of
+:mod:`ppgail.metrics.intergroup` (threat radius / contact distance from ``evaluate.*`` or
+quantiles of the expert's predator-nearest-prey distance over the train windows), per step.
+The band of a metric at step ``t`` is the reference's mean ± sd over episodes at ``t``;
+``in_band`` is the fraction of a source's (episode, step) values inside it (so the reference
+itself scores about 0.68 for a normal spread: that is the yardstick, not 1). The encoder-free
+feature distances (:mod:`ppgail.metrics.transition_features`, standardised on the expert
+train split) compare a random half of the reference episodes with the complementary half
+of each source's episodes (same initial states, same sizes), ``evaluate.feature_repeats``
+times; ``expert`` is the reference half against the other reference half (the band),
+``in_band`` means the source's mean is within the band's mean + 2 sd.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import torch
+
+from ppgail.analysis.compare import couzin_rollout, metric_names, metric_series, policy_rollout
+from ppgail.metrics import intergroup
+from ppgail.metrics.transition_features import distances, fit_standardiser
+
+PLOT_SERIES = ("pursuit_alignment", "threatened_escape_alignment", "threatened_count",
+               "contact", "predator_turn_rate", "prey_nn_distance")
+
+
+class HorizonError(ValueError):
+    """The expert reference cannot provide the requested horizon."""
+
+
+def video_reference(ds, idx: torch.Tensor, horizon: int, n: int):
+    """``(windows, states [E, S, A], steps)``: the chained expert tracks from up to ``n`` of the
+    windows ``idx``, preferring those that reach ``horizon`` steps; ``steps`` < ``horizon``
+    when the tracks are shorter (a stated truncation)."""
+    from ppgail.analysis.movies import expert_sequence
+
+    seqs = {int(w): expert_sequence(ds, horizon + 1, window=int(w)) for w in idx.tolist()}
+    order = sorted(seqs, key=lambda w: -seqs[w]["pos"].shape[0])[:n]
+    frames = min(seqs[w]["pos"].shape[0] for w in order)
+    if frames < 3:
+        raise HorizonError(f"the expert tracks give at most {frames} consecutive frames from the "
+                           f"validation windows; evaluate.horizon={horizon} needs >= 2 steps")
+    st = {k: torch.stack([seqs[w][k][:frames] for w in order]) for k in ("pos", "heading",
+                                                                          "present")}
+    return torch.tensor(order), st, frames - 1
+
+
+def reference(ctx, horizon: int, n: int):
+    """``(init windows, expert states, steps, note)`` per the module docstring."""
+    from ppgail.analysis.runs import couzin_model
+    from ppgail.train.rollout import initial_state
+
+    cfg, ds = ctx.cfg, ctx.ds
+    if str(cfg.expert.get("source", "")) == "couzin" and cfg.expert.get("couzin"):
+        idx = ctx.windows(n, "long_horizon")
+        ro = couzin_rollout(couzin_model(cfg, ds, ctx.device), initial_state(ds, idx, ctx.device),
+                            horizon, ctx.generator("long_horizon/couzin"))
+        st = {"pos": ro.pos, "heading": ro.heading, "present": ro.present}
+        return idx, st, horizon, "the Couzin model of the expert config from the same states"
+    idx = ctx.windows(max(4 * n, n), "long_horizon")
+    idx, st, steps = video_reference(ds, idx, horizon, n)
+    note = "the expert tracks chained from each initial window"
+    if steps < horizon:
+        note += (f"; TRUNCATED to {steps} steps (evaluate.horizon={horizon}: the tracks provide "
+                 f"no longer consecutive clips from {len(idx)} validation windows)")
+    return idx, st, steps, note
+
+
+def all_series(st: dict, npred: int, radius: float, contact: float) -> dict[str, np.ndarray]:
+    """Swarm and inter-group series ``{metric: [E, S]}`` of states ``pos [E, S, A, 2]`` etc."""
+    out = metric_series(st["pos"], st["heading"], st["present"], npred)
+    ig = intergroup.intergroup_series(st["pos"], st["heading"], st["present"], npred, radius,
+                                      contact)
+    out.update({k: v for k, v in ig.items() if k not in out})
+    return out
+
+
+def band_of(ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step reference mean and sd over episodes (NaN-aware), ``[S]`` each."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmean(ref, 0), np.nanstd(ref, 0)
+
+
+def metric_table(series: dict, ref_key: str = "expert") -> pd.DataFrame:
+    """Rows (source, metric): pooled ``mean``/``std``, ``in_band`` (fraction of finite
+    (episode, step) values inside the reference's per-step mean ± sd) and ``n`` (values)."""
+    rows = []
+    for source, by in series.items():
+        for metric, v in by.items():
+            m, s = band_of(series[ref_key][metric])
+            ok = np.isfinite(v) & np.isfinite(m)[None]
+            inside = ok & (v >= (m - s)[None]) & (v <= (m + s)[None])
+            fin = v[np.isfinite(v)]
+            rows.append({"source": source, "metric": metric,
+                         "mean": float(fin.mean()) if fin.size else math.nan,
+                         "std": float(fin.std()) if fin.size else math.nan,
+                         "in_band": float(inside.sum() / ok.sum()) if ok.any() else math.nan,
+                         "n": int(fin.size)})
+    return pd.DataFrame(rows)
+
+
+def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points: int,
+                  generator: torch.Generator) -> pd.DataFrame:
+    """Rows (source, role, distance): mean/sd over ``repeats`` half splits (module docstring)."""
+    e = states[ref_key]["pos"].shape[0]
+    if e < 4:
+        raise ValueError(f"the feature band needs >= 4 initial states, got {e} "
+                         "(raise evaluate.horizon_episodes)")
+    feats = {}
+    for src, st in states.items():
+        per = [standardiser.features({k: v[i:i + 1] for k, v in st.items()}) for i in range(e)]
+        feats[src] = per
+    vals: dict = {}
+    for _ in range(int(repeats)):
+        perm = torch.randperm(e, generator=generator).tolist()
+        a, b = perm[: e // 2], perm[e // 2: 2 * (e // 2)]
+        for role in standardiser.mean:
+            xa = torch.cat([feats[ref_key][i][role] for i in a])
+            for src in states:
+                yb = torch.cat([feats[src][i][role] for i in b])
+                if xa.shape[0] < 2 or yb.shape[0] < 2:
+                    continue
+                for name, v in distances(xa, yb, generator, points).items():
+                    vals.setdefault((src, role, name), []).append(v)
+    rows = []
+    for (src, role, name), v in vals.items():
+        rows.append({"source": src, "role": role, "distance": name,
+                     "mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if len(v) > 1
+                     else math.nan, "repeats": len(v)})
+    tab = pd.DataFrame(rows)
+    if not tab.empty:
+        ref = tab[tab.source == ref_key].set_index(["role", "distance"])
+        upper = ref["mean"] + 2 * ref["std"]
+        tab["band_upper"] = [float(upper.get((r, d), math.nan))
+                             for r, d in zip(tab.role, tab.distance, strict=True)]
+        tab["in_band"] = (tab["mean"] <= tab["band_upper"]).astype(float)
+    return tab
+
+
+def tracks_frame(st: dict, names: list[str], npred: int) -> pd.DataFrame:
+    """The tracks table of states ``pos [E, S, A, 2]`` (track_id = agent index, present rows)."""
+    pos = st["pos"].detach().cpu().numpy()
+    present = st["present"].detach().cpu().numpy().reshape(-1).astype(bool)
+    e, s, a, _ = pos.shape
+    ee, tt, aa = np.meshgrid(np.arange(e), np.arange(s), np.arange(a), indexing="ij")
+    df = pd.DataFrame({
+        "recording": np.asarray(names, dtype=object)[ee.reshape(-1)],
+        "frame": tt.reshape(-1).astype(np.int64),
+        "track_id": aa.reshape(-1).astype(np.int64),
+        "role": np.where(aa.reshape(-1) < npred, "predator", "prey"),
+        "x": pos[..., 0].reshape(-1).astype(np.float32),
+        "y": pos[..., 1].reshape(-1).astype(np.float32),
+        "confidence": np.float32("nan"),
+    })
+    return df[present].reset_index(drop=True)
+
+
+def write_source_tracks(path, st: dict, source: str, ctx, windows: list[int], steps: int):
+    """One tracks Parquet per source (``ppgail.data.schema``): a recording per initial state,
+    ``source`` in every recording's metadata and in ``evaluate`` (with horizon, windows)."""
+    from ppgail.data.schema import make_recording_meta, write_tracks
+
+    ds, cfg = ctx.ds, ctx.cfg
+    sc = ds.scaling
+    dt = float(sc.get("dt", 1.0)) or 1.0
+    recs = (ds.meta or {}).get("recordings") or {}
+    first = next(iter(recs.values()), {}) if isinstance(recs, dict) else {}
+    fps = float(first.get("fps", 1.0 / dt)) if isinstance(first, dict) else 1.0 / dt
+    names = [f"{source}_{i:03d}" for i in range(st["pos"].shape[0])]
+    meta = {n: make_recording_meta(fps=fps, dt=dt, width=float(sc["width"]),
+                                   height=float(sc["height"]), source=source,
+                                   units="px" if ctx.units == "px" else "arena")
+            for n in names}
+    extra = {"evaluate": {"source": source, "expert": str(cfg.expert.name), "horizon": steps,
+                          "initial_windows": [int(w) for w in windows]}}
+    return write_tracks(tracks_frame(st, names, int(ds.n_predators)), path, meta, extra)
+
+
+def report(ctx, out) -> None:
+    """Section "Long-horizon comparison" of ``summary.md`` (module docstring)."""
+    from ppgail.analysis import long_horizon_plots as plots
+    from ppgail.analysis.report import markdown_table
+    from ppgail.train.rollout import initial_state
+
+    cfg, ds = ctx.cfg, ctx.ds
+    ev = cfg.evaluate
+    horizon, n = int(ev.horizon), int(ev.horizon_episodes)
+    if horizon < 1 or n < 1:
+        raise ValueError(f"evaluate.horizon and evaluate.horizon_episodes must be >= 1, got "
+                         f"{horizon} and {n}")
+    npred = int(ds.n_predators)
+    idx, ref, steps, note = reference(ctx, horizon, n)
+    init = initial_state(ds, idx, ctx.device)
+    states = {"expert": ref}
+    for name, pols in ctx.sources.items():
+        ro = policy_rollout(ctx.arena, pols, init, steps, ctx.generator(f"long_horizon/{name}"))
+        states[name] = {"pos": ro.pos, "heading": ro.heading, "present": ro.present}
+    radius = contact = 1.0
+    if npred:
+        tr = ds.split["train"].to(ds.pos.device)
+        radius, contact = intergroup.expert_radii(
+            ds.pos[tr], ds.present[tr], float(ev.threat_quantile), float(ev.contact_quantile),
+            ev.get("threat_radius"), ev.get("contact_distance"))
+    series = {s: all_series(st, npred, radius, contact) for s, st in states.items()}
+    tab = metric_table(series)
+    summ = pd.DataFrame([{"source": s, **intergroup.intergroup_summary(
+        st["pos"], st["heading"], st["present"], npred, radius, contact)}
+        for s, st in states.items()])
+    stdz = fit_standardiser(ds, int(ev.feature_k))
+    feat = feature_table(states, "expert", stdz, int(ev.feature_repeats), int(ev.feature_points),
+                         ctx.generator("long_horizon/features", "cpu"))
+    for df, name in ((tab, "long_horizon.csv"), (summ, "long_horizon_summary.csv"),
+                     (feat, "long_horizon_features.csv")):
+        out.csv(df, name)
+    m = {"final/long/horizon": float(steps), "final/long/threat_radius": radius,
+         "final/long/contact_distance": contact}
+    for r in tab.itertuples():
+        for f in ("mean", "std", "in_band"):
+            m[f"final/long/{r.source}/{r.metric}_{f}"] = float(getattr(r, f))
+    for r in summ.to_dict("records"):
+        m.update({f"final/long/{r['source']}/{k}": float(v) for k, v in r.items() if k != "source"})
+    for r in feat.itertuples():
+        for f in ("mean", "std", "in_band"):
+            m[f"final/long/{r.source}/{r.role}/{r.distance}_{f}"] = float(getattr(r, f))
+    out.log(m)
+    metrics = [k for k in metric_names(npred) + PLOT_SERIES if k in series["expert"]]
+    links = []
+    for k in metrics:
+        out.fig(plots.metric_over_time(series, k, ctx.units, steps), f"long_{k}.png")
+        links.append(f"![{k}](long_{k}.png)")
+    gail = "gail_best" if "gail_best" in series else next(iter(ctx.sources), None)
+    if npred and gail:
+        out.fig(plots.pursuit_panels(series, ("expert", gail), ctx.units), "long_pursuit.png")
+        links.insert(0, "![pursuit](long_pursuit.png)")
+    files = []
+    for s, st in states.items():
+        p = write_source_tracks(out.dir / "tracks" / f"{s}.parquet", st, s, ctx,
+                                idx.tolist(), steps)
+        out.add(p)
+        files.append(f"[{s}](tracks/{s}.parquet)")
+    pivot = tab.pivot(index="metric", columns="source", values="mean").reindex(
+        [k for k in tab.metric.unique()])
+    inb = tab.pivot(index="metric", columns="source", values="in_band").reindex(pivot.index)
+    cols = ["source"] + [c for c in summ.columns if c != "source"]
+    feat_show = (feat.pivot_table(index=["role", "distance"], columns="source", values="mean")
+                 .reset_index() if not feat.empty else feat)
+    out.section(
+        f"Long-horizon comparison ({steps} steps, held-out initial states)",
+        f"{len(idx)} validation initial states (windows {idx.tolist()}), horizon **{steps} "
+        f"steps**; expert reference: {note}. Sources: {', '.join(states)}. Threat radius "
+        f"{radius:.3g} {ctx.units}, contact distance {contact:.3g} {ctx.units}"
+        f"{'' if npred == 0 else ' (evaluate.threat_radius / contact_distance, else expert quantiles)'}."
+        "\n\nMean over episodes and steps:\n\n" + markdown_table(pivot.reset_index(), ".3g")
+        + "\n\n`in_band` (fraction of a source's values inside the expert's per-step mean ± sd; "
+        "the expert's own value is the yardstick):\n\n" + markdown_table(inb.reset_index(), ".2f")
+        + "\n\nInter-group summary ([csv](long_horizon_summary.csv); time to first contact in "
+        "steps over the worlds that make contact, `contact_worlds` their fraction; NaN = never):"
+        "\n\n" + markdown_table(summ[cols], ".3g")
+        + "\n\nEncoder-free feature distances (mean over half splits; `expert` = the band; "
+        "[csv](long_horizon_features.csv)):\n\n" + markdown_table(feat_show, ".3g")
+        + "\n\nTracks tables: " + ", ".join(files) + "\n\n" + "\n\n".join(links),
+    )
