@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from ppgail.config import compose
+from ppgail.data.schema import read_tracks
 from ppgail.stages import evaluate
 from ppgail.train import gail
 
@@ -66,6 +67,60 @@ def test_evaluate_writes_summary_and_figures(root, trained):
               "eval_final/prediction/random/prey/position_error_final"):
         assert k in res.metrics
     assert "bc" in res.skipped  # no BC checkpoint in this run
+    # long horizon: every source, the stated horizon, metrics, figures, tracks tables
+    assert "Long-horizon comparison (20 steps, held-out initial states)" in text
+    assert "Couzin model" in text
+    for name in ("long_pursuit.png", "long_pursuit_alignment.png", "long_horizon.csv",
+                 "long_threatened_escape_alignment.png", "tracks/gail_last.parquet"):
+        assert name in links, f"summary.md does not link {name}"
+    lt = pd.read_csv(res.out_dir / "long_horizon.csv")
+    assert set(lt.source) == {"expert", "gail_best", "gail_last", "random"}
+    assert {"pursuit_alignment", "threatened_escape_alignment", "contact", "polarization",
+            "predator_turn_rate", "prey_nn_distance"} <= set(lt.metric)
+    feat = pd.read_csv(res.out_dir / "long_horizon_features.csv")
+    assert set(feat.distance) == {"feat_sinkhorn", "feat_energy"}
+    assert set(feat.role) == {"predator", "prey"} and (feat.repeats == 3).all()
+    assert res.metrics["final/long/horizon"] == 20
+    for k in ("final/long/gail_best/pursuit_alignment_mean", "final/long/random/contact_rate",
+              "final/long/expert/prey/feat_sinkhorn_mean",
+              "final/long/gail_last/predator/feat_energy_in_band"):
+        assert k in res.metrics, k
+    for src in ("expert", "gail_best", "gail_last", "random"):
+        df, meta = read_tracks(res.out_dir / "tracks" / f"{src}.parquet")
+        assert df.recording.nunique() == 4 and df.frame.max() == 20
+        assert meta["evaluate"]["source"] == src and meta["evaluate"]["horizon"] == 20
+        assert {m["source"] for m in meta["recordings"].values()} == {src}
+
+
+def test_long_horizon_with_bc_and_bad_radius(root, trained):
+    """The stage's policy sets (best, last, BC, random) through the long-horizon section only."""
+    from ppgail.analysis import long_horizon
+    from ppgail.analysis.report import Context, Outputs
+    from ppgail.data.tensors import load_dataset
+    from ppgail.sim.arena import Arena
+    from ppgail.stages import bc
+    from ppgail.tracking import make_tracker
+
+    bc.run(at(root, EXPERT))
+    cfg = at(root, EXPERT, *SMALL, "evaluate.horizon=8")
+    ds = load_dataset(cfg.paths.tensors)
+    ckpt = Path(trained.run_dir) / "last.pt"
+    named, sources, meta, skipped = evaluate.policy_sets(cfg, ds, ckpt, torch.device("cpu"))
+    assert set(named) == {"gail", "bc"} and not skipped
+    assert list(sources) == ["gail_best", "gail_last", "bc", "random"]
+    assert sources["gail_last"] is named["gail"] and meta["kind"] == "gail"
+    arena = Arena.from_cfg(cfg.env, int(ds.n_prey), int(ds.n_predators))
+    out = Outputs(root / "lh", make_tracker(cfg))
+    ctx = Context(cfg, ds, arena, named, "arena units", torch.device("cpu"), sources)
+    long_horizon.report(ctx, out)
+    lt = pd.read_csv(root / "lh" / "long_horizon.csv")
+    assert set(lt.source) == {"expert", "gail_best", "gail_last", "bc", "random"}
+    assert "final/long/bc/pursuit_alignment_mean" in out.metrics
+    assert out.metrics["final/long/horizon"] == 8
+    bad = at(root, EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.threat_radius=0")
+    with pytest.raises(ValueError, match="evaluate.threat_radius"):
+        long_horizon.report(Context(bad, ds, arena, named, "arena units", torch.device("cpu"),
+                                    sources), out)
 
 
 def test_locate_checkpoint(root, trained, tmp_path):

@@ -269,7 +269,7 @@ def report(ctx, out) -> None:
         f"steps**; expert reference: {note}. Sources: {', '.join(states)}. Threat radius "
         f"{radius:.3g} {ctx.units}, contact distance {contact:.3g} {ctx.units}"
         f"{'' if npred == 0 else ' (evaluate.threat_radius / contact_distance, else expert quantiles)'}."
-        "\n\nMean over episodes and steps:\n\n" + markdown_table(pivot.reset_index(), ".3g")
+        "\n\nMean over episodes and steps ([csv](long_horizon.csv)):\n\n" + markdown_table(pivot.reset_index(), ".3g")
         + "\n\n`in_band` (fraction of a source's values inside the expert's per-step mean ± sd; "
         "the expert's own value is the yardstick):\n\n" + markdown_table(inb.reset_index(), ".2f")
         + "\n\nInter-group summary ([csv](long_horizon_summary.csv); time to first contact in "

@@ -43,8 +43,7 @@ def metric_over_time(series: dict, metric: str, units: str, steps: int, ref: str
     ax.set_xlabel("time step")
     ax.set_ylabel(ylabel)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
-    fig.tight_layout()
-    return fig
+    return fig  # save_figure's bbox_inches="tight" keeps the outside legend
 
 
 def pursuit_panels(series: dict, sources: tuple[str, ...], units: str):
