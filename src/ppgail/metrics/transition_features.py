@@ -278,6 +278,11 @@ def feature_band(
     if idx is None or idx.numel() == 0:
         raise ValueError(f"the expert dataset has no {split!r} windows for the feature band")
     idx = idx.to(ds.pos.device)
+    if 2 * int(batch) > idx.numel():
+        raise ValueError(
+            f"the feature band needs two disjoint batches of {batch} {split!r} windows, but the "
+            f"{split!r} split has only {idx.numel()}; lower the batch (train.eval_batch) or "
+            "generate more expert data")
 
     def state(i):
         w = idx[i.to(idx.device)]
