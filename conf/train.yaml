@@ -48,6 +48,7 @@ train:
   episodes: 2                # expert initial states per perturbation (shared by all members)
   eval_batch: 128            # windows per distribution-metric evaluation (capped, see docs)
   baseline_mc: 20            # Monte-Carlo repeats of the expert-vs-expert baseline (§4.6)
+  select_on: feat_sinkhorn   # best.pt: lowest worst-role <metric>/band ratio (feat_sinkhorn | feat_energy | sinkhorn | mmd)
   final_batches: 10          # held-out verdicts: fresh validation batches per checkpoint (mean +/- sd)
   mmd_bandwidth: null        # RBF bandwidth; null = median heuristic
   sinkhorn_blur: 0.05        # geomloss blur (entropic regularisation scale)

@@ -159,7 +159,7 @@ def test_held_out_verdicts_are_logged_with_band_and_sustained(make_cfg):
     s = job.run(cfg)
     f = s.final
     for src in ("best", "last"):
-        for m in ("sinkhorn", "mmd"):
+        for m in ("sinkhorn", "mmd", "feat_sinkhorn", "feat_energy"):
             base = f"final/{src}/prey/{m}"
             assert math.isfinite(f[f"{base}_mean"]) and f[f"{base}_std"] >= 0
             assert f[f"{base}_in_band"] == float(f[f"{base}_mean"] <= f[f"{base}_band_upper"])

@@ -214,12 +214,7 @@ def report(ctx, out) -> None:
     for name, pols in ctx.sources.items():
         ro = policy_rollout(ctx.arena, pols, init, steps, ctx.generator(f"long_horizon/{name}"))
         states[name] = {"pos": ro.pos, "heading": ro.heading, "present": ro.present}
-    radius = contact = 1.0
-    if npred:
-        tr = ds.split["train"].to(ds.pos.device)
-        radius, contact = intergroup.expert_radii(
-            ds.pos[tr], ds.present[tr], float(ev.threat_quantile), float(ev.contact_quantile),
-            ev.get("threat_radius"), ev.get("contact_distance"))
+    radius, contact = intergroup.configured_radii(ctx.cfg, ds)
     series = {s: all_series(st, npred, radius, contact) for s, st in states.items()}
     tab = metric_table(series)
     summ = pd.DataFrame([{"source": s, **intergroup.intergroup_summary(

@@ -239,3 +239,18 @@ def expert_radii(pos, present=None, threat_q: float = 0.5, contact_q: float = 0.
     c = (check_distance("evaluate.contact_distance", contact_distance)
          if contact_distance is not None else float(np.quantile(d, contact_q)))
     return r, c
+
+
+def configured_radii(cfg, ds) -> tuple[float, float]:
+    """``(threat radius, contact distance)`` of the inter-group metrics: ``evaluate.*`` when
+    set, else the Couzin expert's own ``threat_radius`` for the threat radius, else quantiles
+    of the expert training split's predator-to-nearest-prey distance."""
+    ev = cfg.evaluate
+    if not int(ds.n_predators):
+        return 1.0, 1.0
+    threat = ev.get("threat_radius")
+    if threat is None:
+        threat = (cfg.expert.get("predator") or {}).get("threat_radius")
+    tr = ds.split["train"].to(ds.pos.device)
+    return expert_radii(ds.pos[tr], ds.present[tr], float(ev.threat_quantile),
+                                   float(ev.contact_quantile), threat, ev.get("contact_distance"))

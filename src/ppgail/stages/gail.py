@@ -204,7 +204,7 @@ def run(cfg: DictConfig, callback=None) -> Summary:
         final, bands = held_out_verdicts(trainer, ev, rs, rdir)
         tracker.log_metrics(final, step=trainer.generation)
         src = "best" if any(k.startswith("final/best/") for k in final) else "last"
-        in_band = {r: bool(final.get(f"final/{src}/{r}/sinkhorn_in_band", 0.0)) for r in trainer.roles}
+        in_band = {r: bool(final.get(f"final/{src}/{r}/feat_sinkhorn_in_band", 0.0)) for r in trainer.roles}
         summary = Summary(str(rdir), rs.run_id, trainer.generation, rs.best["generation"], final, bands, in_band)
         with atomic_path(rdir / "summary.json") as tmp:
             tmp.write_text(json.dumps(summary.to_dict(), indent=2, default=str))

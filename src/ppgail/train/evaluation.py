@@ -3,8 +3,12 @@
 
 * **In-run curves** (:meth:`Evaluator.evaluate`, every ``train.performance_eval`` generations):
   the thesis' metrics, MMD on the flattened state windows and Sinkhorn on the frozen encoder's
-  transition embeddings, between one batch of the generation's policy windows and one batch of
-  expert windows of the TRAINING split. The band of each metric is the §4.6 Monte-Carlo
+  transition embeddings, and the encoder-free distances (``feat_sinkhorn``, ``feat_energy``
+  on the fixed transition features of ``ppgail.metrics.transition_features``, standardised
+  with the expert training split), between one batch of the generation's policy windows and
+  one batch of expert windows of the TRAINING split. Every generation also logs the
+  inter-group metrics of its rollout (``rollout/pursuit_alignment_mean``, ...;
+  ``ppgail.metrics.intergroup``). The band of each metric is the §4.6 Monte-Carlo
   baseline: the same metric between two disjoint expert batches of the same size
   (``train.baseline_mc`` repeats), ``upper = mean + 2 sd``.
 * **Held-out final verdicts** (:meth:`Evaluator.held_out`): the policies are rolled out from
@@ -15,8 +19,10 @@
 * **Sustained** (:func:`sustained`): the fraction of in-run evaluations in the last 20 % of
   generations that sit inside the band.
 
-The best checkpoint is *selected* on the in-run training-split evaluations; its reported
-values are the held-out ones, measured on batches that played no part in the selection.
+The best checkpoint is *selected* on the in-run training-split evaluations
+(``train.select_on``, default the encoder-free ``feat_sinkhorn``: the worst role's value over
+its band's upper edge); its reported values are the held-out ones, measured on batches that
+played no part in the selection.
 """
 
 from __future__ import annotations
@@ -26,10 +32,12 @@ import math
 import torch
 
 from ppgail.metrics import distribution as dist
+from ppgail.metrics import intergroup
+from ppgail.metrics import transition_features as tf
 from ppgail.seeding import generator
 from ppgail.sim.rollout import Collected, Windows
 
-METRICS = ("mmd", "sinkhorn")
+METRICS = ("mmd", "sinkhorn", "feat_sinkhorn", "feat_energy")
 
 
 class Evaluator:
@@ -42,9 +50,17 @@ class Evaluator:
         self.n_eval = int(n_eval or trainer.n_eval)
         self.mmd_bw: dict[str, float] = {}
         self.baseline: dict[str, dict[str, dist.Baseline]] = {}
+        ecfg = trainer.cfg.evaluate
+        self.k = int(ecfg.get("feature_k", 3))
+        self.points = int(ecfg.get("feature_points", 2000))
+        self.std = tf.fit_standardiser(trainer.ds, self.k)
+        self.radius, self.contact = intergroup.configured_radii(trainer.cfg, trainer.ds)
 
     # -- one comparison ------------------------------------------------------------------
-    def metric_pair(self, role: str, ew: Windows, pw: Windows, g: torch.Generator) -> dict:
+    def metric_pair(self, role: str, ew: Windows, pw: Windows, g: torch.Generator,
+                    es: dict | None = None, ps: dict | None = None) -> dict:
+        """The thesis' metrics of one expert and one policy batch of ``role``; with raw states
+        ``es``/``ps`` (``{"pos", "heading", "present"}``) also the encoder-free distances."""
         a_e = dist.pick_agents(ew.agent_mask, g)
         a_p = dist.pick_agents(pw.agent_mask, g)
         xe = dist.window_samples(ew.x, ew.mask, a_e)
@@ -59,7 +75,25 @@ class Evaluator:
             dist.embedding_samples(self.t.encode(role, pw), a_p),
             blur,
         )
-        return {"mmd": mmd, "sinkhorn": sk}
+        out = {"mmd": mmd, "sinkhorn": sk}
+        if es is not None and ps is not None:
+            out.update(tf.feature_distance(role, es, ps, self.std, g, self.points))
+        return out
+
+    def expert_states(self, local: torch.Tensor) -> dict:
+        w = self.idx[local.to(self.idx.device)].to(self.t.ds.pos.device)
+        ds = self.t.ds
+        return {"pos": ds.pos[w].float(), "heading": ds.heading[w].float(), "present": ds.present[w]}
+
+    @staticmethod
+    def policy_states(col: Collected) -> dict:
+        return {"pos": col.pos, "heading": col.heading, "present": col.present}
+
+    def rollout_metrics(self, col: Collected) -> dict:
+        """Inter-group metrics of a collected rollout: ``rollout/<name>``."""
+        s = intergroup.intergroup_summary(col.pos[:, 1:], col.heading[:, 1:], col.present[:, 1:],
+                                          int(self.t.ds.n_predators), self.radius, self.contact)
+        return {f"rollout/{k}": v for k, v in s.items() if not math.isnan(v)}
 
     def expert(self, role: str, local: torch.Tensor) -> Windows:
         """Expert windows at positions ``local`` of this evaluator's split."""
@@ -74,7 +108,8 @@ class Evaluator:
         out = {}
         for r in self.t.roles:
             def metric(a, b, r=r):
-                return self.metric_pair(r, self.expert(r, a), self.expert(r, b), g)
+                return self.metric_pair(r, self.expert(r, a), self.expert(r, b), g,
+                                        self.expert_states(a), self.expert_states(b))
 
             out[r] = dist.mc_baseline(metric, int(self.idx.numel()), self.n_eval,
                                       int(self.t.cfg.train.baseline_mc), g)
@@ -84,21 +119,24 @@ class Evaluator:
     # -- in-run curve ------------------------------------------------------------------------
     def evaluate(self, col: Collected, g: torch.Generator | None = None) -> dict:
         """``eval/<role>/<metric>`` of one policy batch against one expert batch, and
-        ``eval/sinkhorn_band_ratio`` (the worst role's Sinkhorn over its band's upper edge)."""
+        ``eval/<metric>_band_ratio`` (the worst role's value over its band's upper edge)."""
         g = g or self.t.g_cpu
         if not self.baseline:
             self.compute_baseline()
-        metrics, worst = {}, 0.0
+        metrics, worst = {}, {}
         for r in self.t.roles:
             e_local = torch.randperm(int(self.idx.numel()), generator=g)[: self.n_eval]
             p_idx = torch.randperm(len(col.windows[r]), generator=g)[: self.n_eval]
             pw = col.windows[r].index(p_idx.to(col.windows[r].x.device))
-            vals = self.metric_pair(r, self.expert(r, e_local), pw, g)
+            vals = self.metric_pair(r, self.expert(r, e_local), pw, g,
+                                    self.expert_states(e_local), self.policy_states(col))
             for k, v in vals.items():
                 metrics[f"eval/{r}/{k}"] = v
-            up = self.baseline[r]["sinkhorn"].upper
-            worst = max(worst, vals["sinkhorn"] / up if up > 0 else math.inf)
-        metrics["eval/sinkhorn_band_ratio"] = worst
+                up = self.baseline[r][k].upper
+                ratio = v / up if up > 0 else math.inf
+                worst[k] = max(worst.get(k, 0.0), ratio)
+        for k, v in worst.items():
+            metrics[f"eval/{k}_band_ratio"] = v
         return metrics
 
     # -- held-out verdicts -------------------------------------------------------------------
@@ -115,7 +153,9 @@ class Evaluator:
                 e_local = torch.randperm(int(self.idx.numel()), generator=g_cpu)[:n]
                 p_idx = torch.randperm(len(col.windows[r]), generator=g_cpu)[:n]
                 pw = col.windows[r].index(p_idx.to(col.windows[r].x.device))
-                for k, v in self.metric_pair(r, self.expert(r, e_local), pw, g_cpu).items():
+                vals = self.metric_pair(r, self.expert(r, e_local), pw, g_cpu,
+                                        self.expert_states(e_local), self.policy_states(col))
+                for k, v in vals.items():
                     out[r][k].append(float(v))
         return out
 

@@ -393,6 +393,8 @@ class GailTrainer:
             v = torch.nanmean(v.double())
             if torch.isfinite(v):
                 metrics[f"rollout/{k}"] = float(v)
+        if evaluator is not None:
+            metrics.update(evaluator.rollout_metrics(col))
         pe = int(self.cfg.train.performance_eval)
         if evaluator is not None and (gen % pe == 0 or gen == self.M - 1):
             # its own stream per generation, so re-scoring best.pt reproduces the value
@@ -402,6 +404,7 @@ class GailTrainer:
         return metrics, snap
 
     def best_key(self, metrics: dict) -> float:
-        """Selection score of a generation (lower is better): the worst role's Sinkhorn
-        relative to its band, ``inf`` when the generation was not evaluated."""
-        return float(metrics.get("eval/sinkhorn_band_ratio", math.inf))
+        """Selection score of a generation (lower is better): the worst role's
+        ``train.select_on`` metric relative to its band, ``inf`` when not evaluated."""
+        key = str(self.cfg.train.get("select_on", "feat_sinkhorn"))
+        return float(metrics.get(f"eval/{key}_band_ratio", math.inf))
