@@ -4,3 +4,4 @@ sigma_min: 1.0e-3         # small constant added after softplus
 # CPU cache block of the population-batched forward (bytes of activations per block;
 # ~2 x L2). Ignored on CUDA (one block). See benchmarks/README.md "Policy forward".
 block_bytes: 4194304
+noise: per_neighbour     # per_neighbour (eq. 6-7, thesis) | pooled (one Gaussian after the attention pooling)

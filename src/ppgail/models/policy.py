@@ -41,6 +41,56 @@ SUBMODULES = ("pin", "an")
 DEFAULT_BLOCK_BYTES = 4 * 2**20  # working set per cache block on CPU (about L2 x 2)
 
 
+NOISE_MODES = ("per_neighbour", "pooled")
+
+
+def check_noise_mode(mode: str, name: str = "policy.noise") -> str:
+    if mode not in NOISE_MODES:
+        raise ValueError(f"{name} must be one of {list(NOISE_MODES)}, got {mode!r}")
+    return mode
+
+
+def attention(logits: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Masked softmax of AN logits ``[..., N]``: absent neighbours get exactly 0, a focal
+    without any neighbour gets all-zero weights (never NaN)."""
+    if mask is None:
+        return torch.softmax(logits, dim=-1)
+    absent = ~mask
+    has = mask.any(dim=-1, keepdim=True)
+    logits = logits.masked_fill(absent, float("-inf"))
+    logits = torch.where(has, logits, torch.zeros((), dtype=logits.dtype, device=logits.device))
+    return torch.softmax(logits, dim=-1).masked_fill(absent, 0.0)
+
+
+def gaussian(
+    mu: torch.Tensor,
+    sigma_raw: torch.Tensor,
+    logits: torch.Tensor,
+    mask: torch.Tensor | None,
+    sigma_min: float,
+    noise_mode: str = "per_neighbour",
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The Gaussian of the pre-sigmoid action ``a`` of eq. 7: ``(loc [...], scale [...], w)``.
+
+    ``loc = sum_i w_i mu_i`` in both modes. ``per_neighbour`` (eq. 6-7): ``a`` is a weighted
+    sum of independent ``N(mu_i, sigma_i)``, so ``scale = sqrt(sum_i w_i^2 sigma_i^2)`` (a
+    focused policy gets up to sqrt(N) times the noise of a uniform one). ``pooled``: one
+    Gaussian after the pooling, ``scale = sum_i w_i sigma_i`` (equal sigmas give the same
+    noise whatever the attention). A focal with no neighbour gets ``loc = 0, scale = 1``
+    (a finite placeholder: such rows are never valid transitions).
+    """
+    check_noise_mode(noise_mode)
+    sigma = F.softplus(sigma_raw) + sigma_min
+    w = attention(logits, mask)
+    loc = (w * mu).sum(dim=-1)
+    none = (~mask.any(dim=-1)).to(mu.dtype) if mask is not None else 0.0
+    if noise_mode == "per_neighbour":
+        scale = torch.sqrt((w * w * sigma * sigma).sum(dim=-1) + none)
+    else:
+        scale = (w * sigma).sum(dim=-1) + none
+    return loc, scale, w
+
+
 def aggregate(
     mu: torch.Tensor,
     sigma_raw: torch.Tensor,
@@ -51,12 +101,33 @@ def aggregate(
     generator: torch.Generator | None = None,
     noise: torch.Tensor | None = None,
     return_attention: bool = False,
+    noise_mode: str = "per_neighbour",
 ):
     """Eq. 6-7: sample the per-neighbour actions, weight by the masked softmax, sigmoid.
 
-    All inputs are ``[..., N]``; ``noise`` (standard normal, ``[..., N]``) replaces the
-    draw from ``generator`` when given. Returns ``action [...]`` (and ``attention [..., N]``).
+    All inputs are ``[..., N]``. ``noise_mode="per_neighbour"`` (the thesis): ``noise``
+    (standard normal, ``[..., N]``) replaces the draw from ``generator`` when given.
+    ``noise_mode="pooled"``: ``a = sum_i w_i mu_i + (sum_i w_i sigma_i) eps`` with one
+    ``eps`` per focal agent; ``noise`` may be ``[...]`` or ``[..., N]`` (then column 0 is
+    used, so callers that draw per-neighbour common random numbers work unchanged).
+    Returns ``action [...]`` (and ``attention [..., N]``).
     """
+    if noise_mode == "pooled":
+        w = attention(logits, mask)
+        a = (w * mu).sum(dim=-1)
+        if not deterministic:
+            sigma = F.softplus(sigma_raw) + sigma_min
+            if noise is None:
+                noise = torch.randn(a.shape, generator=generator, device=a.device, dtype=a.dtype)
+            elif noise.shape == mu.shape:
+                noise = noise[..., 0]
+            elif noise.shape != a.shape:
+                raise ValueError(f"pooled noise must have shape {tuple(a.shape)} or "
+                                 f"{tuple(mu.shape)}, got {tuple(noise.shape)}")
+            a = a + (w * sigma).sum(dim=-1) * noise
+        action = torch.sigmoid(a)
+        return (action, w) if return_attention else action
+    check_noise_mode(noise_mode)
     if deterministic:
         a_i = mu
     else:
@@ -69,12 +140,8 @@ def aggregate(
     if mask is None:
         w = torch.softmax(logits, dim=-1)
     else:
-        absent = ~mask
-        has = mask.any(dim=-1, keepdim=True)
-        logits = logits.masked_fill(absent, float("-inf"))
-        logits = torch.where(has, logits, torch.zeros((), dtype=logits.dtype, device=logits.device))
-        w = torch.softmax(logits, dim=-1).masked_fill(absent, 0.0)
-        a_i = a_i.masked_fill(absent, 0.0)
+        w = attention(logits, mask)
+        a_i = a_i.masked_fill(~mask, 0.0)
     action = torch.sigmoid((w * a_i).sum(dim=-1))
     return (action, w) if return_attention else action
 
@@ -87,6 +154,8 @@ class ModularPolicy(nn.Module):
         hidden: widths of the three hidden layers of PIN and AN (decreasing).
         sigma_min: constant added to ``softplus`` for the Gaussian's standard deviation.
         block_bytes: CPU cache-block size of :meth:`population_forward`.
+        noise: ``"per_neighbour"`` (eq. 6-7, the thesis) or ``"pooled"`` (one Gaussian
+            after the attention pooling, :func:`gaussian`), in both forward paths.
     """
 
     def __init__(
@@ -95,8 +164,10 @@ class ModularPolicy(nn.Module):
         hidden: Sequence[int] = (64, 32, 16),
         sigma_min: float = 1e-3,
         block_bytes: int = DEFAULT_BLOCK_BYTES,
+        noise: str = "per_neighbour",
     ):
         super().__init__()
+        self.noise = check_noise_mode(noise)
         hidden = tuple(int(h) for h in hidden)
         if len(hidden) == 0 or any(h <= 0 for h in hidden):
             raise ValueError(f"policy hidden widths must be positive, got {hidden}")
@@ -113,16 +184,19 @@ class ModularPolicy(nn.Module):
     def init_kwargs(self) -> dict:
         """Constructor arguments (stored in checkpoints)."""
         return {"in_features": self.in_features, "hidden": list(self.hidden),
-                "sigma_min": self.sigma_min, "block_bytes": self.block_bytes}
+                "sigma_min": self.sigma_min, "block_bytes": self.block_bytes,
+                "noise": self.noise}
 
     @classmethod
     def from_cfg(cls, policy_cfg, in_features: int) -> ModularPolicy:
-        """From the ``policy`` config group (``hidden``, ``sigma_min``, optional ``block_bytes``)."""
+        """From the ``policy`` config group (``hidden``, ``sigma_min``, optional
+        ``block_bytes`` and ``noise``)."""
         return cls(
             in_features,
             hidden=tuple(policy_cfg.hidden),
             sigma_min=float(policy_cfg.sigma_min),
             block_bytes=int(policy_cfg.get("block_bytes", DEFAULT_BLOCK_BYTES)),
+            noise=check_noise_mode(str(policy_cfg.get("noise", "per_neighbour"))),
         )
 
     # -- flat views (ES perturbs PIN and AN separately) -----------------------------------
@@ -190,7 +264,20 @@ class ModularPolicy(nn.Module):
         pin = self.pin(x)
         logits = self.an(x)[..., 0]
         return aggregate(pin[..., 0], pin[..., 1], logits, mask, self.sigma_min,
-                         deterministic, generator, noise, return_attention)
+                         deterministic, generator, noise, return_attention, self.noise)
+
+    def distribution(self, x: torch.Tensor, mask: torch.Tensor | None = None):
+        """The Gaussian of the pre-sigmoid action (eq. 7, :func:`gaussian`) from the module's
+        own parameters: ``(loc [...], scale [...])``. ``action = sigmoid(loc + scale * eps)``
+        has the same law as :meth:`forward` in either noise mode, so ``Normal(loc, scale)``
+        gives exact log-probabilities (PPO) and reparameterised samples (BPTT)."""
+        self._check(x, mask, lead=0)
+        if mask is not None:
+            x = x.masked_fill(~mask[..., None], 0.0)
+        pin = self.pin(x)
+        loc, scale, _ = gaussian(pin[..., 0], pin[..., 1], self.an(x)[..., 0], mask,
+                                 self.sigma_min, self.noise)
+        return loc, scale
 
     def block_size(self, rows: int, device: torch.device) -> int:
         """Population members per cache block for ``rows`` rows per member."""
@@ -238,7 +325,7 @@ class ModularPolicy(nn.Module):
         sigma_raw = pin_out[:, 1].view(lead_shape)
         logits = an_out[:, 0].view(lead_shape)
         return aggregate(mu, sigma_raw, logits, mask, self.sigma_min, deterministic,
-                         generator, noise, return_attention)
+                         generator, noise, return_attention, self.noise)
 
 
 def _blocked_mlps(xt: torch.Tensor, nets, step: int) -> list[torch.Tensor]:

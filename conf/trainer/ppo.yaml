@@ -1,0 +1,18 @@
+# GAIL with per-agent rewards and clipped PPO (ppgail.train.ppo, TorchRL ClipPPOLoss + GAE).
+# Every agent's reward is the critic score of its own transition. docs/trainers.md
+name: ppo
+worlds: 64               # parallel arena worlds per iteration
+horizon: 32              # steps per world per iteration (truncated, bootstrapped by GAE)
+epochs: 4                # PPO epochs over each batch
+minibatch: 2048          # transitions per Adam step
+clip: 0.2                # PPO ratio clip epsilon
+gamma: 0.99
+lmbda: 0.95              # GAE lambda
+lr: 3.0e-4               # Adam, policy and value net of a role together
+entropy_coef: 0.0
+value_coef: 0.5
+value_hidden: [64, 64]   # value net: attention-pooled neighbour embedding [0], head [1:]
+max_grad_norm: 0.5
+normalize_advantage: true
+bc_weight: 0.0           # > 0: BC loss on expert windows kept during training
+stratify: {attack_share: null, radius: 8.0}   # attack: predator within radius (arena units) of a prey

@@ -1,0 +1,217 @@
+"""``trainer=bptt``: GAIL through differentiable rollouts of the arena (MGAIL-style, issue 12).
+
+The arena's step (:func:`ppgail.sim.arena.advance`) and observation
+(:func:`ppgail.data.features.scene_features`) are torch, so the critic's score of a
+rollout is a differentiable function of the policy parameters:
+
+* **Reparameterised turns.** Each agent's pre-sigmoid action is ``a = loc + scale * eps``
+  with ``eps ~ N(0, 1)`` from the trainer's generator (:meth:`ModularPolicy.distribution`,
+  eq. 6-7 in either ``policy.noise`` mode), ``action = sigmoid(a)``.
+* **Differentiable reward.** ``reward_fn`` (frozen encoder + frozen critic, gradients
+  flowing to their inputs) scores every agent's transition; role ``r`` maximises the mean
+  score of its own valid transitions. Each role's loss is differentiated with respect to
+  *its own* parameters only (``torch.autograd.grad``), so the predator is not trained on
+  the prey's objective or vice versa, although the gradient of each flows through the
+  other role's (fixed) reactions.
+* **Truncated BPTT.** A rollout of ``trainer.horizon`` steps is cut into chunks of
+  ``trainer.bptt_steps`` (10-30); after each chunk every role takes an Adam step and the
+  state is detached. The chunk's first frame is the previous chunk's last, so every
+  transition is scored exactly once.
+* **Gradient clipping** to ``trainer.max_grad_norm``; a non-finite reward, loss or
+  gradient norm raises :class:`~ppgail.train.gradcommon.NonFiniteError`.
+* **BC loss** (optional): ``trainer.bc_weight * MSE`` between the deterministic policy
+  action and the expert's on expert windows (:func:`expert_bc_fn`, the loss of
+  :mod:`ppgail.train.bc`).
+
+**Walls and gradients.** ``env.boundary=reflect`` (the thesis) is piecewise smooth: inside
+the arena the step is smooth; at a wall the out-of-range coordinate is clamped (its
+gradient is zero for that step: the position is pinned to the wall) and the heading is
+mirrored (``pi - h`` or ``-h``, derivative -1, so heading gradients change sign). Which
+branch is taken is not differentiated (the gradient ignores *when* the wall is hit), the
+usual treatment of a piecewise map; such events are rare within a 10-30 step chunk.
+``env.boundary=none`` is smooth. ``env.boundary=periodic`` wraps positions, and the
+features use raw (not minimum-image) differences, so a neighbour crossing the seam makes
+the observation and the reward jump by the arena size: the gradient through it is
+meaningless. :class:`BPTTTrainer` refuses it with an error naming ``trainer=bptt`` and
+``env.boundary=periodic`` (use ``env.boundary=reflect|none`` or ``trainer=ppo|es``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from ppgail.sim.arena import Arena, ArenaState
+from ppgail.train.gradcommon import (
+    FrameBuffer,
+    InitFn,
+    RewardFn,
+    check_finite,
+    clip_checked,
+    decide,
+    generator_state,
+    set_generator_state,
+)
+from ppgail.train.rollout import roles_of
+
+BCFn = Callable[[dict, torch.Generator], dict[str, torch.Tensor]]
+
+
+@dataclass
+class BPTTConfig:
+    """``trainer.*`` of ``conf/trainer/bptt.yaml`` (see docs/trainers.md)."""
+
+    worlds: int = 32
+    horizon: int = 30
+    bptt_steps: int = 10
+    lr: float = 1e-3
+    max_grad_norm: float = 1.0
+    bc_weight: float = 0.0
+
+    @classmethod
+    def from_cfg(cls, node) -> BPTTConfig:
+        kw = {k: node[k] for k in cls.__dataclass_fields__ if node is not None and k in node}
+        c = cls(**kw)
+        for k in ("worlds", "horizon", "bptt_steps"):
+            if int(getattr(c, k)) < 1:
+                raise ValueError(f"trainer.{k} must be >= 1, got {getattr(c, k)}")
+        if not float(c.lr) >= 0 or not float(c.bc_weight) >= 0:
+            raise ValueError(f"trainer.lr and trainer.bc_weight must be >= 0, got {c.lr}, {c.bc_weight}")
+        return c
+
+
+def check_differentiable(arena: Arena) -> None:
+    if arena.boundary == "periodic":
+        raise ValueError(
+            "trainer=bptt cannot differentiate env.boundary=periodic (the wrap makes the "
+            "features jump by the arena size); use env.boundary=reflect or none, or "
+            "trainer=ppo / trainer=es")
+
+
+def expert_bc_fn(ds, batch: int, split: str = "train") -> BCFn:
+    """``fn(policies, generator) -> {role: loss}``: the BC mean squared error of the
+    deterministic actions of ``policies`` against the expert's on ``batch`` windows of
+    ``split`` drawn with ``ds.sample`` (the loss of :mod:`ppgail.train.bc`). Used by
+    :class:`BPTTTrainer` and :class:`ppgail.train.ppo.PPOTrainer` for ``trainer.bc_weight``."""
+    from ppgail.train.bc import target_actions
+
+    def batch_fn(policies: dict, generator: torch.Generator) -> dict[str, torch.Tensor]:
+        idx = ds.sample(split, int(batch), generator)
+        out = {}
+        for r, pol in policies.items():
+            t = ds.roles[r]
+            x, m, am = t.x[idx], t.mask[idx], t.agent_mask[idx]
+            target, valid = target_actions(x, m, am)
+            pred = pol(x[..., :-1], m, deterministic=True)
+            err = (pred - target) ** 2
+            out[r] = err[valid].mean() if valid.any() else err.sum() * 0.0
+        return out
+
+    return batch_fn
+
+
+class BPTTTrainer:
+    """Truncated-BPTT GAIL policy update for every role (module docstring).
+
+    Args:
+        arena: the batched arena (not ``boundary="periodic"``).
+        policies: ``{role: ModularPolicy}`` (updated in place, Adam per role).
+        reward_fn, init_fn: see :mod:`ppgail.train.gradcommon`; ``reward_fn`` must keep
+            the autograd graph.
+        cfg: the ``trainer`` node (:class:`BPTTConfig`).
+        generator: draws the action noise and start states.
+        bc_fn: optional ``fn(policies, generator) -> {role: loss}`` (:func:`expert_bc_fn`),
+            weighted by ``trainer.bc_weight``.
+    """
+
+    def __init__(self, arena: Arena, policies: dict, reward_fn: RewardFn, init_fn: InitFn,
+                 cfg, generator: torch.Generator, bc_fn: BCFn | None = None):
+        check_differentiable(arena)
+        self.arena, self.policies = arena, policies
+        self.reward_fn, self.init_fn, self.g, self.bc_fn = reward_fn, init_fn, generator, bc_fn
+        self.cfg = cfg if isinstance(cfg, BPTTConfig) else BPTTConfig.from_cfg(cfg)
+        if float(self.cfg.bc_weight) > 0 and bc_fn is None:
+            raise ValueError("trainer.bc_weight > 0 needs expert windows: pass bc_fn "
+                             "(ppgail.train.bptt.expert_bc_fn)")
+        self.roles = roles_of(arena.n_predators)
+        missing = [r for r in self.roles if r not in policies]
+        if missing:
+            raise ValueError(f"BPTTTrainer needs a policy for every role {self.roles}, missing {missing}")
+        self.params = {r: [p for p in policies[r].parameters() if p.requires_grad] for r in self.roles}
+        self.opts = {r: torch.optim.Adam(self.params[r], lr=float(self.cfg.lr)) for r in self.roles}
+        self.iteration = 0
+
+    def _update(self, win: dict, stats: dict) -> None:
+        it, c = self.iteration, self.cfg
+        rewards = self.reward_fn(win)
+        losses = {}
+        bc = self.bc_fn(self.policies, self.g) if float(c.bc_weight) > 0 else {}
+        for r in self.roles:
+            reward, valid = rewards[r]
+            v = valid.to(reward.dtype)
+            check_finite(f"{r} reward", reward.detach()[valid.bool()], it)
+            j = (reward * v).sum() / v.sum().clamp_min(1.0)
+            loss = -j + (float(c.bc_weight) * bc[r] if r in bc else 0.0)
+            check_finite(f"{r} BPTT loss", loss.detach(), it)
+            losses[r] = loss
+            stats[f"bptt/{r}/reward"] = stats.get(f"bptt/{r}/reward", 0.0) + float(j.detach())
+            if r in bc:
+                stats[f"bptt/{r}/bc"] = stats.get(f"bptt/{r}/bc", 0.0) + float(bc[r].detach())
+        grads = {}  # every role's gradient before any step: each graph holds both policies
+        for k, r in enumerate(self.roles):
+            if not losses[r].requires_grad:  # e.g. a reward that does not depend on the actions
+                grads[r] = [None] * len(self.params[r])
+            else:
+                grads[r] = torch.autograd.grad(losses[r], self.params[r], allow_unused=True,
+                                               retain_graph=k < len(self.roles) - 1)
+        for r in self.roles:
+            for p, gr in zip(self.params[r], grads[r], strict=True):
+                p.grad = None if gr is None else gr.detach()
+            n = clip_checked(self.params[r], float(c.max_grad_norm), f"{r} BPTT", it)
+            stats[f"bptt/{r}/grad_norm"] = stats.get(f"bptt/{r}/grad_norm", 0.0) + n
+            self.opts[r].step()
+            self.opts[r].zero_grad(set_to_none=True)
+
+    def step(self) -> dict[str, float]:
+        """One iteration: ``worlds`` rollouts of ``horizon`` steps, an update every
+        ``bptt_steps`` steps. Returns per-chunk means of rewards and gradient norms."""
+        c, arena = self.cfg, self.arena
+        with torch.no_grad():
+            state = self.init_fn(int(c.worlds), self.g)
+        obs = arena.observe(state)
+        buf = FrameBuffer(self.roles)
+        buf.add(obs)
+        stats: dict[str, float] = {}
+        chunks = 0
+        for t in range(int(c.horizon)):
+            action, _ = decide(arena, obs, self.policies, generator=self.g)
+            state = arena.step(state, action)
+            obs = arena.observe(state)
+            buf.add(obs)
+            if len(buf) - 1 == int(c.bptt_steps) or t == int(c.horizon) - 1:
+                self._update(buf.windows(), stats)
+                chunks += 1
+                state = ArenaState(state.pos.detach(), state.heading.detach(), state.present)
+                obs = arena.observe(state)
+                buf = FrameBuffer(self.roles)
+                buf.add(obs)
+        stats = {k: v / chunks for k, v in stats.items()}
+        stats["bptt/agent_transitions"] = float(int(c.worlds) * int(c.horizon) * arena.n_agents)
+        self.iteration += 1
+        return stats
+
+    def state_dict(self) -> dict:
+        """Optimisers, generator state and iteration (policies are checkpointed by the caller)."""
+        return {"iteration": self.iteration,
+                "opts": {r: o.state_dict() for r, o in self.opts.items()},
+                "generator": generator_state(self.g)}
+
+    def load_state_dict(self, s: dict) -> None:
+        if set(s["opts"]) != set(self.roles):
+            raise ValueError(f"BPTT state has roles {sorted(s['opts'])}, this run {list(self.roles)}")
+        self.iteration = int(s["iteration"])
+        for r in self.roles:
+            self.opts[r].load_state_dict(s["opts"][r])
+        set_generator_state(self.g, s["generator"])

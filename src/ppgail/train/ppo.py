@@ -1,0 +1,300 @@
+"""``trainer=ppo``: GAIL with per-agent rewards and clipped PPO (issue 12).
+
+One iteration (:meth:`PPOTrainer.step`):
+
+1. **Collect.** ``trainer.worlds`` arena worlds start from ``init_fn`` and run for
+   ``trainer.horizon`` steps. Every agent samples its pre-sigmoid turn
+   ``a ~ N(loc, scale)`` from its role's policy (:meth:`ModularPolicy.distribution`, the
+   exact law of eq. 6-7 in either ``policy.noise`` mode) and acts with ``sigmoid(a)``.
+   Parameters are shared within a role; every agent is its own trajectory.
+2. **Reward.** ``reward_fn`` scores each agent's own transition ``t -> t+1`` (the critic
+   score of its transition embedding): ``reward [W, H, A_r]``. There is no member-averaged
+   fitness: the threatened prey keep their own signal.
+3. **Advantage.** TorchRL's :class:`~torchrl.objectives.value.GAE` over the time axis of
+   ``[W * A_r, H]`` trajectories, with a per-role value network (:class:`ValueNet`). The
+   horizon end is a truncation (``done``, not ``terminated``), so GAE bootstraps from
+   the value of the last frame.
+4. **Update.** TorchRL's :class:`~torchrl.objectives.ClipPPOLoss` (clipped surrogate +
+   value loss + entropy bonus) on shuffled minibatches of the valid transitions for
+   ``trainer.epochs`` epochs, Adam per role, gradient norm clipped to
+   ``trainer.max_grad_norm``. A non-finite reward, loss or gradient raises
+   :class:`~ppgail.train.gradcommon.NonFiniteError` naming the quantity. With
+   ``trainer.bc_weight > 0`` each minibatch loss adds that weight times the BC error on
+   expert windows (:func:`ppgail.train.bptt.expert_bc_fn`).
+
+``torchrl`` is imported lazily (about 1.5 s), only when a :class:`PPOTrainer` is built.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from ppgail.models.mlp import MLP
+from ppgail.models.policy import attention
+from ppgail.sim.arena import Arena
+from ppgail.train.gradcommon import (
+    FrameBuffer,
+    InitFn,
+    RewardFn,
+    check_finite,
+    clip_checked,
+    decide,
+    generator_state,
+    set_generator_state,
+)
+from ppgail.train.rollout import roles_of
+
+
+@dataclass
+class PPOConfig:
+    """``trainer.*`` of ``conf/trainer/ppo.yaml`` (see docs/trainers.md)."""
+
+    worlds: int = 32
+    horizon: int = 32
+    epochs: int = 4
+    minibatch: int = 1024
+    clip: float = 0.2
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    lr: float = 3e-4
+    entropy_coef: float = 0.0
+    value_coef: float = 0.5
+    value_hidden: tuple[int, ...] = (64, 64)
+    max_grad_norm: float = 0.5
+    normalize_advantage: bool = True
+    bc_weight: float = 0.0
+
+    @classmethod
+    def from_cfg(cls, node) -> PPOConfig:
+        kw = {}
+        for k in cls.__dataclass_fields__:
+            if node is not None and k in node:
+                v = node[k]
+                kw[k] = tuple(int(h) for h in v) if k == "value_hidden" else v
+        c = cls(**kw)
+        for k in ("worlds", "horizon", "epochs", "minibatch"):
+            if int(getattr(c, k)) < 1:
+                raise ValueError(f"trainer.{k} must be >= 1, got {getattr(c, k)}")
+        for k in ("clip", "lr"):
+            if not float(getattr(c, k)) >= 0:
+                raise ValueError(f"trainer.{k} must be >= 0, got {getattr(c, k)}")
+        for k in ("gamma", "lmbda"):
+            if not 0.0 <= float(getattr(c, k)) <= 1.0:
+                raise ValueError(f"trainer.{k} must be in [0, 1], got {getattr(c, k)}")
+        if len(c.value_hidden) < 1:
+            raise ValueError("trainer.value_hidden needs at least one width")
+        return c
+
+
+class ValueNet(nn.Module):
+    """State value of a focal agent from its neighbour rows ``x [..., N, F]``, ``mask [..., N]``:
+    attention pooling of per-neighbour embeddings (as the policy's AN, §4.1.2) -> MLP ->
+    ``[..., 1]``. Widths: ``hidden[0]`` for the embedding, ``hidden[1:]`` for the head."""
+
+    def __init__(self, in_features: int, hidden: Sequence[int] = (64, 64)):
+        super().__init__()
+        hidden = tuple(int(h) for h in hidden)
+        self.in_features, self.hidden = int(in_features), hidden
+        self.attn = MLP(self.in_features, (hidden[0],), 1)
+        self.embed = MLP(self.in_features, (hidden[0],), hidden[0])
+        self.head = MLP(hidden[0], hidden[1:], 1)
+
+    def forward(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        x = x.masked_fill(~mask[..., None], 0.0)
+        w = attention(self.attn(x)[..., 0], mask)
+        pooled = torch.matmul(w.unsqueeze(-2), self.embed(x)).squeeze(-2)
+        return self.head(pooled)
+
+
+class _Gaussian(nn.Module):
+    """TensorDict adapter: ``(x, mask) -> (loc [..., 1], scale [..., 1])`` of a policy."""
+
+    def __init__(self, policy):
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, x, mask):
+        loc, scale = self.policy.distribution(x, mask)
+        return loc[..., None], scale[..., None]
+
+
+class PPOTrainer:
+    """Clipped-PPO GAIL policy update for every role (module docstring).
+
+    Args:
+        arena: the batched arena (its device is the trainer's).
+        policies: ``{role: ModularPolicy}`` (updated in place).
+        reward_fn, init_fn: see :mod:`ppgail.train.gradcommon`.
+        cfg: the ``trainer`` config node (:class:`PPOConfig`).
+        generator: draws actions, start states and minibatch orders (on the arena's device).
+        bc_fn: optional ``fn(policies, generator) -> {role: loss}`` for ``trainer.bc_weight``.
+    """
+
+    def __init__(self, arena: Arena, policies: dict, reward_fn: RewardFn, init_fn: InitFn,
+                 cfg, generator: torch.Generator, bc_fn=None):
+        from tensordict.nn import TensorDictModule
+        from torchrl.modules import ProbabilisticActor, ValueOperator
+        from torchrl.objectives import ClipPPOLoss
+        from torchrl.objectives.value import GAE
+
+        self.arena, self.policies = arena, policies
+        self.reward_fn, self.init_fn, self.g = reward_fn, init_fn, generator
+        self.cfg = cfg if isinstance(cfg, PPOConfig) else PPOConfig.from_cfg(cfg)
+        self.bc_fn = bc_fn
+        if float(self.cfg.bc_weight) > 0 and bc_fn is None:
+            raise ValueError("trainer.bc_weight > 0 needs expert windows: pass bc_fn "
+                             "(ppgail.train.bptt.expert_bc_fn)")
+        self.roles = roles_of(arena.n_predators)
+        missing = [r for r in self.roles if r not in policies]
+        if missing:
+            raise ValueError(f"PPOTrainer needs a policy for every role {self.roles}, missing {missing}")
+        c = self.cfg
+        self.iteration = 0
+        self.values, self.losses, self.gae, self.opts = {}, {}, {}, {}
+        for r in self.roles:
+            pol = policies[r]
+            value = ValueNet(pol.in_features, c.value_hidden).to(arena.device)
+            actor = ProbabilisticActor(
+                TensorDictModule(_Gaussian(pol), in_keys=["x", "mask"], out_keys=["loc", "scale"]),
+                in_keys=["loc", "scale"], distribution_class=torch.distributions.Normal,
+                return_log_prob=True)
+            critic = ValueOperator(value, in_keys=["x", "mask"])
+            loss = ClipPPOLoss(actor, critic, clip_epsilon=float(c.clip),
+                               entropy_bonus=float(c.entropy_coef) > 0,
+                               entropy_coeff=float(c.entropy_coef), critic_coeff=float(c.value_coef),
+                               loss_critic_type="l2", normalize_advantage=bool(c.normalize_advantage),
+                               functional=False)
+            loss.set_keys(sample_log_prob="sample_log_prob")
+            self.values[r], self.losses[r] = value, loss
+            self.gae[r] = GAE(gamma=float(c.gamma), lmbda=float(c.lmbda), value_network=critic,
+                              average_gae=False)
+            self.opts[r] = torch.optim.Adam(list(pol.parameters()) + list(value.parameters()),
+                                            lr=float(c.lr))
+
+    # -- collection ------------------------------------------------------------------------
+    def collect(self):
+        """Roll ``worlds x horizon`` steps: per role ``(windows, a [W, H, A_r], logp)``."""
+        c, arena = self.cfg, self.arena
+        state = self.init_fn(int(c.worlds), self.g)
+        buf = FrameBuffer(self.roles)
+        acts = {r: ([], []) for r in self.roles}
+        with torch.no_grad():
+            obs = arena.observe(state)
+            buf.add(obs)
+            for _ in range(int(c.horizon)):
+                action, parts = decide(arena, obs, self.policies, generator=self.g)
+                for r, (a, loc, scale) in parts.items():
+                    acts[r][0].append(a)
+                    acts[r][1].append(torch.distributions.Normal(loc, scale).log_prob(a))
+                state = arena.step(state, action)
+                obs = arena.observe(state)
+                buf.add(obs)
+        win = buf.windows()
+        return win, {r: (torch.stack(a, 1), torch.stack(lp, 1)) for r, (a, lp) in acts.items()}
+
+    def _tensordict(self, role: str, w, a, logp, reward, valid):
+        """``[W * A_r, H]`` trajectories of one role (agents folded into the batch)."""
+        from tensordict import TensorDict
+
+        def fold(t):  # [W, T, A, ...] -> [W * A, T, ...]
+            return t.transpose(1, 2).flatten(0, 1)
+
+        x, m = fold(w.x), fold(w.mask)
+        h = a.shape[1]
+        b = x.shape[0]
+        reward = torch.where(valid, reward, torch.zeros((), device=reward.device, dtype=reward.dtype))
+        done = torch.zeros(b, h, 1, dtype=torch.bool, device=x.device)
+        done[:, -1] = True  # the horizon truncates every trajectory
+        return TensorDict({
+            "x": x[:, :-1], "mask": m[:, :-1],
+            "action": fold(a)[..., None], "sample_log_prob": fold(logp)[..., None],
+            "valid": fold(valid),
+            "next": {"x": x[:, 1:], "mask": m[:, 1:], "reward": fold(reward)[..., None].float(),
+                     "done": done, "terminated": torch.zeros_like(done)},
+        }, batch_size=[b, h])
+
+    # -- update ----------------------------------------------------------------------------
+    def update(self, batches: dict) -> dict[str, float]:
+        """Clipped PPO epochs on ``{role: TensorDict [W * A_r, H]}``; returns mean losses."""
+        c, it = self.cfg, self.iteration
+        stats: dict[str, float] = {}
+        for r, td in batches.items():
+            with torch.no_grad():
+                self.gae[r](td)
+            flat = td.reshape(-1)
+            flat = flat[flat["valid"]]
+            check_finite(f"{r} advantage", flat["advantage"], it)
+            n = flat.shape[0]
+            if n == 0:
+                continue
+            mb = min(int(c.minibatch), n)
+            sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0}
+            steps, gnorm = 0, 0.0
+            params = [p for g in self.opts[r].param_groups for p in g["params"]]
+            for _ in range(int(c.epochs)):
+                perm = torch.randperm(n, generator=self.g, device=self.g.device).to(flat.device)
+                for s in range(0, n - mb + 1, mb):
+                    out = self.losses[r](flat[perm[s:s + mb]])
+                    loss = sum(out[k] for k in sums if k in out.keys())
+                    if float(c.bc_weight) > 0:
+                        bc = self.bc_fn({r: self.policies[r]}, self.g)[r]
+                        loss = loss + float(c.bc_weight) * bc
+                        sums["bc"] = sums.get("bc", 0.0) + float(bc.detach())
+                    check_finite(f"{r} PPO loss", loss, it)
+                    self.opts[r].zero_grad(set_to_none=True)
+                    loss.backward()
+                    gnorm += clip_checked(params, float(c.max_grad_norm), f"{r} PPO", it)
+                    self.opts[r].step()
+                    for k in ("loss_objective", "loss_critic", "loss_entropy"):
+                        if k in out.keys():
+                            sums[k] += float(out[k].detach())
+                    steps += 1
+            for k, v in sums.items():
+                stats[f"ppo/{r}/{k}"] = v / max(steps, 1)
+            stats[f"ppo/{r}/grad_norm"] = gnorm / max(steps, 1)
+            stats[f"ppo/{r}/value_target"] = float(flat["value_target"].mean())
+        return stats
+
+    def step(self) -> dict[str, float]:
+        """One iteration: collect, reward, GAE, PPO epochs. Returns scalar stats."""
+        win, acts = self.collect()
+        with torch.no_grad():
+            rewards = self.reward_fn(win)
+        batches, stats = {}, {}
+        for r in self.roles:
+            reward, valid = rewards[r]
+            a, logp = acts[r]
+            if reward.shape != a.shape or valid.shape != a.shape:
+                raise ValueError(f"reward_fn must give {r} reward and valid of shape "
+                                 f"{tuple(a.shape)} [worlds, horizon, agents], got "
+                                 f"{tuple(reward.shape)} and {tuple(valid.shape)}")
+            check_finite(f"{r} reward", reward[valid], self.iteration)
+            stats[f"ppo/{r}/reward"] = float(reward[valid].mean()) if valid.any() else float("nan")
+            batches[r] = self._tensordict(r, win[r], a, logp, reward, valid.bool())
+        stats.update(self.update(batches))
+        self.iteration += 1
+        stats["ppo/agent_transitions"] = float(int(self.cfg.worlds) * int(self.cfg.horizon)
+                                               * self.arena.n_agents)
+        return stats
+
+    # -- resume ----------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Value nets, optimisers, generator state and iteration (the policies are the
+        caller's and are checkpointed with it)."""
+        return {"iteration": self.iteration,
+                "values": {r: v.state_dict() for r, v in self.values.items()},
+                "opts": {r: o.state_dict() for r, o in self.opts.items()},
+                "generator": generator_state(self.g)}
+
+    def load_state_dict(self, s: dict) -> None:
+        if set(s["values"]) != set(self.roles):
+            raise ValueError(f"PPO state has roles {sorted(s['values'])}, this run {list(self.roles)}")
+        self.iteration = int(s["iteration"])
+        for r in self.roles:
+            self.values[r].load_state_dict(s["values"][r])
+            self.opts[r].load_state_dict(s["opts"][r])
+        set_generator_state(self.g, s["generator"])
