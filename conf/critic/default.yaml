@@ -5,3 +5,4 @@ hidden: [64, 32, 16]
 prey: {lr: 5.0e-4, lambda_gp: 5.0, noise: 0.005, balance: 2}
 predator: {lr: 2.0e-4, lambda_gp: 10.0, noise: 0.005, balance: 2}
 batch_size: 64
+input: embedding         # embedding (thesis) | features (relational: bearing, range, closing speed) | both

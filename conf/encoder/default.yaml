@@ -8,4 +8,5 @@ batch_size: 64            # windows per step
 lr: 1.0e-3
 weights: {invariance: 25.0, variance: 25.0, covariance: 1.0}
 variance_target: 1.0      # hinge on the per-dimension std of the projector output
-augment: {state_noise: 0.02, neighbour_dropout: 0.10, feature_dropout: 0.05}
+augment: {state_noise: 0.02, neighbour_dropout: 0.10, feature_dropout: 0.05,
+          protect_relations: false, protect_k: 1}   # true: never drop the predator row (prey) / k nearest prey (predator)

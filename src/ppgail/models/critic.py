@@ -17,6 +17,10 @@
   to zero by ``until_fraction`` of training (§4.5 "Discriminator Noise"); apply it with
   :func:`ppgail.train.augment.add_state_noise` before the encoder.
 * :func:`make_optimizer`: RMSProp (§4.3.1).
+* ``critic.input`` (issue 12): ``embedding`` (the thesis), ``features`` (the relational
+  transition features of :mod:`ppgail.train.relational`: bearing, range, closing speed and
+  bearing rate to the predator / nearest prey) or ``both`` (concatenated);
+  :func:`critic_in_dim` gives the matching width, :meth:`Critic.for_input` builds one.
 """
 
 from __future__ import annotations
@@ -29,22 +33,47 @@ from torch import nn
 from ppgail.models.mlp import MLP
 
 
-class Critic(nn.Module):
-    """``h [..., in_dim] -> score [...]``; three hidden layers + ReLU, linear output."""
+CRITIC_INPUTS = ("embedding", "features", "both")
+N_RELATIONAL = 5  # ppgail.train.relational.FEATURE_NAMES
 
-    def __init__(self, in_dim: int, hidden: Sequence[int] = (64, 32, 16)):
+
+def check_critic_input(mode: str) -> str:
+    if mode not in CRITIC_INPUTS:
+        raise ValueError(f"critic.input must be one of {list(CRITIC_INPUTS)}, got {mode!r}")
+    return mode
+
+
+def critic_in_dim(mode: str, embed_dim: int) -> int:
+    """Critic input width for ``critic.input=mode`` with an encoder of ``embed_dim`` (2z)."""
+    check_critic_input(mode)
+    return {"embedding": int(embed_dim), "features": N_RELATIONAL,
+            "both": int(embed_dim) + N_RELATIONAL}[mode]
+
+
+class Critic(nn.Module):
+    """``h [..., in_dim] -> score [...]``; three hidden layers + ReLU, linear output.
+    ``input``: the ``critic.input`` mode the width was built for (kept in checkpoints)."""
+
+    def __init__(self, in_dim: int, hidden: Sequence[int] = (64, 32, 16), input: str = "embedding"):
         super().__init__()
         self.in_dim = int(in_dim)
         self.hidden = tuple(int(h) for h in hidden)
+        self.input = check_critic_input(input)
         self.net = MLP(self.in_dim, self.hidden, 1)
 
+    @classmethod
+    def for_input(cls, mode: str, embed_dim: int, hidden: Sequence[int] = (64, 32, 16)) -> Critic:
+        """A critic whose width matches ``critic.input=mode`` (:func:`critic_in_dim`)."""
+        return cls(critic_in_dim(mode, embed_dim), hidden, input=mode)
+
     def init_kwargs(self) -> dict:
-        return {"in_dim": self.in_dim, "hidden": list(self.hidden)}
+        return {"in_dim": self.in_dim, "hidden": list(self.hidden), "input": self.input}
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         if h.shape[-1] != self.in_dim:
             raise ValueError(
-                f"critic expects transition features [..., {self.in_dim}], got {tuple(h.shape)}"
+                f"critic (critic.input={self.input}) expects transition features "
+                f"[..., {self.in_dim}], got {tuple(h.shape)}"
             )
         return self.net(h)[..., 0]
 

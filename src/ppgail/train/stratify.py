@@ -1,0 +1,90 @@
+"""Attack-stratified sampling of expert windows (``trainer.stratify``, issue 12).
+
+In Couzin predator-prey data the predator is close to a prey in a minority of windows, so
+uniform batches (and uniform rollout start states) hold few attacks and the critic barely
+sees the chase. A window is an **attack** window when, at some frame, the predator and a
+prey are both present and closer than ``trainer.stratify.radius`` (arena units). The
+:class:`StratifiedSampler` draws a fixed share of attack windows per batch:
+``round(n * attack_share)`` attack windows and the rest from the other windows, each
+uniformly with replacement, in shuffled order. Use the same sampler for the expert critic
+batches and for the rollout start states (frame 0 of the drawn windows, e.g.
+:func:`ppgail.train.rollout.initial_state`), so policy and expert batches are stratified
+alike. ``attack_share: null`` keeps today's ``ExpertDataset.sample`` (weights from
+``expert.attack_weight``): :func:`sampler_from_cfg` then returns None.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def attack_mask(pos: torch.Tensor, present: torch.Tensor, n_predators: int,
+                radius: float) -> torch.Tensor:
+    """``pos [B, T, A, 2]``, ``present [B, T, A]`` -> ``[B]`` bool: predator (agent 0)
+    within ``radius`` of a present prey at some frame."""
+    if not float(radius) > 0:
+        raise ValueError(f"trainer.stratify.radius must be > 0, got {radius}")
+    if not n_predators:
+        raise ValueError("trainer.stratify.attack_share needs a predator-prey expert "
+                         "(this dataset has no predator)")
+    d = (pos[:, :, 1:] - pos[:, :, :1]).norm(dim=-1)  # [B, T, A-1]
+    near = (d < float(radius)) & present[:, :, 1:] & present[:, :, :1]
+    return near.flatten(1).any(dim=1)
+
+
+def attack_split(ds, radius: float, split: str = "train") -> tuple[torch.Tensor, torch.Tensor]:
+    """Window indices of ``split`` of an :class:`~ppgail.data.tensors.ExpertDataset`:
+    ``(attack, rest)``."""
+    if split not in ds.split:
+        raise KeyError(f"unknown split {split!r}; the dataset has {sorted(ds.split)}")
+    idx = ds.split[split]
+    hit = attack_mask(ds.pos[idx], ds.present[idx], ds.n_predators, radius).to(idx.device)
+    return idx[hit], idx[~hit]
+
+
+class StratifiedSampler:
+    """Draws ``round(n * share)`` windows from ``attack`` and the rest from ``rest``."""
+
+    def __init__(self, attack: torch.Tensor, rest: torch.Tensor, share: float):
+        share = float(share)
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"trainer.stratify.attack_share must be in [0, 1], got {share}")
+        if share > 0 and attack.numel() == 0:
+            raise ValueError(f"trainer.stratify.attack_share={share} but no window is an attack "
+                             "window: raise trainer.stratify.radius or set attack_share: null")
+        if share < 1 and rest.numel() == 0:
+            raise ValueError(f"trainer.stratify.attack_share={share} < 1 but every window is an "
+                             "attack window: lower trainer.stratify.radius or set attack_share: 1")
+        self.attack, self.rest, self.share = attack, rest, share
+
+    @property
+    def observed_share(self) -> float:
+        """Share of attack windows in the split (what uniform sampling would give)."""
+        n = self.attack.numel() + self.rest.numel()
+        return self.attack.numel() / max(n, 1)
+
+    def sample(self, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """``n`` window indices (on the index device), ``round(n * share)`` of them attacks."""
+        n = int(n)
+        k = int(round(n * self.share))
+        dev = generator.device if generator is not None else self.attack.device
+        parts = []
+        for pool, m in ((self.attack, k), (self.rest, n - k)):
+            if m:
+                pick = torch.randint(pool.numel(), (m,), generator=generator, device=dev)
+                parts.append(pool.to(dev)[pick])
+        out = torch.cat(parts) if parts else torch.zeros(0, dtype=torch.long, device=dev)
+        out = out[torch.randperm(n, generator=generator, device=dev)]
+        return out.to(self.attack.device)
+
+    @classmethod
+    def from_dataset(cls, ds, share: float, radius: float, split: str = "train") -> StratifiedSampler:
+        return cls(*attack_split(ds, radius, split), share)
+
+
+def sampler_from_cfg(ds, node, split: str = "train") -> StratifiedSampler | None:
+    """From ``trainer.stratify`` (``attack_share``, ``radius``); None when the share is null."""
+    if node is None or node.get("attack_share") is None:
+        return None
+    return StratifiedSampler.from_dataset(ds, float(node["attack_share"]),
+                                          float(node.get("radius", 8.0)), split)

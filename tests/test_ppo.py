@@ -1,0 +1,113 @@
+import copy
+
+import pytest
+import torch
+from trainer_helpers import (
+    flat_params,
+    init_fn,
+    mean_action,
+    tiny_arena,
+    tiny_policies,
+    turn_left_reward,
+)
+
+from ppgail.train.gradcommon import NonFiniteError
+from ppgail.train.ppo import PPOConfig, PPOTrainer, ValueNet
+
+CFG = dict(worlds=24, horizon=12, epochs=8, minibatch=512, lr=1e-2, gamma=0.5, clip=1.0)
+
+
+def make(lr=1e-2, noise="per_neighbour", reward=turn_left_reward, seed=0, **kw):
+    arena = tiny_arena()
+    pols = tiny_policies(noise=noise)
+    cfg = {**CFG, "lr": lr, **kw}
+    tr = PPOTrainer(arena, pols, reward, init_fn(arena), cfg, torch.Generator().manual_seed(seed))
+    return arena, pols, tr
+
+
+@pytest.mark.parametrize("noise", ["per_neighbour", "pooled"])
+def test_ppo_learns_to_turn_left_and_not_without_update(noise):
+    arena, pols, tr = make(noise=noise)
+    before = mean_action(arena, pols)
+    for _ in range(6):
+        stats = tr.step()
+    after = mean_action(arena, pols)
+    assert after > before + 0.08, (before, after)
+    assert stats["ppo/prey/reward"] > 0.1
+    # the same run with the update disabled (lr = 0) does not move
+    arena0, pols0, tr0 = make(lr=0.0, noise=noise)
+    p0 = flat_params(pols0).clone()
+    for _ in range(6):
+        tr0.step()
+    assert torch.equal(flat_params(pols0), p0)
+    assert abs(mean_action(arena0, pols0) - before) < 1e-6
+
+
+def test_ppo_batch_shapes_and_logprob_match_policy():
+    arena, pols, tr = make()
+    win, acts = tr.collect()
+    a, logp = acts["prey"]
+    assert a.shape == (24, 12, 4) and logp.shape == (24, 12, 4)
+    assert win["prey"].x.shape == (24, 13, 4, 4, 5)
+    r, v = turn_left_reward(win)["prey"]
+    td = tr._tensordict("prey", win["prey"], a, logp, r, v)
+    assert td.batch_size == torch.Size([24 * 4, 12])
+    assert bool(td["next", "done"][:, -1].all()) and not bool(td["next", "done"][:, :-1].any())
+    loc, scale = pols["prey"].distribution(td["x"], td["mask"])
+    lp = torch.distributions.Normal(loc, scale).log_prob(td["action"][..., 0])
+    torch.testing.assert_close(lp, td["sample_log_prob"][..., 0])
+    tr.gae["prey"](td)
+    assert td["advantage"].shape == (96, 12, 1) and torch.isfinite(td["advantage"]).all()
+
+
+def test_ppo_resume_is_bit_identical():
+    arena, pols, tr = make()
+    tr.step()
+    state = copy.deepcopy(tr.state_dict())
+    pols_b = copy.deepcopy(pols)
+    tr_b = PPOTrainer(arena, pols_b, turn_left_reward, init_fn(arena), CFG,
+                      torch.Generator().manual_seed(999))
+    tr_b.load_state_dict(state)
+    assert tr_b.iteration == 1
+    sa, sb = tr.step(), tr_b.step()
+    assert sa == sb and tr.iteration == tr_b.iteration == 2
+    assert torch.equal(flat_params(pols), flat_params(pols_b))
+
+
+def test_ppo_non_finite_reward_names_quantity():
+    def bad(win):
+        out = turn_left_reward(win)
+        r, v = out["prey"]
+        out["prey"] = (r * float("nan"), v)
+        return out
+
+    _, _, tr = make(reward=bad)
+    with pytest.raises(NonFiniteError, match="prey reward at iteration 0"):
+        tr.step()
+
+
+def test_ppo_config_errors_and_reward_shape():
+    with pytest.raises(ValueError, match="trainer.horizon"):
+        PPOConfig.from_cfg({"horizon": 0})
+    with pytest.raises(ValueError, match="trainer.gamma"):
+        PPOConfig.from_cfg({"gamma": 1.5})
+
+    def short(win):
+        return {r: (v[0][:, :-1], v[1][:, :-1]) for r, v in turn_left_reward(win).items()}
+
+    _, _, tr = make(reward=short)
+    with pytest.raises(ValueError, match="reward_fn must give"):
+        tr.step()
+    with pytest.raises(ValueError, match="bc_weight"):
+        make(bc_weight=0.5)
+
+
+def test_value_net_ignores_masked_rows():
+    net = ValueNet(5, (8, 8))
+    x = torch.randn(3, 6, 5)
+    mask = torch.ones(3, 6, dtype=torch.bool)
+    mask[:, 4:] = False
+    y = net(x, mask)
+    x2 = x.clone()
+    x2[:, 4:] = 1e3
+    assert y.shape == (3, 1) and torch.equal(y, net(x2, mask))
