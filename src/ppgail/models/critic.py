@@ -32,7 +32,6 @@ from torch import nn
 
 from ppgail.models.mlp import MLP
 
-
 CRITIC_INPUTS = ("embedding", "features", "both")
 N_RELATIONAL = 5  # ppgail.train.relational.FEATURE_NAMES
 
