@@ -11,7 +11,7 @@ lmbda: 0.95              # GAE lambda
 lr: 3.0e-4               # Adam, policy and value net of a role together
 entropy_coef: 0.0
 value_coef: 0.5
-value_hidden: [64, 64]   # value net: attention-pooled neighbour embedding [0], head [1:]
+value_hidden: [32, 32]   # value net: attention-pooled neighbour embedding [0], head [1:]
 max_grad_norm: 0.5
 normalize_advantage: true
 bc_weight: 0.0           # > 0: BC loss on expert windows kept during training

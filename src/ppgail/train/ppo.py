@@ -63,7 +63,7 @@ class PPOConfig:
     lr: float = 3e-4
     entropy_coef: float = 0.0
     value_coef: float = 0.5
-    value_hidden: tuple[int, ...] = (64, 64)
+    value_hidden: tuple[int, ...] = (32, 32)
     max_grad_norm: float = 0.5
     normalize_advantage: bool = True
     bc_weight: float = 0.0
@@ -95,7 +95,7 @@ class ValueNet(nn.Module):
     attention pooling of per-neighbour embeddings (as the policy's AN, §4.1.2) -> MLP ->
     ``[..., 1]``. Widths: ``hidden[0]`` for the embedding, ``hidden[1:]`` for the head."""
 
-    def __init__(self, in_features: int, hidden: Sequence[int] = (64, 64)):
+    def __init__(self, in_features: int, hidden: Sequence[int] = (32, 32)):
         super().__init__()
         hidden = tuple(int(h) for h in hidden)
         self.in_features, self.hidden = int(in_features), hidden
@@ -170,8 +170,9 @@ class PPOTrainer:
                                functional=False)
             loss.set_keys(sample_log_prob="sample_log_prob")
             self.values[r], self.losses[r] = value, loss
+            # shifted: one value-net call on frames 0..H (the next frame of t is frame t+1)
             self.gae[r] = GAE(gamma=float(c.gamma), lmbda=float(c.lmbda), value_network=critic,
-                              average_gae=False)
+                              average_gae=False, shifted=True)
             self.opts[r] = torch.optim.Adam(list(pol.parameters()) + list(value.parameters()),
                                             lr=float(c.lr))
 
@@ -223,8 +224,10 @@ class PPOTrainer:
         c, it = self.cfg, self.iteration
         stats: dict[str, float] = {}
         for r, td in batches.items():
+            td.refine_names(None, "time")  # [W * A_r, H]: GAE runs along the named time axis
             with torch.no_grad():
                 self.gae[r](td)
+            td.names = None
             flat = td.reshape(-1)
             flat = flat[flat["valid"]]
             check_finite(f"{r} advantage", flat["advantage"], it)
