@@ -130,3 +130,26 @@ def test_bptt_bc_loss_pulls_towards_expert_actions():
 def test_bptt_config_errors():
     with pytest.raises(ValueError, match="trainer.bptt_steps"):
         BPTTConfig.from_cfg({"bptt_steps": 0})
+
+
+@pytest.mark.parametrize("mode", ["embedding", "features", "both"])
+def test_bptt_gradient_flows_through_frozen_encoder_and_critic(mode):
+    from ppgail.models.critic import Critic
+    from ppgail.models.encoder import TransitionEncoder
+    from ppgail.train.relational import critic_reward_fn
+
+    torch.manual_seed(0)
+    enc = {r: TransitionEncoder(f, 8, 4, 16).freeze() for r, f in (("predator", 4), ("prey", 5))}
+    crit = {r: Critic.for_input(mode, e.out_dim, (8, 4)).requires_grad_(False) for r, e in enc.items()}
+    c0 = {r: torch.nn.utils.parameters_to_vector(c.parameters()).clone() for r, c in crit.items()}
+    arena = tiny_arena()
+    pols = tiny_policies()
+    p0 = flat_params(pols).clone()
+    tr = BPTTTrainer(arena, pols, critic_reward_fn(enc, crit, 1, mode), init_fn(arena),
+                     {"worlds": 4, "horizon": 6, "bptt_steps": 3, "lr": 1e-2},
+                     torch.Generator().manual_seed(0))
+    stats = tr.step()
+    assert stats["bptt/prey/grad_norm"] > 0 and stats["bptt/predator/grad_norm"] > 0
+    assert not torch.equal(flat_params(pols), p0)
+    for r, c in crit.items():  # frozen: untouched
+        assert torch.equal(torch.nn.utils.parameters_to_vector(c.parameters()), c0[r])

@@ -35,7 +35,7 @@ from ppgail.train.rollout import Windows
 FEATURE_NAMES = ("cos_bearing", "sin_bearing", "range", "closing_speed", "bearing_rate")
 N_FEATURES = len(FEATURE_NAMES)
 assert N_FEATURES == N_RELATIONAL
-__all__ = ["CRITIC_INPUTS", "FEATURE_NAMES", "N_FEATURES", "critic_in_dim", "critic_input",
+__all__ = ["CRITIC_INPUTS", "FEATURE_NAMES", "N_FEATURES", "critic_in_dim", "critic_input", "critic_reward_fn",
            "relational_features"]
 
 
@@ -97,3 +97,24 @@ def critic_input(mode: str, embedding: torch.Tensor | None, w: Windows, role: st
         raise ValueError(f"critic.input=both needs an embedding of shape {tuple(feats.shape[:-1])} "
                          f"+ [2z], got {None if embedding is None else tuple(embedding.shape)}")
     return torch.cat([embedding, feats.to(embedding.dtype)], dim=-1), valid & tvalid
+
+
+def critic_reward_fn(encoders: dict, critics: dict, n_predators: int, mode: str = "embedding",
+                     rate_scale: float = 20.0):
+    """The per-agent GAIL reward for :mod:`ppgail.train.ppo` / :mod:`ppgail.train.bptt`
+    (per-role critics, ``discriminator=per_role``): ``fn(windows) -> {role: (score
+    [B, T-1, A_r], valid)}``, the critic score of each agent's own transition (higher =
+    more expert-like, :mod:`ppgail.models.critic`) on ``critic.input=mode``. It keeps the
+    autograd graph (frozen encoder and critic pass gradients to the windows), so BPTT can
+    use it; PPO calls it under ``no_grad``."""
+    check_critic_input(mode)
+
+    def fn(win: dict[str, Windows]) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+        out = {}
+        for r, w in win.items():
+            emb = None if mode == "features" else encoders[r](w.x, w.mask, w.agent_mask)
+            h, valid = critic_input(mode, emb, w, r, n_predators, rate_scale)
+            out[r] = (critics[r](h), valid)
+        return out
+
+    return fn
