@@ -13,6 +13,12 @@ For a focal agent with neighbours ``i = 1..N`` (features ``x_i``, eq. 2-4):
   :func:`ppgail.data.features.turn_from_action`).
 * A focal agent with no neighbour at all (every mask entry False, e.g. an absent focal)
   gets ``a = 0``, i.e. action 0.5 (go straight), and all-zero attention; never NaN.
+* ``policy.noise`` (issue 12): ``per_neighbour`` is eq. 6-7 above, so the pre-sigmoid
+  action is ``N(sum w_i mu_i, sum w_i^2 sigma_i^2)``: a policy focused on one neighbour gets
+  up to sqrt(N) times the noise of a uniform one. ``pooled`` draws one Gaussian after the
+  pooling, ``N(sum w_i mu_i, (sum w_i sigma_i)^2)``. :meth:`ModularPolicy.distribution` gives
+  this Gaussian's ``(loc, scale)`` in either mode (log-probs for PPO, reparameterised
+  samples for BPTT; :func:`gaussian`).
 
 Two evaluation paths with the same aggregation (:func:`aggregate`):
 
