@@ -153,3 +153,11 @@ def test_bptt_gradient_flows_through_frozen_encoder_and_critic(mode):
     assert not torch.equal(flat_params(pols), p0)
     for r, c in crit.items():  # frozen: untouched
         assert torch.equal(torch.nn.utils.parameters_to_vector(c.parameters()), c0[r])
+
+
+def test_bptt_last_windows_cover_every_transition_once():
+    _, _, tr = make(horizon=25, bptt_steps=10)
+    tr.step()
+    lens = [w["prey"].x.shape[1] for w in tr.last_windows]
+    assert lens == [11, 11, 6] and not tr.last_windows[0]["prey"].x.requires_grad
+    torch.testing.assert_close(tr.last_windows[0]["prey"].x[:, -1], tr.last_windows[1]["prey"].x[:, 0])

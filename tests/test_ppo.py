@@ -111,3 +111,16 @@ def test_value_net_ignores_masked_rows():
     x2 = x.clone()
     x2[:, 4:] = 1e3
     assert y.shape == (3, 1) and torch.equal(y, net(x2, mask))
+
+
+def test_last_windows_cut_to_expert_length():
+    from ppgail.train.gradcommon import cut_windows
+
+    _, _, tr = make()
+    tr.step()
+    (win,) = tr.last_windows
+    w = cut_windows(win["prey"], length=4, stride=2)
+    assert w.x.shape == (24 * 5, 4, 4, 4, 5)  # 13 frames -> starts 0, 2, .., 8
+    torch.testing.assert_close(w.x[1], win["prey"].x[0, 2:6])
+    with pytest.raises(ValueError, match="windows.length=20"):
+        cut_windows(win["prey"], 20)

@@ -51,6 +51,7 @@ from ppgail.train.gradcommon import (
     check_finite,
     clip_checked,
     decide,
+    detached,
     generator_state,
     set_generator_state,
 )
@@ -142,6 +143,7 @@ class BPTTTrainer:
         self.params = {r: [p for p in policies[r].parameters() if p.requires_grad] for r in self.roles}
         self.opts = {r: torch.optim.Adam(self.params[r], lr=float(self.cfg.lr)) for r in self.roles}
         self.iteration = 0
+        self.last_windows: list = []  # detached {role: Windows [W, K+1, ...]} per chunk of the last step
 
     def _update(self, win: dict, stats: dict) -> None:
         it, c = self.iteration, self.cfg
@@ -185,13 +187,16 @@ class BPTTTrainer:
         buf.add(obs)
         stats: dict[str, float] = {}
         chunks = 0
+        self.last_windows = []
         for t in range(int(c.horizon)):
             action, _ = decide(arena, obs, self.policies, generator=self.g)
             state = arena.step(state, action)
             obs = arena.observe(state)
             buf.add(obs)
             if len(buf) - 1 == int(c.bptt_steps) or t == int(c.horizon) - 1:
-                self._update(buf.windows(), stats)
+                win = buf.windows()
+                self.last_windows.append(detached(win))
+                self._update(win, stats)
                 chunks += 1
                 state = ArenaState(state.pos.detach(), state.heading.detach(), state.present)
                 obs = arena.observe(state)

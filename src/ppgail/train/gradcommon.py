@@ -105,6 +105,21 @@ class FrameBuffer:
                 for r, vals in self.frames.items()}
 
 
+def cut_windows(w: Windows, length: int, stride: int = 1) -> Windows:
+    """Cut ``[B, S, ...]`` rollout frames into ``[B * n, length, ...]`` windows starting every
+    ``stride`` frames (the expert's layout, for the critic updates and metrics)."""
+    s = w.x.shape[1]
+    if s < length:
+        raise ValueError(f"rollout of {s} frames is shorter than windows.length={length}")
+    starts = torch.arange(0, s - length + 1, int(stride), device=w.x.device)
+    offs = starts[:, None] + torch.arange(int(length), device=w.x.device)
+    return Windows(*(t[:, offs].flatten(0, 1) for t in (w.x, w.mask, w.agent_mask)))
+
+
+def detached(win: dict[str, Windows]) -> dict[str, Windows]:
+    return {r: Windows(w.x.detach(), w.mask, w.agent_mask) for r, w in win.items()}
+
+
 def generator_state(g: torch.Generator) -> torch.Tensor:
     return g.get_state().clone()
 

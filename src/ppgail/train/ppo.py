@@ -154,6 +154,7 @@ class PPOTrainer:
             raise ValueError(f"PPOTrainer needs a policy for every role {self.roles}, missing {missing}")
         c = self.cfg
         self.iteration = 0
+        self.last_windows: list = []  # {role: Windows [W, H+1, ...]} of the last step
         self.values, self.losses, self.gae, self.opts = {}, {}, {}, {}
         for r in self.roles:
             pol = policies[r]
@@ -265,6 +266,7 @@ class PPOTrainer:
     def step(self) -> dict[str, float]:
         """One iteration: collect, reward, GAE, PPO epochs. Returns scalar stats."""
         win, acts = self.collect()
+        self.last_windows = [win]  # for the GAIL core's critic update (cut_windows)
         with torch.no_grad():
             rewards = self.reward_fn(win)
         batches, stats = {}, {}
