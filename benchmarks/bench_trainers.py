@@ -13,7 +13,9 @@ configured widths: timing only):
   members, ``train.episodes`` episodes, ``train.pert_steps`` steps), *not* the EMA rollout,
   critic updates and ES tell (see ``bench_gail.py`` for a whole generation).
 
-``agent_transitions_per_s`` counts every agent's transition that the iteration generated
+``s_per_iter`` is the best wall time of ``--iters`` timed iterations after one warm-up,
+``cpu_s_per_iter`` the process CPU time of that iteration (all threads; on a shared machine
+wall >> CPU means the process waited for a core). ``agent_transitions_per_s`` counts every agent's transition that the iteration generated
 (``worlds x horizon x 33``, for ES ``P x episodes x steps x 33``). The critic update of the
 GAIL core is not included for any trainer. Start states are random (square of side 20).
 
@@ -109,16 +111,18 @@ def bench(trainer: str, threads: int, device: torch.device, iters: int, hidden) 
         shape = {"population": p, "episodes": e, "pert_steps": steps}
     run()  # warm-up (and torchrl's first-call setup)
     _sync(device)
-    times = []
+    times, cpu = [], []
     for _ in range(iters):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         run()
         _sync(device)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     sec = min(times)
     return {"trainer": trainer, "threads": threads, "device": str(device), **shape,
             "policy_hidden": list(pols["prey"].hidden), "s_per_iter": round(sec, 4),
             "s_per_iter_median": round(sorted(times)[len(times) // 2], 4),
+            "cpu_s_per_iter": round(min(cpu), 4),  # process CPU time (all threads)
             "agent_transitions": work, "agent_transitions_per_s": round(work / sec, 1)}
 
 
