@@ -124,3 +124,47 @@ def test_last_windows_cut_to_expert_length():
     torch.testing.assert_close(w.x[1], win["prey"].x[0, 2:6])
     with pytest.raises(ValueError, match="windows.length=20"):
         cut_windows(win["prey"], 20)
+
+
+def _trainer_cfg(make_cfg, name):
+    try:  # the trainer group joins the defaults list when the GAIL core wires it
+        return make_cfg(f"trainer={name}")
+    except Exception:  # noqa: BLE001
+        return make_cfg(f"+trainer={name}")
+
+
+@pytest.mark.parametrize("name", ["es", "ppo", "bptt"])
+def test_trainer_config_group_composes(make_cfg, name):
+    from ppgail.train.bptt import BPTTConfig
+
+    cfg = _trainer_cfg(make_cfg, name)
+    assert cfg.trainer.name == name and cfg.trainer.stratify.attack_share is None
+    assert cfg.policy.noise == "per_neighbour" and cfg.critic.input == "embedding"
+    assert cfg.encoder.augment.protect_relations is False
+    if name == "ppo":
+        c = PPOConfig.from_cfg(cfg.trainer)
+        assert (c.worlds, c.horizon, c.value_hidden) == (64, 32, (32, 32))
+    if name == "bptt":
+        assert BPTTConfig.from_cfg(cfg.trainer).bptt_steps == 10
+
+
+def test_ppo_bc_loss_pulls_towards_expert_actions():
+    from test_bptt import _constant_expert
+
+    from ppgail.train.bptt import expert_bc_fn
+
+    arena = tiny_arena()
+    ds = _constant_expert(arena, 0.9)
+
+    def zero(win):
+        return {r: (w.x[:, 1:, :, 0, 0] * 0.0, w.agent_mask[:, 1:]) for r, w in win.items()}
+
+    pols = tiny_policies()
+    tr = PPOTrainer(arena, pols, zero, init_fn(arena),
+                    {**CFG, "worlds": 4, "horizon": 4, "epochs": 4, "minibatch": 16, "bc_weight": 1.0,
+                     "lr": 3e-2},
+                    torch.Generator().manual_seed(0), bc_fn=expert_bc_fn(ds, 16))
+    first = tr.step()["ppo/prey/bc"]
+    for _ in range(8):
+        last = tr.step()["ppo/prey/bc"]
+    assert last < 0.5 * first
