@@ -24,7 +24,7 @@ from omegaconf import DictConfig
 from ppgail.config import CONF_DIR, active_stabilisers, setup_job
 from ppgail.train import run_state as rs_mod
 from ppgail.train.evaluation import METRICS, Evaluator, verdicts
-from ppgail.train.gail import GailTrainer, NonFiniteError
+from ppgail.train.gail import GailTrainer, NonFiniteError  # noqa: F401  (re-exported)
 from ppgail.train.run_state import ResumeError, RunState, Summary, run_dir
 
 
@@ -142,7 +142,7 @@ def run(cfg: DictConfig, callback=None) -> Summary:
         print(f"[gail] resuming {rdir} at generation {trainer.generation} (MLflow run {rs.run_id})")
     tracker = make_tracker(cfg)
     tags = {"run_dir": str(rdir), "stabilisers": ",".join(active_stabilisers(cfg)) or "none",
-            "trainer": str(cfg.get("trainer", {}).get("name", "es"))}
+            "trainer": trainer.trainer_name, "critic_input": trainer.critic_mode}
     sweep = _sweep_name(cfg)
     if sweep:
         tags["sweep"] = sweep
@@ -168,7 +168,7 @@ def run(cfg: DictConfig, callback=None) -> Summary:
                 gen = trainer.generation
                 try:
                     m, snap = trainer.generation_step(ev)
-                except NonFiniteError as e:
+                except FloatingPointError as e:  # NonFiniteError of any trainer
                     good = last_path if last_path.exists() else None
                     tracker.set_tags({"stopped": f"non-finite at generation {gen}"})
                     raise NonFiniteError(

@@ -18,7 +18,9 @@ Algorithm 1, line by line, as implemented here:
 6-11. ``critic.<role>.balance`` WGAN-GP updates of each role's critic (RMSProp), predator
      first; with ``disc_noise`` Gaussian noise of std ``critic.<role>.noise`` (linearly decayed
      to 0 by ``until_fraction`` of training) on the state channels of both batches;
-12-13. the policy update of ``trainer``: for ``es`` (the thesis), PIN and AN of every role are
+12-13. the policy update of ``trainer`` (``ppo`` and ``bptt``: ``ppgail.train.ppo`` /
+     ``ppgail.train.bptt`` with per-agent critic rewards, :meth:`GailTrainer.reward_fn`;
+     they share everything else below); for ``es`` (the thesis), PIN and AN of every role are
      perturbed (``es.num_perturbations`` mirrored pairs each, the layout of
      ``ppgail.train.es.Population``), ALL candidates are evaluated in one batched arena rollout
      of ``train.pert_steps`` steps from ``train.episodes`` shared expert initial states
@@ -62,8 +64,12 @@ from ppgail.sim.rollout import (
     roles_of,
 )
 from ppgail.train import es as es_mod
+from ppgail.train import relational
 from ppgail.train import rewards as rw
 from ppgail.train import stabilisers as stab
+from ppgail.train.stratify import sampler_from_cfg
+
+TRAINERS = ("es", "ppo", "bptt")
 
 SUBMODULES = ("pin", "an")
 
@@ -113,6 +119,16 @@ class GailTrainer:
         missing = [r for r in self.roles if r not in encoders]
         if missing:
             raise ValueError(f"no frozen encoder for role(s) {missing} (have {sorted(encoders)})")
+        self.trainer_name = str((cfg.get("trainer") or {}).get("name", "es"))
+        if self.trainer_name not in TRAINERS:
+            raise ValueError(f"trainer.name must be one of {list(TRAINERS)}, got {self.trainer_name!r}")
+        self.critic_mode = str(cfg.critic.get("input", "embedding"))
+        if self.mode == "joint" and self.critic_mode != "embedding":
+            raise ValueError(f"critic.input={self.critic_mode} does not combine with discriminator=joint "
+                             "(the joint critic reads pooled embeddings); use discriminator=per_role")
+        if self.mode == "joint" and self.trainer_name != "es":
+            raise ValueError(f"trainer={self.trainer_name} does not combine with discriminator=joint: "
+                             "its per-agent rewards come from each role's own critic; use discriminator=per_role")
         self.T = int(ds.roles[self.roles[0]].x.shape[1])
         self.M = int(cfg.train.num_generations)
         self.arena = Arena.from_cfg(cfg.env, int(ds.n_prey), int(ds.n_predators), device)
@@ -156,6 +172,8 @@ class GailTrainer:
         )
         self.g_cpu = generator(seed, "gail/sampling")
         self.g_dev = generator(seed, "gail/noise", device)
+        self.sampler = sampler_from_cfg(ds, (cfg.get("trainer") or {}).get("stratify"))
+        self.updater = self._make_updater() if self.trainer_name != "es" else None
         self.generation = 0
         # evaluation batch size: as large as train.eval_batch allows with disjoint expert halves
         self.n_expert = int(ds.split["train"].numel())
@@ -175,9 +193,11 @@ class GailTrainer:
         return self.cfg.critic["prey" if key == "joint" else key]
 
     def _critic_in_dim(self, key: str) -> int:
+        from ppgail.models.critic import critic_in_dim
+
         if key == "joint":
             return sum(int(self.encoders[r].out_dim) for r in self.roles)
-        return int(self.encoders[key].out_dim)
+        return critic_in_dim(self.critic_mode, int(self.encoders[key].out_dim))
 
     # -- encoder / critic evaluation ----------------------------------------------------
     def encode(self, role: str, w: Windows, noise_std: float = 0.0, chunk: int | None = None) -> torch.Tensor:
@@ -191,27 +211,96 @@ class GailTrainer:
                 out.append(self.encoders[role](x, m, w.agent_mask[s : s + chunk]))
         return torch.cat(out)
 
-    def critic_input(self, key: str, h: dict, am: dict) -> tuple[torch.Tensor, torch.Tensor]:
-        """Critic input and validity for critic ``key`` from per-role embeddings ``h`` and
-        agent masks ``am``: per role ``[B, T-1, A_r, 2z]``; joint ``[B, T-1, 1, 2z_pred + 2z_prey]``."""
+    def noisy(self, role: str, w: Windows, std: float) -> Windows:
+        """``w`` with ``disc_noise`` on its state channels (the critic's view of it)."""
+        if std <= 0:
+            return w
+        return Windows(stab.add_state_noise(w.x.float(), std, w.mask, self.flag[role], self.g_dev),
+                       w.mask, w.agent_mask)
+
+    def critic_input(self, key: str, h: dict, win: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """Critic input and validity for critic ``key`` from per-role embeddings ``h`` (None
+        for ``critic.input=features``) and windows ``win``: per role ``[B, T-1, A_r, d]``
+        (``critic.input``, ``ppgail.train.relational``); joint ``[B, T-1, 1, 2z_pred + 2z_prey]``."""
         if key != "joint":
-            return h[key], valid_transitions(am[key])
+            return relational.critic_input(self.critic_mode, h.get(key), win[key], key,
+                                           int(self.ds.n_predators))
+        am = {r: win[r].agent_mask for r in self.roles}
         vy = valid_transitions(am["prey"]).float()[..., None]
         prey = (h["prey"] * vy).sum(2, keepdim=True) / vy.sum(2, keepdim=True).clamp_min(1.0)
         valid = valid_transitions(am["predator"]) & (vy.sum(2) > 0)
         return torch.cat([h["predator"], prey], -1), valid
 
+    def embed(self, roles, win: dict, std: float = 0.0) -> tuple[dict, dict]:
+        """Noisy windows and their embeddings (skipped for ``critic.input=features``)."""
+        wn = {r: self.noisy(r, win[r], std) for r in roles}
+        h = {} if self.critic_mode == "features" else {r: self.encode(r, wn[r]) for r in roles}
+        return h, wn
+
     def scores(self, win: dict[str, Windows], noise: dict | None = None) -> dict:
         """Critic scores ``{key: (score [B, T-1, A'], valid)}`` of windows of every role."""
-        noise = noise or {}
-        h = {r: self.encode(r, win[r], noise.get(r, 0.0)) for r in self.roles}
-        am = {r: win[r].agent_mask for r in self.roles}
         out = {}
+        h, wn = self.embed(self.roles, win)
         with torch.no_grad():
             for k in self.critic_keys:
-                x, v = self.critic_input(k, h, am)
+                x, v = self.critic_input(k, h, wn)
                 out[k] = (self.critics[k](x), v)
         return out
+
+    # -- per-agent rewards of the gradient trainers ----------------------------------------
+    def reward_fn(self):
+        """``fn({role: Windows}) -> {role: (reward [B, T-1, A_r], valid)}``: each agent's
+        critic score of its own transition (differentiable, for ``bptt``), plus for
+        ``reward=shaped`` the per-agent §5.4 terms: ``lambda_avoid x`` the prey's range to
+        the predator and ``-lambda_attack x`` the predator's range to its nearest prey (the
+        relational range, in the feature scaling)."""
+        base = relational.critic_reward_fn(self.encoders, self.critics, int(self.ds.n_predators),
+                                           self.critic_mode)
+        rcfg = self.cfg.reward
+        shaped = str(rcfg.get("mode", "mean")) == "shaped" and int(self.ds.n_predators) > 0
+
+        def fn(win):
+            out = base(win)
+            if not shaped:
+                return out
+            for r, (score, valid) in list(out.items()):
+                lam = float(rcfg.get("lambda_avoid" if r == "prey" else "lambda_attack", 0.0))
+                if lam:
+                    feats, fv = relational.relational_features(win[r], r, int(self.ds.n_predators))
+                    sign = 1.0 if r == "prey" else -1.0
+                    out[r] = (score + sign * lam * feats[..., 2], valid & fv)
+            return out
+
+        return fn
+
+    def start_indices(self, n: int, split: str = "train", g: torch.Generator | None = None) -> torch.Tensor:
+        """Expert windows whose frame 0 starts rollouts: stratified by ``trainer.stratify``."""
+        g = g or self.g_cpu
+        if self.sampler is not None and split == "train":
+            return self.sampler.sample(n, g)
+        return self.ds.sample(split, n, generator=g)
+
+    def _make_updater(self):
+        from ppgail.train.bptt import BPTTTrainer, expert_bc_fn
+
+        for p in self.policies.values():
+            p.requires_grad_(True)
+        tcfg = self.cfg.trainer
+        bc_fn = expert_bc_fn(self.ds, int(tcfg.get("bc_batch", 16))) if float(tcfg.get("bc_weight", 0) or 0) > 0 else None
+
+        def init_fn(n: int, _g):
+            return initial_state(self.ds, self.start_indices(n), self.device)
+
+        g = generator(int(self.cfg.seed), f"trainer/{self.trainer_name}", self.device)
+        if self.trainer_name == "ppo":
+            from ppgail.train.ppo import PPOTrainer
+
+            cls = PPOTrainer
+        else:
+            cls = BPTTTrainer
+        # value networks are initialised inside: under a named seed, not the global RNG
+        return seeded(int(self.cfg.seed), f"trainer/{self.trainer_name}/init",
+                      lambda: cls(self.arena, self.policies, self.reward_fn(), init_fn, tcfg, g, bc_fn))
 
     # -- Algorithm 1 line 5 ---------------------------------------------------------------
     def rollout_policies(self) -> dict:
@@ -239,7 +328,7 @@ class GailTrainer:
         """Line 5: roll ``policies`` (default: :meth:`rollout_policies`) from expert initial
         states of ``split`` and cut the frames into windows."""
         c = self.cfg.train
-        idx = self.ds.sample(split, int(c.get("init_episodes", c.episodes)), generator=g_cpu or self.g_cpu)
+        idx = self.start_indices(int(c.get("init_episodes", c.episodes)), split, g_cpu)
         init = initial_state(self.ds, idx, self.device)
         return collect(
             self.arena, policies or self.rollout_policies(), init, int(c.init_steps), self.T,
@@ -264,17 +353,15 @@ class GailTrainer:
             critic, opt = self.critics[k], self.optims[k]
             rows = []
             for _ in range(int(ccfg.balance)):
-                e_idx = self.ds.sample("train", bs, generator=self.g_cpu)
+                e_idx = self.start_indices(bs)  # attack-stratified with trainer.stratify
                 p_idx = torch.randint(len(policy_win[self.roles[0]]), (bs,), generator=self.g_cpu)
                 roles = self.roles if k == "joint" else (k,)
-                he, hp, ame, amp = {}, {}, {}, {}
-                for r in roles:
-                    ew = self.expert_windows(r, e_idx)
-                    pw = policy_win[r].index(p_idx.to(policy_win[r].x.device))
-                    he[r], ame[r] = self.encode(r, ew, std), ew.agent_mask
-                    hp[r], amp[r] = self.encode(r, pw, std), pw.agent_mask
-                xe, ve = self.critic_input(k, he, ame)
-                xp, vp = self.critic_input(k, hp, amp)
+                ew = {r: self.expert_windows(r, e_idx) for r in roles}
+                pw = {r: policy_win[r].index(p_idx.to(policy_win[r].x.device)) for r in roles}
+                he, ewn = self.embed(roles, ew, std)
+                hp, pwn = self.embed(roles, pw, std)
+                xe, ve = self.critic_input(k, he, ewn)
+                xp, vp = self.critic_input(k, hp, pwn)
                 # eq. 13: the critic minimises E[D(policy)] - E[D(expert)] + lambda_gp * GP (eq. 12)
                 loss, st = critic_loss(critic, xe, xp, float(ccfg.lambda_gp), ve, vp, self.g_dev)
                 finite(f"critic/{k} loss", loss.detach(), gen)
@@ -306,7 +393,7 @@ class GailTrainer:
         c = self.cfg.train
         self.es, params, pop = es_mod.ask_population(self.es, self.roles, SUBMODULES, self.g_dev)
         member_idx = {r: pop.members(r, self.device) for r in self.roles}
-        idx = self.ds.sample("train", int(c.episodes), generator=self.g_cpu)
+        idx = self.start_indices(int(c.episodes))
         init = initial_state(self.ds, idx, self.device)
         E = init.pos.shape[0]
 
@@ -383,10 +470,13 @@ class GailTrainer:
         snap = {"policies": self.snapshot(), "g_cpu": self.g_cpu.get_state(), "g_dev": self.g_dev.get_state()}
         col = self.collect_policy()                                  # line 5
         metrics = self.update_critics(col.windows, gen)              # lines 6-11
-        metrics.update(self.es_step(gen))                            # lines 12-13
+        if self.updater is None:                                     # lines 12-13
+            metrics.update(self.es_step(gen))
+        else:
+            metrics.update(self.updater.step())
         for e in self.emas.values():                                 # line 14
             stab.ema_update(e, gen, self.stab.ema_start, self.stab.ema_every)
-        if "param_decay" in self.stab:                               # line 15
+        if "param_decay" in self.stab and self.updater is None:      # line 15
             self.es = stab.param_decay(self.es, float(self.cfg.train.gamma))
         sw = swarm_metrics(col.pos[:, 1:], col.heading[:, 1:], col.present[:, 1:], int(self.ds.n_predators))
         for k, v in sw.items():

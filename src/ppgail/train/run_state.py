@@ -98,6 +98,7 @@ def trainer_state(trainer, evaluator, rs: RunState) -> dict:
             "python": random.getstate(),
             "numpy": np.random.get_state(),
         },
+        "updater": None if trainer.updater is None else trainer.updater.state_dict(),
         "evaluator": evaluator.state_dict(),
         "best": rs.best,
         "history": rs.history,
@@ -137,6 +138,13 @@ def load_trainer_state(trainer, evaluator, s: dict, where: Path) -> RunState:
         torch.cuda.set_rng_state_all(rng["cuda"])
     random.setstate(rng["python"])
     np.random.set_state(rng["numpy"])
+    if trainer.updater is not None:
+        if s.get("updater") is None:
+            raise ResumeError(f"{where}: checkpoint of an ES run, but this run uses "
+                              f"trainer={trainer.trainer_name}; resume it with the trainer it was started with")
+        trainer.updater.load_state_dict(s["updater"])
+    elif s.get("updater") is not None:
+        raise ResumeError(f"{where}: checkpoint of a gradient-trainer run, but this run uses trainer=es")
     evaluator.load_state_dict(s.get("evaluator", {}))
     return RunState(s.get("run_id"), s["best"], list(s.get("history", [])),
                     list(s.get("pending", [])), dict(s.get("last", {})))

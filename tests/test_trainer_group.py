@@ -1,0 +1,95 @@
+"""The ``trainer`` group through the GAIL job: every trainer shares critics, metrics,
+checkpoints, resume and the NaN guard; options that do not combine are refused by name."""
+
+import pytest
+import torch
+
+from ppgail.config import compose
+from ppgail.stages import gail as job
+from ppgail.train import run_state
+
+GRAD = ["trainer.worlds=4", "trainer.horizon=6"]
+
+
+def _ov(trainer):
+    extra = GRAD + (["trainer.bptt_steps=3"] if trainer == "bptt" else ["trainer.minibatch=64", "trainer.epochs=1"] if trainer == "ppo" else [])
+    return [f"trainer={trainer}", *(extra if trainer != "es" else [])]
+
+
+@pytest.mark.parametrize("trainer", ["ppo", "bptt"])
+def test_gradient_trainers_run_the_shared_loop_and_resume_exactly(tmp_path, trainer):
+    ov = ["debug=tiny", "tracker=none", "expert=couzin_predator_prey", "train.num_generations=4",
+          "train.checkpoint_every=2", *_ov(trainer)]
+    ref = job.run(compose([*ov, "run_name=ref"], root=tmp_path))
+    assert ref.generations == 4 and set(ref.in_band) == {"predator", "prey"}
+    a = run_state.load(tmp_path / "data/gail/couzin_predator_prey/ref/last.pt")["state"]
+    assert a["updater"]["iteration"] == 4  # one policy iteration per generation, none lost
+
+    def kill(tr, m):
+        assert f"{trainer}/prey/grad_norm" in m and "critic/prey/gap" in m
+        if tr.generation == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        job.run(compose([*ov, "run_name=cut"], root=tmp_path), callback=kill)
+    job.run(compose([*ov, "run_name=cut", "resume=true"], root=tmp_path))
+    b = run_state.load(tmp_path / "data/gail/couzin_predator_prey/cut/last.pt")["state"]
+    assert b["updater"]["iteration"] == 4
+    for r in ("predator", "prey"):
+        for k in a["policies"][r]:
+            assert torch.allclose(a["policies"][r][k], b["policies"][r][k], atol=1e-6), (r, k)
+
+
+def test_resume_with_another_trainer_is_refused(tmp_path):
+    ov = ["debug=tiny", "tracker=none", "train.num_generations=2", "run_name=x"]
+    job.run(compose(ov, root=tmp_path))
+    with pytest.raises(run_state.ResumeError, match="trainer=ppo"):
+        job.run(compose([*ov, "resume=true", "trainer=ppo", *GRAD], root=tmp_path))
+
+
+@pytest.mark.parametrize("trainer", ["es", "ppo", "bptt"])
+def test_video_expert_with_shaped_reward_works_with_every_trainer(make_cfg, trainer):
+    from test_train_cli import _video_tracks
+
+    cfg = make_cfg("expert=video", "reward=shaped", "train.num_generations=2", *_ov(trainer))
+    _video_tracks(__import__("pathlib").Path(cfg.expert.tracks))
+    s = job.run(cfg)
+    assert s.generations == 2 and set(s.in_band) == {"predator", "prey"}
+
+
+def test_shaped_reward_adds_the_per_agent_range_terms(make_cfg):
+    base = job.build(make_cfg("expert=couzin_predator_prey", "trainer=bptt", *GRAD), torch.device("cpu"))
+    shaped = job.build(make_cfg("expert=couzin_predator_prey", "trainer=bptt", "reward=shaped",
+                                "reward.lambda_avoid=2.0", "reward.lambda_attack=3.0", *GRAD), torch.device("cpu"))
+    win = base.collect_policy().windows
+    from ppgail.train.relational import relational_features
+
+    r0, r1 = base.reward_fn()(win), shaped.reward_fn()(win)
+    for role, lam, sign in (("prey", 2.0, 1.0), ("predator", 3.0, -1.0)):
+        f, fv = relational_features(win[role], role, 1)
+        v = r1[role][1]
+        diff = (r1[role][0] - r0[role][0])[v]
+        assert torch.allclose(diff, sign * lam * f[..., 2][v], atol=1e-5)
+
+
+def test_critic_on_relational_features(make_cfg):
+    s = job.run(make_cfg("expert=couzin_predator_prey", "critic.input=features", "train.num_generations=2"))
+    assert s.generations == 2
+
+
+@pytest.mark.parametrize("bad, match", [
+    (["discriminator=joint", "trainer=ppo"], "trainer=ppo does not combine with discriminator=joint"),
+    (["discriminator=joint", "critic.input=features"], "critic.input=features does not combine with discriminator=joint"),
+    (["trainer=bptt", "env.boundary=periodic"], "periodic"),
+])
+def test_options_that_do_not_combine_are_named(make_cfg, bad, match):
+    grad = GRAD if any(b.startswith("trainer=") for b in bad) else []
+    with pytest.raises(ValueError, match=match):
+        job.build(make_cfg("expert=couzin_predator_prey", *bad, *grad), torch.device("cpu"))
+
+
+def test_attack_stratified_start_states(make_cfg):
+    tr = job.build(make_cfg("expert=couzin_predator_prey", "trainer.stratify.attack_share=1.0",
+                            "trainer.stratify.radius=30"), torch.device("cpu"))
+    idx = tr.start_indices(32)
+    assert set(idx.tolist()) <= set(tr.sampler.attack.tolist())
