@@ -39,8 +39,9 @@ def meta_for(df, dt=0.5, width=50.0, height=50.0) -> dict:
 
 
 def random_scene(recordings=("a", "b"), n_prey=4, n_predators=1, frames=24, seed=0,
-                 speed=2.5, turn_sd=0.05):
-    """Smooth random-walk tracks (step ``speed`` per frame) inside a 50 x 50 arena."""
+                 speed=2.5, turn_sd=0.05, reflect=True):
+    """Smooth random-walk tracks (step ``speed`` per frame) inside a 50 x 50 arena (reflected
+    at the walls unless ``reflect=False``: then short walks only, they may cross a wall)."""
     rng = np.random.default_rng(seed)
     rows = []
     for rec in recordings:
@@ -53,5 +54,9 @@ def random_scene(recordings=("a", "b"), n_prey=4, n_predators=1, frames=24, seed
                 pts.append(p.copy())
                 h += rng.normal(0, turn_sd)
                 p = p + speed * np.array([math.cos(h), math.sin(h)])
+                if reflect and not 1.0 <= p[0] <= 49.0:  # reflect at the walls
+                    h, p[0] = math.pi - h, min(max(p[0], 1.0), 49.0)
+                if reflect and not 1.0 <= p[1] <= 49.0:
+                    h, p[1] = -h, min(max(p[1], 1.0), 49.0)
             rows += path_track(rec, 10 + tid, role, range(frames), pts)
     return table(rows)

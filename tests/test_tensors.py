@@ -255,9 +255,9 @@ def test_arena_and_metadata_mismatch(make_cfg):
 def test_stage_builds_dataset_and_reports_from_a_tracks_file(make_cfg):
     from ppgail.stages.tensors import run
 
-    cfg = _cfg(make_cfg)
+    cfg = _cfg(make_cfg, f"+expert.tracks={make_cfg().paths.data}/mine.parquet")  # a user table
     df = random_scene(recordings=("a", "b", "c"), n_prey=3, frames=20)
-    write_tracks(df, cfg.paths.tracks, recordings=meta_for(df)["recordings"])
+    write_tracks(df, cfg.expert.tracks, recordings=meta_for(df)["recordings"])
     res = run(cfg)
     ds = load_dataset(res.dataset)
     assert len(ds) == res.summary["windows"] == 3 * (18 - 4 + 1)
@@ -325,7 +325,8 @@ def test_replaying_expert_actions_in_the_arena_reproduces_the_window(make_cfg):
     """The kinematics convention is the arena's: a_t turns heading_t into heading_{t+1}."""
     arena_mod = pytest.importorskip("ppgail.sim.arena")
     # constant speed 5 (2.5 per frame at dt 0.5), turns within +-max_turn, away from walls
-    df = random_scene(recordings=("a",), n_prey=3, frames=12, speed=2.5, turn_sd=0.08)
+    df = random_scene(recordings=("a",), n_prey=3, frames=12, speed=2.5, turn_sd=0.08,
+                      reflect=False)  # no wall turns (they exceed max_turn)
     cfg = _cfg(make_cfg, "windows.length=8", "windows.val_fraction=0")
     ds = build_dataset(df, meta_for(df), cfg)
     arena = arena_mod.Arena.from_cfg(cfg.env, n_prey=ds.n_prey, n_predators=1)

@@ -169,7 +169,7 @@ def test_split_by_time_blocks_keeps_footprints_disjoint_and_single_recording_fal
     a, info = split_windows(w, recs, split="recording", val_fraction=0.3, length=t,
                             block_frames=20, seed=0)
     assert info["used"] == "time" and "only 1 recording" in info["reason"]
-    assert info["val_blocks"] == 3 and info["blocks"] == 11
+    assert info["val_blocks"] == 3 and info["blocks"] == 10  # 200 frames / 20, no empty tail
     train, val = w[a == "train"], w[a == "val"]
     assert len(train) and len(val) and info["dropped"] == int((a == "drop").sum()) > 0
     assert not _footprints(train, t) & _footprints(val, t)

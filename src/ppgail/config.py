@@ -6,15 +6,20 @@ same config a command line would, with ``HydraConfig`` set so ``hydra.runtime.ch
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import random
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from ppgail.data.fingerprint import register_resolver
+
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+register_resolver()  # ${ppgail.fp:<kind>} in conf/paths/default.yaml
 
 
 def compose(
@@ -52,55 +57,111 @@ class ConfigError(ValueError):
     """An impossible config value; the message names the field and what was expected."""
 
 
-def _check(cfg: DictConfig, key: str, ok, expected: str) -> None:
-    value = OmegaConf.select(cfg, key)
-    if value is None:
+def _int(v) -> int:
+    """``v`` as an int; a bool, a fractional number or a non-numeric string raise ValueError."""
+    if isinstance(v, bool):
+        raise ValueError("a bool is not an integer")
+    if isinstance(v, float) and not v.is_integer():
+        raise ValueError(f"{v} is not an integer")
+    return int(v)
+
+
+def _check(cfg: DictConfig, key: str, ok, expected: str, allow_null: bool = True) -> None:
+    value = OmegaConf.select(cfg, key, throw_on_missing=False)
+    if value is None and allow_null:
         return
     try:
-        good = ok(value)
-    except TypeError:
+        good = bool(ok(value))
+    except (TypeError, ValueError, OverflowError):  # int("two"), float("abc"), int(None)
         good = False
     if not good:
         raise ConfigError(f"config field {key} = {value!r}: expected {expected}")
 
 
 def validate_config(cfg: DictConfig) -> None:
-    """Fail early, naming the field, on values no job can run with."""
+    """Fail early, naming the field, on values no job can run with (before anything is
+    written)."""
     pos = "a number > 0"
+    pos_int = "an integer >= 1"
+    _check(cfg, "seed", lambda v: _int(v) >= 0, "an integer >= 0", allow_null=False)
+    _check(cfg, "threads", lambda v: _int(v) >= 1, pos_int)
     for key in ("width", "height", "prey_speed", "pred_speed", "step_size", "max_turn",
                 "max_speed"):
         _check(cfg, f"env.{key}", lambda v: float(v) > 0, pos)
     _check(cfg, "env.boundary", lambda v: v in ("reflect", "periodic", "none"),
            "one of reflect, periodic, none")
-    _check(cfg, "expert.n_predators", lambda v: int(v) in (0, 1), "0 or 1")
-    n_pred = int(OmegaConf.select(cfg, "expert.n_predators") or 0)
-    _check(cfg, "expert.n_prey", lambda v: int(v) >= (1 if n_pred else 2),
+    _check(cfg, "expert.n_predators", lambda v: _int(v) in (0, 1), "0 or 1")
+    try:
+        n_pred = _int(OmegaConf.select(cfg, "expert.n_predators") or 0)
+    except ValueError:
+        n_pred = 0
+    _check(cfg, "expert.n_prey", lambda v: _int(v) >= (1 if n_pred else 2),
            "at least 1 prey with a predator, 2 without")
-    _check(cfg, "windows.length", lambda v: int(v) >= 2, "an integer >= 2 (one transition)")
+    _check(cfg, "windows.length", lambda v: _int(v) >= 2, "an integer >= 2 (one transition)")
+    _check(cfg, "windows.stride", lambda v: _int(v) >= 1, pos_int)
     _check(cfg, "windows.min_present", lambda v: 0 < float(v) <= 1, "a fraction in (0, 1]")
     for key in ("num_generations", "performance_eval", "checkpoint_every", "pert_steps",
                 "episodes"):
-        _check(cfg, f"train.{key}", lambda v: int(v) >= 1, "an integer >= 1")
-    _check(cfg, "es.num_perturbations", lambda v: int(v) >= 1, "an integer >= 1")
-    _check(cfg, "threads", lambda v: int(v) >= 1, "an integer >= 1")
+        _check(cfg, f"train.{key}", lambda v: _int(v) >= 1, pos_int)
+    _check(cfg, "train.encoder_epochs", lambda v: _int(v) >= 1,
+           "an integer >= 1 (VICReg epochs of the encoder a GAIL job trains on first use), or "
+           "null for encoder.epochs")
+    _check(cfg, "es.num_perturbations", lambda v: _int(v) >= 1, pos_int)
+    _check(cfg, "encoder.epochs", lambda v: _int(v) >= 1,
+           "an integer >= 1 (an untrained encoder is never cached)")
+    _check(cfg, "encoder.batch_size", lambda v: _int(v) >= 2,
+           "an integer >= 2 (VICReg needs two windows per batch)")
+    _check(cfg, "bc.batch_size", lambda v: _int(v) >= 1, pos_int)
+    _check(cfg, "bc.max_epochs", lambda v: _int(v) >= 1, pos_int)
+    _check(cfg, "bc.patience", lambda v: _int(v) >= 1, pos_int)
+    for key in ("encoder.lr", "bc.lr"):
+        _check(cfg, key, lambda v: float(v) > 0, pos)
+    _check(cfg, "video.overlay.scale", lambda v: float(v) > 0,
+           "a number > 0 (the overlay video's size relative to the input frames)")
+    _check(cfg, "evaluate.map_grid", lambda v: _int(v) >= 2,
+           "an integer >= 2 (grid points per axis of the policy maps)")
+
+
+_NESTED: contextvars.ContextVar[bool] = contextvars.ContextVar("ppgail_nested_job",
+                                                              default=False)
+
+
+@contextlib.contextmanager
+def nested_job() -> Iterator[None]:
+    """Inside it, :func:`setup_job` of a stage that an entry point runs for its inputs
+    validates only: it does not reset threads or reseed the global RNGs of the job."""
+    token = _NESTED.set(True)
+    try:
+        yield
+    finally:
+        _NESTED.reset(token)
 
 
 def setup_job(cfg: DictConfig) -> torch.device:
-    """Validate the config, set threads and seeds deliberately; return the torch device."""
+    """Validate the config; at the entry point of a job (not inside :func:`nested_job`) set
+    the threads and seed the global RNGs once; return the torch device.
+
+    Library code draws from named generators (``ppgail.seeding.generator``); the global seed
+    only fixes what third-party code draws (e.g. default ``nn.Module`` initialisation)."""
     validate_config(cfg)
-    torch.set_num_threads(int(cfg.threads))
-    seed = int(cfg.seed)
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
+    if not _NESTED.get():
+        torch.set_num_threads(int(cfg.threads))
+        seed = int(cfg.seed)
+        random.seed(seed)
+        np.random.seed(seed)
+        torch.manual_seed(seed)
     return resolve_device(cfg.device)
 
 
 def resolve_device(name: str) -> torch.device:
     """``cpu`` or ``cuda[:i]``; a clear error when CUDA is asked for but absent."""
-    dev = torch.device(name)
+    try:
+        dev = torch.device(name)
+    except (RuntimeError, TypeError) as e:
+        raise ConfigError(f"config field device = {name!r}: expected cpu or cuda[:i] ({e})") from e
     if dev.type == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError("device=cuda was requested but torch sees no CUDA device; use device=cpu")
+        raise ConfigError("config field device = 'cuda' was requested but torch sees no CUDA "
+                          "device; use device=cpu")
     return dev
 
 

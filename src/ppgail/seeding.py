@@ -27,3 +27,31 @@ def generator(seed: int, name: str, device: torch.device | str = "cpu") -> torch
 def numpy_rng(seed: int, name: str) -> np.random.Generator:
     """The numpy counterpart of :func:`generator` (for scipy/numpy-only code)."""
     return np.random.default_rng(derive_seed(seed, name))
+
+
+def init_module_(module: torch.nn.Module, generator: torch.Generator) -> torch.nn.Module:
+    """Re-initialise every ``nn.Linear`` of ``module`` in place exactly as PyTorch's default
+    (``kaiming_uniform_(a=sqrt(5))`` weights, ``U(-1/sqrt(fan_in), 1/sqrt(fan_in))`` biases)
+    but drawing from ``generator``, so building a model does not consume the global RNG.
+    A submodule with parameters of another kind raises ``TypeError`` (nothing is left on a
+    global-RNG initialisation by accident)."""
+    import math
+
+    for name, sub in module.named_modules():
+        own = list(sub.parameters(recurse=False))
+        if not own:
+            continue
+        if isinstance(sub, torch.nn.Linear):
+            g = generator
+            with torch.no_grad():
+                torch.nn.init.kaiming_uniform_(sub.weight, a=math.sqrt(5), generator=g)
+                if sub.bias is not None:
+                    bound = 1.0 / math.sqrt(sub.weight.shape[1]) if sub.weight.shape[1] else 0.0
+                    torch.nn.init.uniform_(sub.bias, -bound, bound, generator=g)
+        elif isinstance(sub, torch.nn.LayerNorm):
+            continue  # ones / zeros: no randomness
+        else:
+            raise TypeError(f"init_module_: {name or type(module).__name__} "
+                            f"({type(sub).__name__}) has parameters this function does not "
+                            "initialise")
+    return module

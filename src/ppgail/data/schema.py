@@ -221,9 +221,7 @@ def write_tracks(
     if missing:
         raise TracksError(f"{path}: no metadata for recording(s) {missing}")
     for name, meta in recordings.items():
-        absent = [k for k in RECORDING_META_KEYS if k not in meta]
-        if absent:
-            raise TracksError(f"{path}: metadata of recording {name!r} lacks {absent}")
+        check_recording_meta(meta, name, path)
     return write_parquet_with_meta(df, path, {"recordings": recordings, **(extra or {})})
 
 
@@ -253,19 +251,62 @@ def read_parquet_with_meta(
     except (pa.ArrowInvalid, OSError) as e:
         raise error(f"{path}: not a readable Parquet file ({e})") from e
     raw = (table.schema.metadata or {}).get(META_KEY)
-    return table.to_pandas(), (json.loads(raw) if raw else {"recordings": {}})
+    try:
+        meta = json.loads(raw) if raw else {"recordings": {}}
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise error(f"{path}: the {what} metadata (Parquet schema key "
+                    f"{META_KEY.decode()!r}) is not JSON ({e})") from e
+    if not isinstance(meta, dict):
+        raise error(f"{path}: the {what} metadata is a {type(meta).__name__}, expected a JSON "
+                    "object")
+    return table.to_pandas(), meta
 
 
-def read_tracks(path: str | os.PathLike) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Read and validate a tracks Parquet file; return ``(table, metadata)``."""
+def check_recording_meta(meta: Any, name: str, source: str | os.PathLike | None = None
+                         ) -> dict[str, Any]:
+    """Check one recording's metadata (:data:`RECORDING_META_KEYS`; ``fps``, ``dt``,
+    ``width``, ``height`` finite numbers > 0); return it with those as floats."""
+    where = f"{_where(source)}metadata of recording {name!r}"
+    if not isinstance(meta, dict):
+        raise TracksError(f"{where} is a {type(meta).__name__}, expected an object with "
+                          f"{list(RECORDING_META_KEYS)}")
+    absent = [k for k in RECORDING_META_KEYS if k not in meta]
+    if absent:
+        raise TracksError(f"{where} lacks {absent} (expected {list(RECORDING_META_KEYS)})")
+    out = dict(meta)
+    for k in ("fps", "dt", "width", "height"):
+        v = meta[k]
+        try:
+            f = float(v)
+            ok = not isinstance(v, bool) and np.isfinite(f) and f > 0
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise TracksError(f"{where}: {k} = {v!r}, expected a finite number > 0")
+        out[k] = f
+    return out
+
+
+def read_tracks(path: str | os.PathLike, keep_order: bool = False
+                ) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Read and validate a tracks Parquet file (rows and every recording's metadata); return
+    ``(table, metadata)``, the table sorted by (recording, frame, track_id) unless
+    ``keep_order`` (the file's row order, e.g. to count rows out of order)."""
     path = Path(path)
     raw, meta = read_parquet_with_meta(path, TracksError, "tracks")
     df = validate_tracks(raw, source=path)
-    missing = sorted(set(df["recording"].unique()) - set(meta.get("recordings", {})))
+    recs = meta.get("recordings", {})
+    if not isinstance(recs, dict):
+        raise TracksError(f"{path}: metadata 'recordings' is a {type(recs).__name__}, expected "
+                          "an object {recording: {fps, dt, width, height, source, units}}")
+    missing = sorted(set(df["recording"].unique()) - set(recs))
     if missing:
         raise TracksError(
             f"{path}: recording(s) {missing} have no metadata (fps, dt, width, height, "
             "source, units) in the Parquet schema; write the file with ppgail.data.schema"
             ".write_tracks"
         )
+    meta = {**meta, "recordings": {n: check_recording_meta(m, n, path) for n, m in recs.items()}}
+    if keep_order:
+        return coerce_tracks(raw, path), meta
     return df, meta

@@ -33,6 +33,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from ppgail.data.checks import DatasetError, check_arena, check_positions, count_out_of_order
 from ppgail.data.features import arena_dist_scale, channel_names, scene_features
 from ppgail.data.kinematics import Kinematics, derive_kinematics
 from ppgail.data.schema import atomic_path, coerce_tracks, validate_tracks
@@ -51,10 +52,6 @@ from ppgail.data.windows import (
 FORMAT = "ppgail.expert_dataset"
 VERSION = 1
 ROLES = ("predator", "prey")
-
-
-class DatasetError(ValueError):
-    """The tracks cannot give a dataset, or a dataset file is not one; the message says why."""
 
 
 @dataclass
@@ -170,35 +167,6 @@ def _get(node, key, default=None):
     return default if v is None else v
 
 
-def count_out_of_order(df: pd.DataFrame) -> int:
-    """Rows whose frame is before the previous row of the same (recording, track):
-    frames out of order (they are sorted; the count goes into the report)."""
-    d = df.groupby(["recording", "track_id"], sort=False)["frame"].diff()
-    return int((d < 0).sum())
-
-
-def check_arena(meta_recs: dict[str, dict], names: list[str], env) -> dict[str, float]:
-    """One arena for the dataset: every recording's width/height/dt agree and match ``env``."""
-    vals = {k: {float(meta_recs[n][k]) for n in names} for k in ("width", "height", "dt")}
-    for k, v in vals.items():
-        if len(v) > 1:
-            per = {n: meta_recs[n][k] for n in names}
-            raise DatasetError(
-                f"recordings disagree on metadata {k!r}: {per}; one dataset needs one arena "
-                "(build one dataset per arena size)"
-            )
-    width, height, dt = (next(iter(vals[k])) for k in ("width", "height", "dt"))
-    for key, val in (("width", width), ("height", height), ("step_size", dt)):
-        if not math.isclose(float(env[key]), val, rel_tol=1e-6):
-            what = "dt" if key == "step_size" else key
-            raise DatasetError(
-                f"the tracks' arena has {what}={val:g} (recording metadata) but env.{key}="
-                f"{float(env[key]):g}; the arena of rollouts must match the expert data: set "
-                f"env.{key}={val:g}"
-            )
-    return {"width": width, "height": height, "dt": dt}
-
-
 def build(
     tracks_df: pd.DataFrame, meta: dict[str, Any], cfg, source: str | None = None,
     progress: bool = False,
@@ -219,6 +187,7 @@ def build(
     if missing:
         raise DatasetError(f"{source or 'tracks'}: no metadata for recording(s) {missing}")
     arena = check_arena(recs_meta, names, env)
+    check_positions(df, arena, str(_get(env, "boundary", "reflect")), source)
     max_speed, max_turn = float(env.max_speed), float(env.max_turn)
     kin = derive_kinematics(df, recs_meta, n_predators=n_predators, max_speed=max_speed,
                             max_turn=max_turn, progress=progress)

@@ -33,6 +33,7 @@ import pandas as pd
 
 from ppgail.data.kinematics import RecordingKinematics
 from ppgail.data.schema import TracksError, atomic_path
+from ppgail.seeding import numpy_rng
 
 MODES = ("strict", "masked")
 SPLITS = ("recording", "time")
@@ -314,7 +315,7 @@ def split_windows(
         raise ValueError(f"windows.split must be one of {list(SPLITS)}, got {split!r}")
     if not 0.0 <= float(val_fraction) < 1.0:
         raise ValueError(f"windows.val_fraction must be in [0, 1), got {val_fraction}")
-    rng = np.random.default_rng(int(seed))
+    rng = numpy_rng(int(seed), "windows/split")
     assign = np.full(len(windows), "train", dtype=object)
     rec_ids = np.unique(windows["rec"].to_numpy()) if len(windows) else np.zeros(0, int)
     info: dict = {"requested": split, "used": split, "reason": "", "dropped": 0}
@@ -342,7 +343,7 @@ def split_windows(
     n_val_blocks = 0
     n_blocks = 0
     for r in rec_ids:
-        nb = recs[r].n_frames // bf + 1
+        nb = max(1, -(-recs[r].n_frames // bf))  # blocks that hold frames (no empty tail)
         n_blocks += nb
         k = min(nb - 1, max(1, round(val_fraction * nb))) if nb > 1 else 0
         is_val = np.zeros(nb + 1, bool)

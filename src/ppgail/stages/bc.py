@@ -5,7 +5,9 @@
 
 Reads the expert dataset ``paths.tensors`` (built first when missing), fits a
 ``ModularPolicy`` per role present (``policy`` and ``bc`` config groups; early stopping on
-the validation split) and writes them to ``paths.bc``. MLflow run (stage ``bc``):
+the validation split) and writes them with their fingerprint to ``paths.bc``
+(content-addressed by default: ``data/bc/<expert>-<fp>.pt``; ``ppgail.stages.inputs.bc_policies``
+loads it). MLflow run (stage ``bc``):
 ``bc/<role>/train_mse``, ``bc/<role>/val_mse`` per epoch, ``bc/<role>/baseline_mse``
 (constant mean action), ``bc/<role>/best_val_mse``, and ``bc_summary.json``.
 """
@@ -19,6 +21,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from ppgail.cli import user_errors
 from ppgail.config import CONF_DIR, setup_job
 
 log = logging.getLogger(__name__)
@@ -34,6 +37,7 @@ class BCStageResult:
 def run(cfg: DictConfig) -> BCStageResult:
     """Train and save the BC policies of ``cfg.expert``; returns path, policies, summary."""
     device = setup_job(cfg)
+    from ppgail.data.fingerprint import expected
     from ppgail.stages.inputs import expert_dataset
     from ppgail.tracking import make_tracker
     from ppgail.train.bc import train_bc
@@ -41,7 +45,8 @@ def run(cfg: DictConfig) -> BCStageResult:
     ds = expert_dataset(cfg, device)
     tracker = make_tracker(cfg)
     with tracker.start_run(cfg, stage="bc"):
-        policies = train_bc(cfg, ds, device=device, tracker=tracker)
+        policies = train_bc(cfg, ds, device=device, tracker=tracker,
+                            fingerprint=expected(cfg, "bc").to_dict())
         summary = {
             role: {"best_val_mse": r.best_val_mse, "baseline_mse": r.baseline_mse,
                    "train_mean_action": r.train_mean_action, "best_epoch": r.best_epoch,
@@ -57,6 +62,7 @@ def run(cfg: DictConfig) -> BCStageResult:
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
+@user_errors
 def main(cfg: DictConfig) -> None:
     run(cfg)
 

@@ -1,25 +1,227 @@
-"""Inputs of the learning stages (bc, encoder): the expert dataset, built on first use."""
+"""The inputs of the learning jobs, resolved by running the stages that make them.
+
+    ds = expert_dataset(cfg, device)          # tracks -> tensors (simulated / video stages first)
+    enc = encoders(cfg, ds, device)           # {role: frozen TransitionEncoder} (VICReg)
+    pols = bc_policies(cfg, ds, device)       # {role: ModularPolicy} (behavioural cloning)
+
+Every artefact is fingerprinted (``ppgail.data.fingerprint``): the default paths are
+content-addressed (``data/tensors/<expert>-<fp>.pt``), so a job finds the artefact of its own
+config or builds it; a file the user pointed at (``paths.tensors=...``) that was built from
+another config is refused with the differing keys named (:class:`FingerprintError`), never
+rebuilt silently. A corrupt cached file is rebuilt with a warning; a corrupt file the user
+pointed at is an error naming it. Nested stages run inside :func:`ppgail.config.nested_job`:
+they never reseed the global RNG of the job that asked for them.
+"""
 
 from __future__ import annotations
 
+import copy
 import logging
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
+
+from ppgail.config import nested_job, validate_config
+from ppgail.data.fingerprint import (
+    FingerprintError,
+    check,
+    encoder_epochs,
+    expected,
+    is_explicit,
+    matches,
+    simulated,
+    tracks_file,
+)
 
 log = logging.getLogger(__name__)
 
+__all__ = ["FingerprintError", "bc_policies", "encoders", "ensure_tracks", "expert_dataset"]
 
-def expert_dataset(cfg: DictConfig, device: torch.device | str = "cpu"):
-    """``ppgail.data.tensors.load_dataset(cfg.paths.tensors)``; when the file is missing it is
-    built first by the tensors stage (which simulates a Couzin expert's tracks if needed)."""
-    from ppgail.data.tensors import load_dataset
 
-    path = Path(cfg.paths.tensors)
+def _stale(path: Path, stored, kind: str, cfg: DictConfig, what: str) -> bool:
+    """True when ``path`` must be (re)built: the check for an explicit path raises instead."""
+    fp = expected(cfg, kind)
+    if matches(stored, fp):
+        return False
+    if is_explicit(cfg, kind):
+        check(path, stored, fp, f"paths.{kind}")
+    log.warning("%s %s does not match this config: rebuilding it", what, path)
+    return True
+
+
+def _unreadable(path: Path, err: Exception, cfg: DictConfig, kind: str) -> None:
+    """A corrupt file: an error naming it when the user pointed at it, else a warning."""
+    if is_explicit(cfg, kind):
+        raise err
+    log.warning("cached %s %s is unreadable (%s): rebuilding it", kind, path, err)
+
+
+# ----------------------------------------------------------------------------- tracks
+def _tracks_fingerprint(path: Path):
+    """The fingerprint stored in a tracks file's schema metadata (None when absent)."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    from ppgail.data.schema import META_KEY, TracksError
+
+    try:
+        raw = (pq.read_schema(path).metadata or {}).get(META_KEY)
+        meta = json.loads(raw) if raw else {}
+    except (OSError, ValueError) as e:  # ArrowInvalid and JSONDecodeError are ValueErrors
+        raise TracksError(f"{path}: not a readable tracks file ({e})") from e
+    return meta.get("fingerprint") if isinstance(meta, dict) else None
+
+
+def _video_tracks(cfg: DictConfig) -> None:
+    """Run the video stages (render -> detect -> track) that make ``video.tracks``: the
+    demo video is rendered first when ``video.input`` is the default and missing."""
+    from ppgail.data.schema import TracksError
+
+    import glob
+
+    video_in = OmegaConf.select(cfg, "video.input")
+    demo_default = "demo.mp4" in str(
+        OmegaConf.to_container(cfg.video, resolve=False).get("input"))
+    inputs = video_in if isinstance(video_in, str) else None
+    if inputs is not None and not Path(inputs).exists() and not glob.glob(inputs):
+        if not demo_default:
+            raise TracksError(f"video.input = {inputs!r}: no such video, folder or glob (the "
+                              "video stages make the tracks of expert=video from it)")
+        from ppgail.stages import render
+
+        log.info("no tracks and no demo video: rendering the demo video %s first", inputs)
+        with nested_job():
+            render.run(cfg)
+    from ppgail.stages import detect, track
+
+    log.info("no tracks at %s: running the video stages detect -> track on %s",
+             tracks_file(cfg), video_in)
+    with nested_job():
+        detect.run(cfg)
+        track.run(cfg)
+
+
+def ensure_tracks(cfg: DictConfig) -> Path:
+    """The tracks table of ``cfg.expert``, made first when missing: simulated for Couzin
+    experts (a stale or corrupt cached table is re-simulated), by the video stages for
+    ``expert=video``."""
+    from ppgail.data.schema import TracksError
+
+    path = tracks_file(cfg)
+    couzin = simulated(cfg)
+    if couzin and path.exists():
+        try:
+            stored = _tracks_fingerprint(path)
+        except TracksError as e:
+            _unreadable(path, e, cfg, "tracks")
+            stored, path_ok = None, False
+        else:
+            path_ok = True
+        if path_ok and not _stale(path, stored, "tracks", cfg, "tracks table"):
+            return path
+        from ppgail.stages import simulate
+
+        with nested_job():
+            simulate.run(cfg)
+    elif not path.exists():
+        if couzin:
+            log.info("tracks %s missing: simulating the %s expert first", path, cfg.expert.name)
+            from ppgail.stages import simulate
+
+            with nested_job():
+                simulate.run(cfg)
+        elif str(cfg.expert.get("source")) == "video":
+            _video_tracks(cfg)
     if not path.exists():
-        log.info("expert dataset %s missing: running the tensors stage first", path)
-        from ppgail.stages import tensors as tensors_stage
+        raise TracksError(f"{path}: no tracks file for expert {cfg.expert.name!r} "
+                          f"(source {cfg.expert.get('source')!r}); point expert.tracks at "
+                          "your tracks table")
+    return path
 
+
+# ----------------------------------------------------------------------------- tensors
+def expert_dataset(cfg: DictConfig, device: torch.device | str = "cpu"):
+    """The expert dataset of ``cfg`` (``paths.tensors``), built by the tensors stage when
+    missing or stale (which makes the tracks first: :func:`ensure_tracks`)."""
+    from ppgail.data.tensors import DatasetError, load_dataset
+
+    validate_config(cfg)
+    ensure_tracks(cfg)
+    path = Path(cfg.paths.tensors)
+    if path.exists():
+        try:
+            ds = load_dataset(path, device)
+        except DatasetError as e:
+            _unreadable(path, e, cfg, "tensors")
+        else:
+            if not _stale(path, ds.meta.get("fingerprint"), "tensors", cfg, "expert dataset"):
+                return ds
+    log.info("expert dataset %s missing: running the tensors stage first", path)
+    from ppgail.stages import tensors as tensors_stage
+
+    with nested_job():
         tensors_stage.run(cfg)
     return load_dataset(path, device)
+
+
+# ----------------------------------------------------------------------------- modules
+def _load_modules(cfg: DictConfig, kind: str, loader, ds, device):
+    """``loader(path, ds, device)`` of a fingerprint-matching ``paths.<kind>``, else None."""
+    from ppgail.models.checkpoint import CheckpointError, load_checkpoint
+
+    path = Path(cfg.paths[kind])
+    if not path.exists():
+        return None
+    try:
+        stored = load_checkpoint(path).get("state", {}).get("fingerprint")
+        if _stale(path, stored, kind, cfg, f"{kind} checkpoint"):
+            return None
+        return loader(path, ds=ds, device=device)
+    except CheckpointError as e:
+        if "does not match the current data" in str(e) and not is_explicit(cfg, kind):
+            log.warning("%s: %s; rebuilding it", path, e)
+            return None
+        _unreadable(path, e, cfg, kind)
+        return None
+
+
+def encoder_config(cfg: DictConfig) -> DictConfig:
+    """``cfg`` with ``encoder.epochs`` set to the epochs this job trains
+    (:func:`ppgail.data.fingerprint.encoder_epochs`)."""
+    ecfg = copy.deepcopy(cfg)
+    OmegaConf.set_struct(ecfg, False)
+    ecfg.encoder.epochs = encoder_epochs(cfg)
+    return ecfg
+
+
+def encoders(cfg: DictConfig, ds, device: torch.device | str = "cpu", tracker=None) -> dict:
+    """``{role: frozen TransitionEncoder}`` of ``cfg`` (``paths.encoder``): loaded when its
+    fingerprint matches, else VICReg-trained (``ppgail.train.vicreg``) for
+    ``train.encoder_epochs`` (or ``encoder.epochs`` when that is null) and cached."""
+    from ppgail.train import vicreg
+
+    validate_config(cfg)  # encoder.epochs / train.encoder_epochs >= 1 before anything is written
+    loaded = _load_modules(cfg, "encoder", vicreg.load_encoders, ds, device)
+    if loaded is None:
+        ecfg = encoder_config(cfg)
+        log.info("no encoders at %s: training them with VICReg (%d epochs, thesis §4.2.2)",
+                 cfg.paths.encoder, int(ecfg.encoder.epochs))
+        loaded = vicreg.train_encoders(ecfg, ds, device=device, tracker=tracker,
+                                       fingerprint=expected(cfg, "encoder").to_dict())
+    return {r: e.to(device).freeze() for r, e in loaded.items()}
+
+
+def bc_policies(cfg: DictConfig, ds, device: torch.device | str = "cpu", tracker=None) -> dict:
+    """``{role: ModularPolicy}`` behaviour-cloned on ``ds`` (``ppgail.train.bc``, thesis §4.5;
+    ``paths.bc``): loaded when its fingerprint matches, else trained and cached."""
+    from ppgail.train import bc
+
+    validate_config(cfg)
+    loaded = _load_modules(cfg, "bc", bc.load_bc, ds, device)
+    if loaded is None:
+        log.info("no BC policies at %s: training them (thesis §4.5)", cfg.paths.bc)
+        loaded = bc.train_bc(cfg, ds, device=device, tracker=tracker,
+                             fingerprint=expected(cfg, "bc").to_dict())
+    return {r: p.to(device) for r, p in loaded.items()}

@@ -26,9 +26,12 @@ import pandas as pd
 import torch
 from omegaconf import DictConfig
 
+from ppgail.cli import user_errors
 from ppgail.config import CONF_DIR, setup_job, to_container
+from ppgail.data.fingerprint import expected
 from ppgail.data.schema import atomic_path, make_recording_meta, write_tracks
 from ppgail.metrics.swarm import swarm_metrics
+from ppgail.seeding import generator
 from ppgail.sim.arena import Arena, ArenaState, Rollout, check_positive
 from ppgail.sim.couzin import CouzinModel
 
@@ -146,7 +149,7 @@ def simulate_expert(cfg: DictConfig, device: torch.device) -> tuple[Rollout, Cou
     if str(ex.couzin.get("init", "square")) != "square":
         raise ValueError(f"expert.couzin.init must be 'square', got {ex.couzin.init!r}")
     side = check_positive("expert.couzin.init_side", ex.couzin.init_side)
-    g = torch.Generator(device=device).manual_seed(int(cfg.seed))
+    g = generator(int(cfg.seed), f"simulate/{ex.name}", device)
     state = model.initial_state((episodes,), side=side, generator=g)
     if warmup:
         ro = model.simulate(state, warmup, g, progress=True)
@@ -170,7 +173,8 @@ def run(cfg: DictConfig) -> SimulateResult:
     df = tracks_table(ro, names, model.n_predators)
     extra = {"simulation": {"expert": to_container(cfg)["expert"], "env": to_container(cfg)["env"],
                             "seed": int(cfg.seed), "n_predators": model.n_predators,
-                            "n_prey": model.n_prey}}
+                            "n_prey": model.n_prey},
+             "fingerprint": expected(cfg, "tracks").to_dict()}
     tracks = write_tracks(df, Path(cfg.paths.tracks), {n: meta for n in names}, extra=extra)
 
     series = swarm_metrics(ro.pos, ro.heading, ro.present, model.n_predators)
@@ -197,6 +201,7 @@ def run(cfg: DictConfig) -> SimulateResult:
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
+@user_errors
 def main(cfg: DictConfig) -> None:
     res = run(cfg)
     print(f"tracks: {res.tracks} ({res.n_recordings} recordings x {res.n_frames} frames)")

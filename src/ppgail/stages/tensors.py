@@ -4,10 +4,13 @@
     python -m ppgail.stages.tensors expert=couzin_predator_prey windows=strict
     python -m ppgail.stages.tensors expert=video expert.attacks_csv=data/attacks.csv
 
-Reads ``expert.tracks`` when the expert sets it (video), else ``paths.tracks``; for Couzin
-experts a missing tracks file is simulated first (``ppgail.stages.simulate``). Writes
+Reads ``expert.tracks`` when the expert sets it (video), else ``paths.tracks``; a missing
+tracks file is made first (``ppgail.stages.inputs.ensure_tracks``: simulated for Couzin
+experts, the video stages for ``expert=video``). Writes
 
-* ``paths.tensors``: the dataset (``ppgail.data.tensors.save_dataset``);
+* ``paths.tensors``: the dataset (``ppgail.data.tensors.save_dataset``) with its fingerprint
+  (``meta["fingerprint"]``, ``ppgail.data.fingerprint``); the default path is
+  content-addressed (``data/tensors/<expert>-<fp>.pt``);
 * under ``paths.reports``: ``kinematics_quantiles.csv``, ``max_speed_per_track.csv``,
   ``kinematics.png`` (appendix B table 2, figs. 35-37), ``window_counts.csv`` /
   ``window_counts.png`` (appendix A table 1, both window modes), ``windows_per_split.csv``
@@ -29,7 +32,9 @@ import hydra
 import pandas as pd
 from omegaconf import DictConfig
 
+from ppgail.cli import user_errors
 from ppgail.config import CONF_DIR, setup_job
+from ppgail.data.fingerprint import expected, tracks_file
 from ppgail.data.kinematics import write_kinematics_report
 from ppgail.data.schema import atomic_path, read_tracks
 from ppgail.data.tensors import BuildResult, build, save_dataset
@@ -48,23 +53,14 @@ class TensorsResult:
 
 def tracks_path(cfg: DictConfig) -> Path:
     """``expert.tracks`` when set, else ``paths.tracks``."""
-    return Path(cfg.expert.get("tracks") or cfg.paths.tracks)
+    return tracks_file(cfg)
 
 
 def ensure_tracks(cfg: DictConfig) -> Path:
-    """The tracks file; simulated first for Couzin experts when it is missing."""
-    path = tracks_path(cfg)
-    if not path.exists() and str(cfg.expert.get("source")) == "couzin":
-        log.info("tracks %s missing: simulating the %s expert first", path, cfg.expert.name)
-        from ppgail.stages.simulate import run as simulate
+    """The tracks file, made first when missing (:func:`ppgail.stages.inputs.ensure_tracks`)."""
+    from ppgail.stages.inputs import ensure_tracks as _ensure
 
-        simulate(cfg)
-    if not path.exists():
-        hint = ("run the video stages (`make repro`) or point expert.tracks at your tracks table"
-                if str(cfg.expert.get("source")) == "video" else "run `python -m "
-                "ppgail.stages.simulate`")
-        raise FileNotFoundError(f"{path}: no tracks file for expert {cfg.expert.name!r}; {hint}")
-    return path
+    return _ensure(cfg)
 
 
 def metrics_of(report: dict[str, Any], suggest: dict[str, float]) -> dict[str, float]:
@@ -122,8 +118,9 @@ def run(cfg: DictConfig) -> TensorsResult:
     from ppgail.tracking import make_tracker
 
     path = ensure_tracks(cfg)
-    df, meta = read_tracks(path)
+    df, meta = read_tracks(path, keep_order=True)  # file order: rows_out_of_order counts it
     res = build(df, meta, cfg, source=str(path), progress=True)
+    res.dataset.meta["fingerprint"] = expected(cfg, "tensors").to_dict()
     ds_path = save_dataset(res.dataset, cfg.paths.tensors)
     units = ",".join(sorted({str(m.get("units", "units")) for m in meta["recordings"].values()}))
     units = units or "units"
@@ -159,6 +156,7 @@ def run(cfg: DictConfig) -> TensorsResult:
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
+@user_errors
 def main(cfg: DictConfig) -> None:
     run(cfg)
 

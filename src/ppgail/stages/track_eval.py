@@ -18,6 +18,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from ppgail.cli import user_errors
 from ppgail.config import CONF_DIR, setup_job
 from ppgail.data.schema import atomic_path, read_tracks
 from ppgail.video.evaluate import EvalError, evaluate_tracks
@@ -55,6 +56,7 @@ def run(cfg: DictConfig) -> TrackEvalResult:
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
+@user_errors
 def main(cfg: DictConfig) -> None:
     res = run(cfg)
     for c, m in res.metrics.items():

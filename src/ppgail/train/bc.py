@@ -31,6 +31,8 @@ import torch
 from tqdm.auto import tqdm
 
 from ppgail.models.policy import ModularPolicy
+from ppgail.seeding import generator as named_generator
+from ppgail.seeding import init_module_
 
 
 @dataclass
@@ -107,7 +109,12 @@ def fit_bc(
     x, mask, agent_mask = x.to(dev), mask.to(dev), agent_mask.to(dev)
     train_idx = train_idx.to(dev)
     val_idx = val_idx.to(dev) if val_idx is not None and len(val_idx) else None
-    bs = max(1, int(batch_size))
+    if int(batch_size) < 1 or int(max_epochs) < 1 or int(patience) < 1:
+        raise ValueError(
+            f"BC ({role}): bc.batch_size, bc.max_epochs and bc.patience must be integers >= 1, "
+            f"got {batch_size}, {max_epochs}, {patience}"
+        )
+    bs = int(batch_size)
     per_chunk = max(1, int(chunk_rows) // max(1, x[0, ..., 0].numel()))  # windows per chunk
 
     tgt, ok = target_actions(x[train_idx], mask[train_idx], agent_mask[train_idx])
@@ -179,19 +186,25 @@ class BCPolicies(dict):
 
 
 def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
-             progress: bool = True) -> BCPolicies:
+             progress: bool = True, fingerprint: dict | None = None) -> BCPolicies:
     """BC-pretrain one policy per role of ``ds`` (config groups ``policy`` and ``bc``) and
-    save them to ``cfg.paths.bc`` (:func:`ppgail.models.checkpoint.save_modules`)."""
+    save them to ``cfg.paths.bc`` (:func:`ppgail.models.checkpoint.save_modules`;
+    ``fingerprint`` is stored with them).
+
+    Every draw comes from the named streams ``bc/<role>`` (batch order) and
+    ``bc/<role>/init`` (initial weights) of ``cfg.seed``; the global RNG is neither read
+    nor reseeded."""
     from ppgail.config import to_container
     from ppgail.models.checkpoint import dataset_meta, save_modules
 
     device = torch.device(device) if device is not None else ds.device
-    gen = torch.Generator().manual_seed(int(cfg.seed))
     out = BCPolicies()
     out.results = {}
     for role, t in ds.roles.items():
-        torch.manual_seed(int(cfg.seed))
-        policy = ModularPolicy.from_cfg(cfg.policy, int(t.x.shape[-1]) - 1).to(device)
+        gen = named_generator(int(cfg.seed), f"bc/{role}", "cpu")
+        policy = ModularPolicy.from_cfg(cfg.policy, int(t.x.shape[-1]) - 1)
+        init_module_(policy, named_generator(int(cfg.seed), f"bc/{role}/init", "cpu"))
+        policy = policy.to(device)
         res = fit_bc(policy, t.x, t.mask, t.agent_mask, ds.split["train"], ds.split.get("val"),
                      lr=float(cfg.bc.lr), batch_size=int(cfg.bc.batch_size),
                      max_epochs=int(cfg.bc.max_epochs), patience=int(cfg.bc.patience),
@@ -200,8 +213,10 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
         out.results[role] = res
     summary = {r: {k: v for k, v in vars(res).items() if k != "history"}
                for r, res in out.results.items()}
-    save_modules(cfg.paths.bc, dict(out), to_container(cfg), dataset_meta(ds),
-                 extra={"bc": summary})
+    extra = {"bc": summary}
+    if fingerprint is not None:
+        extra["fingerprint"] = fingerprint
+    save_modules(cfg.paths.bc, dict(out), to_container(cfg), dataset_meta(ds), extra=extra)
     return out
 
 

@@ -30,6 +30,8 @@ from tqdm.auto import tqdm
 
 from ppgail.models.encoder import TransitionEncoder, transition_mask
 from ppgail.models.mlp import MLP
+from ppgail.seeding import generator as named_generator
+from ppgail.seeding import init_module_
 from ppgail.train.augment import augment_view
 
 
@@ -111,6 +113,7 @@ def fit_encoder(
     tracker=None,
     generator: torch.Generator | None = None,
     progress: bool = True,
+    init_generator: torch.Generator | None = None,
 ) -> VICRegResult:
     """Train a :class:`TransitionEncoder` on state windows with VICReg.
 
@@ -121,12 +124,27 @@ def fit_encoder(
         cfg: the ``encoder`` config group (embed_dim, z_dim, hidden, projector, epochs,
             batch_size, lr, weights, variance_target, augment).
         flag_channel: index of the predator flag channel (never augmented), or None.
+        generator: the batch order and augmentation stream (on ``x``'s device);
+            ``init_generator`` (CPU) the initial weights (default: ``generator`` when it is
+            a CPU generator). With neither, PyTorch's global RNG initialises the weights.
     """
+    if int(cfg.epochs) < 1:
+        raise ValueError(f"encoder.epochs = {cfg.epochs}: expected an integer >= 1 (an "
+                         "untrained encoder is never returned)")
+    if int(cfg.batch_size) < 2:
+        raise ValueError(f"encoder.batch_size = {cfg.batch_size}: expected an integer >= 2")
     dev = x.device
-    encoder = TransitionEncoder.from_cfg(cfg, x.shape[-1]).to(dev)
-    projector = build_projector(encoder.out_dim, cfg.projector).to(dev)
+    init = init_generator
+    if init is None and generator is not None and generator.device.type == "cpu":
+        init = generator
+    encoder = TransitionEncoder.from_cfg(cfg, x.shape[-1])
+    projector = build_projector(encoder.out_dim, cfg.projector)
+    if init is not None:  # initial weights from the named stream, not the global RNG
+        init_module_(encoder, init)
+        init_module_(projector, init)
+    encoder, projector = encoder.to(dev), projector.to(dev)
     opt = torch.optim.Adam([*encoder.parameters(), *projector.parameters()], lr=float(cfg.lr))
-    bs = max(1, int(cfg.batch_size))
+    bs = int(cfg.batch_size)
     train_idx = train_idx.to(dev)
     result = VICRegResult(encoder)
     epochs = int(cfg.epochs)
@@ -196,28 +214,36 @@ def flag_channel(channels) -> int | None:
 
 
 def train_encoders(cfg, ds, device: torch.device | str | None = None, tracker=None,
-                   progress: bool = True) -> Encoders:
-    """VICReg-train one frozen encoder per role of ``ds`` (config group ``encoder``) and
-    save them to ``cfg.paths.encoder`` (:func:`ppgail.models.checkpoint.save_modules`)."""
+                   progress: bool = True, fingerprint: dict | None = None) -> Encoders:
+    """VICReg-train one frozen encoder per role of ``ds`` (config group ``encoder``, for
+    ``encoder.epochs`` epochs) and save them to ``cfg.paths.encoder``
+    (:func:`ppgail.models.checkpoint.save_modules`; ``fingerprint`` is stored with them).
+
+    Every draw comes from the named streams ``vicreg/<role>`` (batches, augmentations) and
+    ``vicreg/<role>/init`` (weights) of ``cfg.seed``: the global RNG is neither read nor
+    reseeded."""
     from ppgail.config import to_container
     from ppgail.models.checkpoint import dataset_meta, feature_layout, save_modules
 
     device = torch.device(device) if device is not None else ds.device
-    gen = torch.Generator(device=device).manual_seed(int(cfg.seed))
     layout = feature_layout(ds)
     out = Encoders()
     out.results = {}
     for role, t in ds.roles.items():
-        torch.manual_seed(int(cfg.seed))
+        gen = named_generator(int(cfg.seed), f"vicreg/{role}", device)
+        init = named_generator(int(cfg.seed), f"vicreg/{role}/init", "cpu")
         res = fit_encoder(t.x[..., :-1].to(device), t.mask.to(device), t.agent_mask.to(device),
                           ds.split["train"], ds.split.get("val"), cfg.encoder,
                           flag_channel=flag_channel(layout[role]["channels"]), role=role,
-                          tracker=tracker, generator=gen, progress=progress)
+                          tracker=tracker, generator=gen, progress=progress,
+                          init_generator=init)
         out[role] = res.encoder
         out.results[role] = res
     summary = {r: res.final for r, res in out.results.items()}
-    save_modules(cfg.paths.encoder, dict(out), to_container(cfg), dataset_meta(ds),
-                 extra={"vicreg": summary})
+    extra = {"vicreg": summary}
+    if fingerprint is not None:
+        extra["fingerprint"] = fingerprint
+    save_modules(cfg.paths.encoder, dict(out), to_container(cfg), dataset_meta(ds), extra=extra)
     return out
 
 
