@@ -55,3 +55,12 @@ def init_module_(module: torch.nn.Module, generator: torch.Generator) -> torch.n
                             f"({type(sub).__name__}) has parameters this function does not "
                             "initialise")
     return module
+
+
+def build_module(factory, generator: torch.Generator) -> torch.nn.Module:
+    """``factory()`` (a module constructor) with its weights drawn from ``generator``
+    (:func:`init_module_`): the constructor's own default initialisation runs inside
+    ``torch.random.fork_rng``, so the global RNG is left exactly where it was."""
+    with torch.random.fork_rng(devices=[]):
+        module = factory()
+    return init_module_(module, generator)

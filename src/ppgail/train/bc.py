@@ -32,7 +32,7 @@ from tqdm.auto import tqdm
 
 from ppgail.models.policy import ModularPolicy
 from ppgail.seeding import generator as named_generator
-from ppgail.seeding import init_module_
+from ppgail.seeding import build_module
 
 
 @dataclass
@@ -202,8 +202,9 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
     out.results = {}
     for role, t in ds.roles.items():
         gen = named_generator(int(cfg.seed), f"bc/{role}", "cpu")
-        policy = ModularPolicy.from_cfg(cfg.policy, int(t.x.shape[-1]) - 1)
-        init_module_(policy, named_generator(int(cfg.seed), f"bc/{role}/init", "cpu"))
+        n_in = int(t.x.shape[-1]) - 1
+        policy = build_module(lambda n_in=n_in: ModularPolicy.from_cfg(cfg.policy, n_in),
+                              named_generator(int(cfg.seed), f"bc/{role}/init", "cpu"))
         policy = policy.to(device)
         res = fit_bc(policy, t.x, t.mask, t.agent_mask, ds.split["train"], ds.split.get("val"),
                      lr=float(cfg.bc.lr), batch_size=int(cfg.bc.batch_size),
@@ -226,4 +227,5 @@ def load_bc(path, ds=None, device: torch.device | str | None = None) -> dict[str
     from ppgail.models.checkpoint import feature_layout, load_modules
 
     expect = {"layout": feature_layout(ds)} if ds is not None else None
-    return load_modules(path, expect, device, kind=ModularPolicy)
+    with torch.random.fork_rng(devices=[]):  # rebuilding runs the default init: keep the
+        return load_modules(path, expect, device, kind=ModularPolicy)  # global RNG as is

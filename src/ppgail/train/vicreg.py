@@ -31,7 +31,7 @@ from tqdm.auto import tqdm
 from ppgail.models.encoder import TransitionEncoder, transition_mask
 from ppgail.models.mlp import MLP
 from ppgail.seeding import generator as named_generator
-from ppgail.seeding import init_module_
+from ppgail.seeding import build_module
 from ppgail.train.augment import augment_view
 
 
@@ -137,11 +137,12 @@ def fit_encoder(
     init = init_generator
     if init is None and generator is not None and generator.device.type == "cpu":
         init = generator
-    encoder = TransitionEncoder.from_cfg(cfg, x.shape[-1])
-    projector = build_projector(encoder.out_dim, cfg.projector)
-    if init is not None:  # initial weights from the named stream, not the global RNG
-        init_module_(encoder, init)
-        init_module_(projector, init)
+    if init is not None:  # initial weights from the named stream, the global RNG untouched
+        encoder = build_module(lambda: TransitionEncoder.from_cfg(cfg, x.shape[-1]), init)
+        projector = build_module(lambda: build_projector(encoder.out_dim, cfg.projector), init)
+    else:
+        encoder = TransitionEncoder.from_cfg(cfg, x.shape[-1])
+        projector = build_projector(encoder.out_dim, cfg.projector)
     encoder, projector = encoder.to(dev), projector.to(dev)
     opt = torch.optim.Adam([*encoder.parameters(), *projector.parameters()], lr=float(cfg.lr))
     bs = int(cfg.batch_size)
@@ -253,5 +254,6 @@ def load_encoders(path, ds=None, device: torch.device | str | None = None) -> di
     from ppgail.models.checkpoint import feature_layout, load_modules
 
     expect = {"layout": feature_layout(ds)} if ds is not None else None
-    mods = load_modules(path, expect, device, kind=TransitionEncoder)
+    with torch.random.fork_rng(devices=[]):  # rebuilding runs the default init: keep the
+        mods = load_modules(path, expect, device, kind=TransitionEncoder)  # global RNG as is
     return {r: m.freeze() for r, m in mods.items()}
