@@ -23,7 +23,6 @@ the neighbour (or the focal agent) is masked. Absent agents have zero position/h
 from __future__ import annotations
 
 import json
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path

@@ -77,9 +77,9 @@ def _tracks_fingerprint(path: Path):
 def _video_tracks(cfg: DictConfig) -> None:
     """Run the video stages (render -> detect -> track) that make ``video.tracks``: the
     demo video is rendered first when ``video.input`` is the default and missing."""
-    from ppgail.data.schema import TracksError
-
     import glob
+
+    from ppgail.data.schema import TracksError
 
     video_in = OmegaConf.select(cfg, "video.input")
     demo_default = "demo.mp4" in str(

@@ -31,8 +31,8 @@ import torch
 from tqdm.auto import tqdm
 
 from ppgail.models.policy import ModularPolicy
-from ppgail.seeding import generator as named_generator
 from ppgail.seeding import build_module
+from ppgail.seeding import generator as named_generator
 
 
 @dataclass

@@ -30,8 +30,8 @@ from tqdm.auto import tqdm
 
 from ppgail.models.encoder import TransitionEncoder, transition_mask
 from ppgail.models.mlp import MLP
-from ppgail.seeding import generator as named_generator
 from ppgail.seeding import build_module
+from ppgail.seeding import generator as named_generator
 from ppgail.train.augment import augment_view
 
 
