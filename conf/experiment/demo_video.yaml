@@ -7,6 +7,10 @@ defaults:
   - override /env: video
   - override /stabiliser: [bc_pretrain, ema, es_clip, disc_noise, param_decay]   # table 5: pretrain
 
+paths:                    # explicit artefact paths: the outs of dvc.yaml (checked by fingerprint)
+  tensors: ${paths.data}/tensors/video.pt
+  encoder: ${paths.data}/encoder/video.pt
+  bc: ${paths.data}/bc/video.pt
 env:                      # the demo video's frame; speeds as the renderer moves the fish (px/frame)
   width: 1080.0
   height: 1080.0
@@ -20,6 +24,7 @@ encoder:
 bc:
   max_epochs: 60
 train:
+  encoder_epochs: null    # GAIL uses the encoder stage's encoder (encoder.epochs)
   num_generations: 30
   performance_eval: 5
   checkpoint_every: 10

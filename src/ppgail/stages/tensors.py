@@ -5,7 +5,7 @@
     python -m ppgail.stages.tensors expert=video expert.attacks_csv=data/attacks.csv
 
 Reads ``expert.tracks`` when the expert sets it (video), else ``paths.tracks``; a missing
-tracks file is made first (``ppgail.stages.inputs.ensure_tracks``: simulated for Couzin
+tracks file is made first (``ppgail.stages.expert_tracks.ensure_tracks``: simulated for Couzin
 experts, the video stages for ``expert=video``). Writes
 
 * ``paths.tensors``: the dataset (``ppgail.data.tensors.save_dataset``) with its fingerprint
@@ -57,8 +57,8 @@ def tracks_path(cfg: DictConfig) -> Path:
 
 
 def ensure_tracks(cfg: DictConfig) -> Path:
-    """The tracks file, made first when missing (:func:`ppgail.stages.inputs.ensure_tracks`)."""
-    from ppgail.stages.inputs import ensure_tracks as _ensure
+    """The tracks file, made first when missing (:func:`ppgail.stages.expert_tracks.ensure_tracks`)."""
+    from ppgail.stages.expert_tracks import ensure_tracks as _ensure
 
     return _ensure(cfg)
 
