@@ -149,9 +149,14 @@ def test_crossing_fish_keep_their_own_axes():
     xy, idx = np.unique(np.concatenate([xy1, xy2]), axis=0, return_index=True)
     w = np.concatenate([w1, w2])[idx]
     _, covs = gmm_split(xy, w, 2, length=16.0, width=4.0, shape_prior=1.0)
-    angles = sorted(_axes(c)[0] for c in covs)
-    assert angles[0] == pytest.approx(0.0, abs=0.15) or angles[1] == pytest.approx(np.pi, abs=0.15)
-    assert any(abs(a - np.pi / 3) < 0.15 for a in angles)
+    angles = [_axes(c)[0] for c in covs]
+
+    def off(a, b):  # angle between two body axes (an axis is defined modulo pi)
+        return abs((a - b + np.pi / 2) % np.pi - np.pi / 2)
+
+    # both axes found, one per fish (in either order)
+    assert min(max(off(angles[0], 0.0), off(angles[1], np.pi / 3)),
+               max(off(angles[1], 0.0), off(angles[0], np.pi / 3))) < 0.15, angles
 
 
 def test_prey_just_ahead_of_the_predator_is_a_prey_not_its_snout(tmp_path):

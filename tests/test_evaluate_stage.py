@@ -34,6 +34,7 @@ def trained(root):
     return gail.run(at(root, EXPERT))
 
 
+@pytest.mark.slow
 def test_evaluate_writes_summary_and_figures(root, trained):
     cfg = at(root, EXPERT, *SMALL)
     res = evaluate.run(cfg)  # neither run_id nor checkpoint: the latest finished GAIL run
@@ -60,7 +61,14 @@ def test_evaluate_writes_summary_and_figures(root, trained):
     assert tab.position_error_mean.iloc[0] == 0 and tab.heading_error_mean_deg.iloc[0] == 0
     comp = pd.read_csv(res.out_dir / "compare.csv")
     assert {"expert", "gail", "couzin"} <= set(comp.source)
-    assert comp.in_band.between(0, 1).all()
+    # the table and the logged metrics agree row by row (a fraction of steps, NaN-free for
+    # the expert itself)
+    assert comp[comp.source == "expert"].in_band.notna().all()
+    for row in comp.itertuples():
+        key = f"eval_final/{row.source}/{row.metric}_in_band"
+        if key in res.metrics:
+            assert res.metrics[key] == pytest.approx(row.in_band, abs=1e-5, nan_ok=True), key  # csv: 6 d.p.
+    assert any(k.endswith("_in_band") for k in res.metrics)
     for k in ("eval_final/gail/polarization_mean", "eval_final/couzin/escape_alignment_in_band",
               "eval_final/prediction/random/prey/position_error_final"):
         assert k in res.metrics

@@ -14,6 +14,7 @@ def _history(cfg, run_id, key):
     return sorted(m.step for m in client.get_metric_history(run_id, key))
 
 
+@pytest.mark.slow
 def test_resume_after_kill_logs_every_generation_once(tmp_path):
     ov = ["debug=tiny", "train.num_generations=5", "train.checkpoint_every=2", "train.performance_eval=1"]
     cfg = compose(ov, root=tmp_path)
@@ -78,6 +79,19 @@ def test_predator_prey_joint_shaped_bc_ema(make_cfg):
     assert "rollout/escape_alignment" in seen
     # the EMA holds an average, not the online weights
     assert not torch.equal(tr.emas["prey"].ema_model.get_flat("pin"), tr.policies["prey"].get_flat("pin"))
+    # control: with sigma > 0 but a zero ES learning rate the policies stay where they were, so
+    # the change above is the ES update, not perturbation noise left in the weights
+    still = make_cfg("expert=couzin_predator_prey", "discriminator=joint", "reward=shaped",
+                     "stabiliser=[es_clip]", "es.prey.lr=0", "es.predator.lr=0")
+    tr0 = gail.GailTrainer(still, ds, gail.ensure_encoders(still, ds, device), device)
+    start = {r: tr0.policies[r].get_flat("pin").clone() for r in tr0.roles}
+    tr0.baseline = tr0.compute_baseline()
+    for g in range(2):
+        tr0.generation = g
+        tr0.generation_step()
+    for r in tr0.roles:
+        assert float(tr0.es[f"{r}/pin"].sigma) > 0
+        assert torch.equal(start[r], tr0.policies[r].get_flat("pin")), r
 
 
 def test_prey_only_trains_only_prey_and_per_role_is_default(make_cfg):

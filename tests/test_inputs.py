@@ -171,9 +171,9 @@ def test_bc_policies_are_cached_by_fingerprint(tmp_path):
     other = _cfg(tmp_path, "bc.max_epochs=2", "policy.hidden=[8,8,4]")
     assert other.paths.bc != cfg.paths.bc
     pol = inputs.bc_policies(other, ds, "cpu")
-    assert pol["prey"].state_dict().keys() != first["prey"].state_dict().keys() or any(
-        a.shape != b.shape for a, b in zip(pol["prey"].state_dict().values(),
-                                           first["prey"].state_dict().values(), strict=True))
+    shapes = [tuple(v.shape) for v in pol["prey"].state_dict().values()]
+    assert shapes != [tuple(v.shape) for v in first["prey"].state_dict().values()]
+    assert Path(other.paths.bc).exists()
 
 
 def test_stale_simulated_tracks_at_an_explicit_path_are_refused(tmp_path):
@@ -235,3 +235,26 @@ def test_same_command_cold_and_warm_gives_identical_generations(tmp_path):
         assert a.keys() == b.keys()
         for k in a:
             assert a[k] == b[k] or (math.isnan(a[k]) and math.isnan(b[k])), k
+
+
+@pytest.mark.slow
+def test_video_expert_on_a_fresh_clone_runs_the_video_stages_first(tmp_path):
+    """`python train.py expert=video ...` with no tracks: render the demo (at the job's arena
+    size) -> detect -> track -> tensors, the way Couzin experts are simulated."""
+    cfg = _cfg(tmp_path, "expert=video", "env.width=540", "env.height=540",
+               "video.demo.frames=60")
+    ds = inputs.expert_dataset(cfg, "cpu")
+    assert Path(cfg.video.input).exists() and Path(cfg.video.tracks).exists()
+    assert not Path(cfg.video.labels.dir).exists()  # no YOLO labels for a training job
+    assert ds.n_predators == 1 and ds.n_prey >= 20 and len(ds) > 0
+    src = next(iter(ds.meta["source"]["recordings"].values()))
+    assert src["width"] == 540 and src["height"] == 540
+
+
+def test_a_missing_user_video_is_an_error_naming_the_key(tmp_path):
+    from ppgail.data.schema import TracksError
+
+    cfg = _cfg(tmp_path, "expert=video", f"video.input={tmp_path}/nothing/*.mp4")
+    with pytest.raises(TracksError, match=r"video\.input = .*nothing/\*\.mp4.*no such video"):
+        inputs.expert_dataset(cfg, "cpu")
+    assert not (tmp_path / "data").exists()

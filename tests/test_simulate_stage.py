@@ -36,7 +36,8 @@ def test_simulate_writes_tracks_metadata_and_figure(make_cfg, expert, n_pred):
     # figure and summary
     assert res.figure.exists() and res.figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     summary = json.loads(res.summary.read_text())["mean"]
-    assert 0 <= summary["polarization"] <= 1 and summary["sparsity"] > 0
+    # the zonal rules align the school: far above random headings (E|mean| ~ 0.37 for 6 fish)
+    assert summary["polarization"] > 0.6 and summary["sparsity"] > 0
     assert ("escape_alignment" in summary) == bool(n_pred)
     # seeded: the same config gives the same table
     df2, _ = read_tracks(simulate.run(cfg).tracks)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from ppgail.data.schema import make_recording_meta, write_tracks
 from ppgail.train import gail
@@ -14,6 +15,7 @@ from ppgail.train import gail
 REPO = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_train_py_multirun_logs_the_four_curves(tmp_path):
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1", MLFLOW_DISABLE_TELEMETRY="true")
     cmd = [sys.executable, "train.py", "-m", "debug=tiny", f"paths.root={tmp_path}",

@@ -9,6 +9,7 @@ rebuilt silently).
 
 from __future__ import annotations
 
+import copy
 import logging
 from pathlib import Path
 
@@ -64,7 +65,8 @@ def _tracks_fingerprint(path: Path):
 
 def _video_tracks(cfg: DictConfig) -> None:
     """Run the video stages (render -> detect -> track) that make ``video.tracks``: the
-    demo video is rendered first when ``video.input`` is the default and missing."""
+    demo video is rendered first (at ``env.width x env.height`` px) when ``video.input`` is the
+    default and missing."""
     import glob
 
     from ppgail.data.schema import TracksError
@@ -79,9 +81,17 @@ def _video_tracks(cfg: DictConfig) -> None:
                               "video stages make the tracks of expert=video from it)")
         from ppgail.stages import render
 
-        log.info("no tracks and no demo video: rendering the demo video %s first", inputs)
+        # the demo is rendered at the job's arena size (env.width x env.height px), so the
+        # tracks match env; no YOLO labels (training needs none)
+        rcfg = copy.deepcopy(cfg)
+        OmegaConf.set_struct(rcfg, False)
+        rcfg.video.render.width = int(round(float(cfg.env.width)))
+        rcfg.video.render.height = int(round(float(cfg.env.height)))
+        rcfg.video.labels.n_frames = 0
+        log.info("no tracks and no demo video: rendering the demo video %s first (%d x %d px)",
+                 inputs, rcfg.video.render.width, rcfg.video.render.height)
         with nested_job():
-            render.run(cfg)
+            render.run(rcfg)
     from ppgail.stages import detect, track
 
     log.info("no tracks at %s: running the video stages detect -> track on %s",

@@ -24,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ppgail.config import nested_job, validate_config
 from ppgail.data.fingerprint import FingerprintError, encoder_epochs, expected, is_explicit
-from ppgail.stages.expert_tracks import stale, unreadable, ensure_tracks
+from ppgail.stages.expert_tracks import ensure_tracks, stale, unreadable
 
 log = logging.getLogger(__name__)
 
