@@ -258,3 +258,20 @@ def test_a_missing_user_video_is_an_error_naming_the_key(tmp_path):
     with pytest.raises(TracksError, match=r"video\.input = .*nothing/\*\.mp4.*no such video"):
         inputs.expert_dataset(cfg, "cpu")
     assert not (tmp_path / "data").exists()
+
+
+def test_detector_fingerprint_follows_the_labels_and_training_settings(tmp_path):
+    from ppgail.data.fingerprint import detector
+
+    cfg = _cfg(tmp_path, "detector=yolo")
+    labels = Path(cfg.detector.train.data).parent
+    (labels / "labels").mkdir(parents=True)
+    (labels / "labels" / "a.txt").write_text("0 0.5 0.5 0.1 0.1\n")
+    a = detector(cfg)
+    assert a.items["input.labels"] != "missing"
+    assert detector(_cfg(tmp_path / "elsewhere", "detector=yolo")).items["input.labels"] == "missing"
+    (labels / "labels" / "a.txt").write_text("0 0.5 0.5 0.1 0.2\n")
+    b = detector(cfg)
+    assert a.digest != b.digest
+    assert detector(_cfg(tmp_path, "detector=yolo", "detector.train.epochs=3")).digest != b.digest
+    assert detector(_cfg(tmp_path, "detector=yolo", "detector.train.name=other")).digest == b.digest

@@ -9,8 +9,8 @@ the fingerprints (or content hashes) of its input files::
     encoder  encoder.* (epochs = the epochs this job trains: train.encoder_epochs or
              encoder.epochs), seed, input.tensors
     bc       policy.*, bc.*, seed, input.tensors
-    detector detector.train.*, video.labels.*, seed (:func:`for_keys` for the
-             detector_train stage)
+    detector detector.model_yaml, detector.train.*, seed, input.labels, input.pretrained
+             (:func:`detector`, for the detector_train stage)
 
 The default artefact paths are content-addressed through the ``${ppgail.fp:<kind>}``
 resolver (``-<digest>``) (``conf/paths/default.yaml``: ``data/tensors/<expert>-<fp>.pt``), so configs that
@@ -113,6 +113,36 @@ def file_digest(path: str | os.PathLike | None) -> str:
                 h.update(block)
         _FILE_HASHES[key] = h.hexdigest()[:16]
     return _FILE_HASHES[key]
+
+
+def dir_digest(path: str | os.PathLike | None) -> str:
+    """SHA-256 (16 hex) over the relative paths and :func:`file_digest` of every file under a
+    folder (a file: its :func:`file_digest`; ``"missing"`` when absent)."""
+    if path is None:
+        return "none"
+    p = Path(path)
+    if p.is_file():
+        return file_digest(p)
+    if not p.is_dir():
+        return "missing"
+    h = hashlib.sha256()
+    for f in sorted(q for q in p.rglob("*") if q.is_file()):
+        h.update(f"{f.relative_to(p).as_posix()}:{file_digest(f)}\n".encode())
+    return h.hexdigest()[:16]
+
+
+def detector(cfg: DictConfig) -> Fingerprint:
+    """The fingerprint of YOLO weights trained by ``detector_train``: ``detector.model_yaml``,
+    ``detector.train.*`` (but its file paths), ``seed``, the labels (``data.yaml``'s folder) and
+    the ``pretrained`` weights, both hashed by content. Store ``detector(cfg).to_dict()`` beside the weights (e.g.
+    ``best.json``) and compare with :func:`check` before ``detect`` uses them."""
+    data = OmegaConf.select(cfg, "detector.train.data")
+    labels = Path(data).parent if data else None
+    pre = OmegaConf.select(cfg, "detector.train.pretrained")
+    return for_keys(cfg, "detector", ("detector.model_yaml", "detector.train", "seed"),
+                    {"labels": dir_digest(labels), "pretrained": file_digest(pre) if pre else "none"},
+                    drop=("detector.train.data", "detector.train.project", "detector.train.name",
+                          "detector.train.pretrained"))
 
 
 def simulated(cfg: DictConfig) -> bool:
