@@ -1,5 +1,5 @@
 # Root config of every ppgail job (train.py and the stages in ppgail.stages).
-# Groups (see README "Configuration"): pick one option per group on the command line,
+# Groups (see README "Configuration", docs/configuration.md): pick one option per group on the command line,
 # e.g. `python train.py expert=video reward=shaped`, or a whole thesis table with
 # `experiment=thesis_video`.
 defaults:
@@ -37,7 +37,7 @@ stabiliser: {}               # scaffold: `stabiliser=[]` leaves an empty node (n
 
 train:
   # The embedded default (`python train.py`) is sized for <= 15 min on 2 CPU cores; the thesis
-  # values (appendix C) are in conf/experiment/thesis_*.yaml. See README "Training (GAIL)".
+  # values (appendix C) are in conf/experiment/thesis_*.yaml. See docs/training.md.
   num_generations: 200       # thesis tables 3-5: 3000-4000; 200 x ~2 s + setup ~ 9 min on 2 cores
   performance_eval: 5        # evaluate MMD / Sinkhorn every k generations (table 3)
   checkpoint_every: 10       # last.pt every k generations (metrics are flushed with it)
@@ -52,7 +52,8 @@ train:
   sinkhorn_blur: 0.05        # geomloss blur (entropic regularisation scale)
   score_chunk: 256           # windows per encoder/critic call (memory bound of the ES rollout)
   run_dir: null              # checkpoints; null = ${paths.gail}/<run_name or expert-confighash>
-  encoder_epochs: 3          # VICReg epochs when this job trains a missing encoder; null = encoder.epochs
+  encoder_epochs: 3          # VICReg epochs of the encoder a GAIL job trains when missing (fingerprinted);
+                             # null = encoder.epochs, i.e. the encoder stage's encoder
 
 hydra:
   callbacks:

@@ -20,6 +20,7 @@ def _labels(tmp_path):
     return tmp_path / "labels" / "data.yaml"
 
 
+@pytest.mark.slow
 def test_mlflow_callback_logs_yolo_training_into_the_stage_run(tmp_path, make_cfg):
     """One epoch at 64 px: weights + report written, and the epoch's losses and validation
     metrics (from ultralytics' callback) sit in the same MLflow run as the stage's summary."""

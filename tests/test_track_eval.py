@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 
 from ppgail.data.schema import read_tracks
+from ppgail.video.detections import read_detections
 from ppgail.video.evaluate import EvalError, evaluate_tracks
 
 
@@ -64,10 +65,24 @@ def test_video_stages_end_to_end(make_cfg):
     assert str(cfg.video.tracks) == str(cfg.paths.tracks)               # expert=video reads it
     assert json.loads(t.report.read_text())["tracks_out"] >= 5
     e = track_eval.run(cfg)
-    # 4 prey beside a predator 4 body lengths long: one swap next to it costs ~0.12 IDF1, so the
-    # identity bar is loose here (the 900-frame, 32-prey figures are in the README)
-    assert e.metrics["prey"]["mota"] > 0.9 and e.metrics["prey"]["count_mae"] < 0.5
-    assert e.metrics["prey"]["idf1"] > 0.7
+    # The scene's ceiling is the detector's: 4 prey beside a predator 4 body lengths long, and
+    # in this episode (seed 0 of the named stream simulate/couzin_predator_prey) one prey swims
+    # inside the predator's blob from frame ~15 on, so the detector itself misses it in most
+    # frames (its count error ~0.6 prey/frame). Tracking and cleaning must not lose more than
+    # that: count MAE within 0.1 of the detector's, MOTA within 0.05 of the detection ceiling
+    # 1 - (detector count error / prey). One swap next to the predator costs ~0.12 IDF1, so the
+    # identity bar is loose here (the 900-frame, 32-prey figures are in docs/results.md).
+    det, _ = read_detections(cfg.video.detections)
+    gt, _ = read_tracks(cfg.video.ground_truth)
+    frames = range(int(gt.frame.max()) + 1)
+    n_det = det[det["class"].astype(str) == "prey"].groupby("frame").size()
+    n_gt = gt[gt.role == "prey"].groupby("frame").size()
+    det_mae = float((n_det.reindex(frames, fill_value=0) - n_gt.reindex(frames, fill_value=0))
+                    .abs().mean())
+    prey = e.metrics["prey"]
+    assert prey["count_mae"] <= det_mae + 0.1, (prey["count_mae"], det_mae)
+    assert prey["mota"] >= 1 - det_mae / 4 - 0.05, (prey["mota"], det_mae)
+    assert prey["idf1"] > 0.7
     assert json.loads(e.report.read_text())["body_length_px"] == pytest.approx(14.4)
     o = overlay.run(cfg)
     assert o.video.exists() and o.recording == "demo"

@@ -86,6 +86,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_real_mlflow_server_on_loopback(tmp_path):
     port = _free_port()
     db = tmp_path / "server.db"

@@ -12,7 +12,7 @@ max_det: 300
 roi: null                   # [x0, y0, x1, y1] or [[x, y], ...] in pixels
 train:                      # python -m ppgail.stages.detector_train
   data: ${paths.video}/labels/data.yaml   # YOLO-format labels (Label Studio export or the renderer's)
-  epochs: 8                 # 8 x 2000 tiles: 35 min on 2 CPU cores, val mAP50 0.81 (README)
+  epochs: 8                 # 8 x 2000 tiles: 35 min on 2 CPU cores, val mAP50 0.81 (docs/results.md)
   imgsz: 640
   batch: 16
   workers: 0

@@ -1,5 +1,5 @@
 # @package _global_
-# Stage `python -m ppgail.stages.evaluate` (thesis ch. 6; README "Evaluation and explanation").
+# Stage `python -m ppgail.stages.evaluate` (thesis ch. 6; docs/evaluation.md).
 # Which trained policies: `run_id=<MLflow run id>` (the GAIL run; results are logged into it)
 # or `checkpoint=<best.pt | last.pt | GAIL run dir>`; with neither, the latest finished GAIL run
 # of this expert under paths.gail. Both keys are top-level so the short forms work.

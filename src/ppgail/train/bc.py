@@ -189,7 +189,7 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
              progress: bool = True, fingerprint: dict | None = None) -> BCPolicies:
     """BC-pretrain one policy per role of ``ds`` (config groups ``policy`` and ``bc``) and
     save them to ``cfg.paths.bc`` (:func:`ppgail.models.checkpoint.save_modules`;
-    ``fingerprint`` is stored with them).
+    ``fingerprint``, by default the one of ``cfg``, is stored with them).
 
     Every draw comes from the named streams ``bc/<role>`` (batch order) and
     ``bc/<role>/init`` (initial weights) of ``cfg.seed``; the global RNG is neither read
@@ -215,8 +215,11 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
     summary = {r: {k: v for k, v in vars(res).items() if k != "history"}
                for r, res in out.results.items()}
     extra = {"bc": summary}
-    if fingerprint is not None:
-        extra["fingerprint"] = fingerprint
+    if fingerprint is None:  # the job's own config built it (ppgail.data.fingerprint)
+        from ppgail.data.fingerprint import expected
+
+        fingerprint = expected(cfg, "bc").to_dict()
+    extra["fingerprint"] = fingerprint
     save_modules(cfg.paths.bc, dict(out), to_container(cfg), dataset_meta(ds), extra=extra)
     return out
 

@@ -218,7 +218,8 @@ def train_encoders(cfg, ds, device: torch.device | str | None = None, tracker=No
                    progress: bool = True, fingerprint: dict | None = None) -> Encoders:
     """VICReg-train one frozen encoder per role of ``ds`` (config group ``encoder``, for
     ``encoder.epochs`` epochs) and save them to ``cfg.paths.encoder``
-    (:func:`ppgail.models.checkpoint.save_modules`; ``fingerprint`` is stored with them).
+    (:func:`ppgail.models.checkpoint.save_modules`; ``fingerprint``, by default the one of
+    ``cfg``, is stored with them).
 
     Every draw comes from the named streams ``vicreg/<role>`` (batches, augmentations) and
     ``vicreg/<role>/init`` (weights) of ``cfg.seed``: the global RNG is neither read nor
@@ -242,8 +243,11 @@ def train_encoders(cfg, ds, device: torch.device | str | None = None, tracker=No
         out.results[role] = res
     summary = {r: res.final for r, res in out.results.items()}
     extra = {"vicreg": summary}
-    if fingerprint is not None:
-        extra["fingerprint"] = fingerprint
+    if fingerprint is None:  # the job's own config built it (ppgail.data.fingerprint)
+        from ppgail.data.fingerprint import expected
+
+        fingerprint = expected(cfg, "encoder").to_dict()
+    extra["fingerprint"] = fingerprint
     save_modules(cfg.paths.encoder, dict(out), to_container(cfg), dataset_meta(ds), extra=extra)
     return out
 
