@@ -70,8 +70,10 @@ def test_video_stages_end_to_end(make_cfg):
     # inside the predator's blob from frame ~15 on, so the detector itself misses it in most
     # frames (its count error ~0.6 prey/frame). Tracking and cleaning must not lose more than
     # that: count MAE within 0.1 of the detector's, MOTA within 0.05 of the detection ceiling
-    # 1 - (detector count error / prey). One swap next to the predator costs ~0.12 IDF1, so the
-    # identity bar is loose here (the 900-frame, 32-prey figures are in docs/results.md).
+    # 1 - (detector count error / prey). The tracker keeps every identity in this episode (IDF1
+    # 0.905, 0 switches; the missed prey costs the rest); one swap next to the predator costs
+    # ~0.12 IDF1, so the bar 0.8 allows no swap beyond it (other episodes of this 4-prey scene:
+    # IDF1 0.60-0.90, docs/results.md has the 900-frame, 32-prey figures).
     det, _ = read_detections(cfg.video.detections)
     gt, _ = read_tracks(cfg.video.ground_truth)
     frames = range(int(gt.frame.max()) + 1)
@@ -82,7 +84,7 @@ def test_video_stages_end_to_end(make_cfg):
     prey = e.metrics["prey"]
     assert prey["count_mae"] <= det_mae + 0.1, (prey["count_mae"], det_mae)
     assert prey["mota"] >= 1 - det_mae / 4 - 0.05, (prey["mota"], det_mae)
-    assert prey["idf1"] > 0.7
+    assert prey["idf1"] > 0.8
     assert json.loads(e.report.read_text())["body_length_px"] == pytest.approx(14.4)
     o = overlay.run(cfg)
     assert o.video.exists() and o.recording == "demo"
