@@ -5,16 +5,12 @@ import pandas as pd
 import pytest
 from video_helpers import lines, render
 
+from ppgail.video.clean import clean_tracks, read_corrections
+from ppgail.video.deepsort import TrackError, track_recording
 from ppgail.video.detect import detect_video
 from ppgail.video.evaluate import evaluate_tracks
 from ppgail.video.io import probe
-from ppgail.video.track import (
-    TrackError,
-    clean_tracks,
-    overlay_video,
-    read_corrections,
-    track_recording,
-)
+from ppgail.video.overlay import overlay_video
 
 MOT = {"max_age": 30, "n_init": 1, "embedder": None}
 

@@ -15,7 +15,7 @@ from omegaconf import DictConfig
 from ppgail.config import CONF_DIR, setup_job
 from ppgail.data.schema import read_tracks
 from ppgail.video.detections import read_detections
-from ppgail.video.track import overlay_video
+from ppgail.video.overlay import overlay_video
 
 
 @dataclass

@@ -5,7 +5,7 @@
     python -m ppgail.stages.track video.corrections=fixes.csv
 
 Per recording: DeepSORT on the prey, the best predator head per frame as one identity
-(``ppgail.video.track``), then cleaning (corrections, jump splits, fragment linking, speed
+(``ppgail.video.deepsort``), then cleaning (corrections, jump splits, fragment linking, speed
 clipping, gap filling, short fragments) with counts in ``reports/track.json``. The tracks
 table has ``units="px"``, ``dt=1`` (speeds in px/frame), ``width``/``height`` of the frame and
 the video's fps. Labelled attack intervals from the corrections go to ``video.attacks``.
@@ -24,8 +24,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from ppgail.config import CONF_DIR, setup_job
 from ppgail.data.schema import atomic_path, make_recording_meta, write_tracks
+from ppgail.video.clean import clean_tracks, read_corrections
+from ppgail.video.deepsort import track_recording
 from ppgail.video.detections import read_detections
-from ppgail.video.track import clean_tracks, read_corrections, track_recording
 
 
 @dataclass
