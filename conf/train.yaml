@@ -17,6 +17,7 @@ defaults:
   - discriminator: per_role
   - detector: threshold
   - mot: deepsort
+  - identity: default
   - video: default
   - tracker: mlflow
   - evaluate: default

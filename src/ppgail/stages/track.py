@@ -3,12 +3,17 @@
     python -m ppgail.stages.track                           # writes video.tracks (= paths.tracks of expert=video)
     python -m ppgail.stages.track mot.max_age=60 video.clean.min_length=30
     python -m ppgail.stages.track video.corrections=fixes.csv
+    python -m ppgail.stages.track identity.enabled=false    # no identity stage: video.tracks = cleaned tracks
 
 Per recording: DeepSORT on the prey, the best predator head per frame as one identity
 (``ppgail.video.deepsort``), then cleaning (corrections, jump splits, fragment linking, speed
 clipping, gap filling, short fragments) with counts in ``reports/track.json``. The tracks
 table has ``units="px"``, ``dt=1`` (speeds in px/frame), ``width``/``height`` of the frame and
 the video's fps. Labelled attack intervals from the corrections go to ``video.attacks``.
+
+The cleaned tracks are always written to ``identity.input``; with ``identity.enabled`` (the
+default) the identity stage (``ppgail.stages.identify``) then runs inline and ``video.tracks``
+holds exactly N prey identities + the predator, otherwise ``video.tracks`` is the cleaned table.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ class TrackResult:
     report: Path
     attacks: Path | None
     stats: dict
+    identity: object | None = None   # stages.identify.IdentifyResult when identity.enabled
 
 
 def run(cfg: DictConfig) -> TrackResult:
@@ -58,8 +64,18 @@ def run(cfg: DictConfig) -> TrackResult:
     tracks, report, attacks = clean_tracks(raw, clean, corr, body_length=body_length)
     report["body_length_px"] = body_length
     report["tracking"] = stats
-    out = write_tracks(tracks, Path(cfg.video.tracks), recs,
-                       extra={"video": {"detections": str(cfg.video.detections), "mot": mot, "clean": clean}})
+    extra = {"video": {"detections": str(cfg.video.detections), "mot": mot, "clean": clean}}
+    raw_path = write_tracks(tracks, Path(cfg.identity.input), recs, extra=extra)
+    identity = None
+    if cfg.identity.get("enabled", False):       # identities over the whole video (stages.identify)
+        from ppgail.stages import identify
+
+        identity = identify.run(cfg, raw=tracks, recordings=recs)
+        out = identity.tracks
+        report["identity_report"] = str(identity.report)
+    else:
+        out = write_tracks(tracks, Path(cfg.video.tracks), recs, extra=extra)
+    report["raw_tracks"] = str(raw_path)
     attacks_path = None
     if len(attacks):
         attacks_path = Path(cfg.video.attacks)
@@ -76,7 +92,7 @@ def run(cfg: DictConfig) -> TrackResult:
                              "track/short_fragments_removed": float(report["short_fragments"]["tracks_removed"]),
                              "track/rows_clipped": float(report["speed_clipping"]["rows_clipped"])})
         tracker.log_artifact(rep_path)
-    return TrackResult(tracks=out, report=rep_path, attacks=attacks_path, stats=report)
+    return TrackResult(tracks=out, report=rep_path, attacks=attacks_path, stats=report, identity=identity)
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")

@@ -1,0 +1,347 @@
+"""Identities over a whole video: fragments -> exactly N prey identities (idtracker.ai-style).
+
+:func:`identify_recording` takes one recording's cleaned tracks (``ppgail.video.clean``) and
+its video and
+
+1. takes the number of prey N from ``n_prey`` or, if not given, the stable modal number of
+   detections per frame (:func:`ppgail.video.fragments.estimate_count`);
+2. cuts the tracks into individual and crossing fragments at merges, crossings and close
+   encounters (``split_distance`` body lengths; :mod:`ppgail.video.fragments`);
+3. trains the appearance CNN (:mod:`ppgail.video.appearance`) on the crops of the best
+   global fragment (all N fish visible and separate), adds the other global fragments it
+   identifies with certainty (one accumulation round) and trains on, holding out the last part
+   of each fragment's crops to measure its own identification accuracy;
+4. assigns every fragment to one of N identities. The fragments of the anchor global fragment
+   get identities 1..N. The others are taken in time order away from the anchor (forwards,
+   then backwards), in groups of fragments that start together and overlap in time; each group
+   is matched to the identities free over its whole span with
+   ``scipy.optimize.linear_sum_assignment`` on the cost ``-log p_appearance(k) + motion(k)``,
+   ``motion`` being the Gaussian negative log-likelihood of the fragment's start given
+   identity ``k``'s last position and velocity (its spread grows with the gap). Two fragments
+   overlapping in time never share an identity. Without enough global fragments the
+   appearance term is left out (motion-only, marked in the report).
+
+Rows of fragments that get no identity (more fish visible than N) are left out and listed in
+the report with their frames, with a warning. The predator (``track_id`` 0) is kept as is.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy.optimize import linear_sum_assignment
+
+from ppgail.seeding import generator
+from ppgail.video.appearance import (
+    extract_crops,
+    headings,
+    holdout_mask,
+    predict_log_probs,
+    train_idnet,
+)
+from ppgail.video.fragments import cut_fragments, estimate_count, global_fragments
+
+log = logging.getLogger(__name__)
+BIG = 1e9
+
+DEFAULTS: dict[str, Any] = {
+    "n_prey": None, "split_distance": 1.0, "crop_px": 24, "crop_bl": 1.6,
+    "crops_per_fragment": 16, "train_crops_per_fragment": 120, "min_crops_per_identity": 20,
+    "holdout": 0.2, "epochs": 12, "batch": 128, "lr": 3e-3, "width": 16, "accumulate": 8,
+    "accumulate_certainty": 0.8, "evidence_crops": 8, "appearance_weight": 1.0,
+    "motion_sigma_bl": 0.5, "motion_sigma_growth": 0.3, "max_extrapolation": 10,
+    "new_identity_cost": 12.0, "group_window": 3, "min_confidence": 0.6, "edge_frames": 30,
+    "max_listed": 200,
+}
+
+
+class IdentityError(ValueError):
+    """Bad input to the identity stage; the message names the key or file."""
+
+
+def options(node: dict | None) -> dict[str, Any]:
+    o = {**DEFAULTS, **{k: v for k, v in dict(node or {}).items() if k not in ("enabled", "input", "report")}}
+    unknown = sorted(set(o) - set(DEFAULTS))
+    if unknown:
+        raise IdentityError(f"identity: unknown option(s) {unknown}; known: {sorted(DEFAULTS)}")
+    for k in ("split_distance", "crop_bl", "motion_sigma_bl"):
+        if not float(o[k]) > 0:
+            raise IdentityError(f"identity.{k} must be > 0, got {o[k]!r}")
+    if not 0 <= float(o["holdout"]) < 1:
+        raise IdentityError(f"identity.holdout must be in [0, 1), got {o['holdout']!r}")
+    if o["n_prey"] is not None and int(o["n_prey"]) < 1:
+        raise IdentityError(f"identity.n_prey must be >= 1 or null, got {o['n_prey']!r}")
+    return o
+
+
+def _spaced(idx: np.ndarray, k: int) -> np.ndarray:
+    return idx if len(idx) <= k else idx[np.linspace(0, len(idx) - 1, k).round().astype(int)]
+
+
+def _ranges(frames) -> list[list[int]]:
+    f = np.unique(np.asarray(frames, np.int64))
+    if not len(f):
+        return []
+    cut = np.flatnonzero(np.diff(f) > 1)
+    return [[int(a), int(b)] for a, b in zip(np.r_[f[0], f[cut + 1]], np.r_[f[cut], f[-1]], strict=True)]
+
+
+def identify_recording(tracks: pd.DataFrame, video, opts: dict, seed: int, body_length: float,
+                       n_frames: int | None = None) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Identified tracks of one recording (N prey identities 1..N + the predator) and a report."""
+    t0 = time.perf_counter()
+    o = options(opts)
+    if not body_length or not np.isfinite(body_length) or body_length <= 0:
+        raise IdentityError(f"the identity stage needs the prey body length in px, got {body_length!r}")
+    role = tracks["role"].astype(str)
+    prey, pred = tracks[role == "prey"], tracks[role == "predator"]
+    rep: dict[str, Any] = {"warnings": []}
+    count = estimate_count(prey, n_frames)
+    n = int(o["n_prey"]) if o["n_prey"] is not None else count["n"]
+    rep.update(n_prey=n, n_prey_source="given (identity.n_prey / video.n_prey)" if o["n_prey"] is not None
+               else "estimated: the modal number of detected prey per frame", count_estimate=count)
+    if n < 1:
+        raise IdentityError("no prey detected in the tracks: nothing to identify")
+    det_counts = prey[prey["confidence"].notna()].groupby("frame").size()
+    over = det_counts[det_counts > n].index
+    if len(over):
+        msg = (f"more prey visible than n_prey={n} in {len(over)} frame(s) {_ranges(over)[:10]}: "
+               "the extra fragments get no identity and are listed under 'unassigned'")
+        log.warning(msg)
+        rep["warnings"].append(msg)
+    rep["frames_with_more_prey_than_n"] = _ranges(over)[: o["max_listed"]]
+    frag = cut_fragments(prey, body_length, float(o["split_distance"]))
+    T = frag.table.set_index("fragment")
+    rep["fragments"] = {"total": int(len(T)), "individual": int((~T["ambiguous"]).sum()),
+                        "crossing": int(T["ambiguous"].sum()), "split_distance_bl": float(o["split_distance"])}
+    gfs = global_fragments(frag, n)
+    rep["global_fragments"] = len(gfs)
+    app, rep["model"] = _appearance(frag, gfs, video, o, seed, n, body_length)
+    anchor = _anchor(frag, gfs, n)
+    ident, conf = assign_fragments(T, anchor, app, o, body_length, n)
+    out, listing = _output(frag, T, ident, conf, pred, o)
+    rep.update(listing)
+    rep["identities"] = _coverage(out, n, tracks, o, rep)
+    rep["seconds"] = round(time.perf_counter() - t0, 3)
+    return out, rep
+
+
+def _appearance(frag, gfs, video, o, seed, n, bl):
+    """Per-fragment log posterior over identities from the CNN ([F, n], zeros: no model)."""
+    T = frag.table.set_index("fragment")
+    rows = frag.rows
+    app = np.zeros((len(T), n))
+    info: dict[str, Any] = {"mode": "motion_only", "heldout_accuracy": None, "chance": 1.0 / n}
+    if not gfs:
+        info["reason"] = f"no global fragment (no frame with all {n} prey detected and separate)"
+        return app, info
+    best = gfs[0]
+    if n < 2:
+        info["reason"] = "a single prey: identity is trivial"
+        return app, info
+    per_id = min(best["min_length"], int(o["train_crops_per_fragment"]))
+    if per_id < int(o["min_crops_per_identity"]):
+        info["reason"] = (f"the best global fragment gives {per_id} crops per identity, fewer than "
+                          f"identity.min_crops_per_identity={o['min_crops_per_identity']}")
+        return app, info
+    rows = rows.assign(angle=headings(rows))
+    # crop requests: up to crops_per_fragment per individual fragment, more for global-fragment members
+    members = {f for g in gfs[: int(o["accumulate"]) + 1] for f in g["fragments"]}
+    req_idx = []
+    for f, idx in rows.groupby("fragment").indices.items():
+        if T.at[f, "ambiguous"]:
+            continue
+        k = int(o["train_crops_per_fragment"]) if f in members else int(o["crops_per_fragment"])
+        req_idx.append(_spaced(idx, k))
+    req_idx = np.concatenate(req_idx)
+    req = rows.iloc[req_idx]
+    crops = extract_crops(video, req, bl, int(o["crop_px"]), float(o["crop_bl"]))
+    cf = req["fragment"].to_numpy()
+    cframe = req["frame"].to_numpy()
+    g = generator(seed, "video.identity.cnn")
+    labels = {f: i for i, f in enumerate(best["fragments"])}
+
+    def fit(labels, model=None, epochs=int(o["epochs"])):
+        sel = np.isin(cf, list(labels))
+        y = np.array([labels[f] for f in cf[sel]])
+        held = holdout_mask(cf[sel], cframe[sel], float(o["holdout"]))
+        m = train_idnet(crops[sel][~held], y[~held], n, g, epochs=epochs, batch=int(o["batch"]),
+                        lr=float(o["lr"]), width=int(o["width"]), model=model)
+        acc = None
+        if held.any():
+            lp = predict_log_probs(m, crops[sel][held])
+            acc = float((lp.argmax(1) == y[held]).mean())
+        return m, acc, int((~held).sum()), int(held.sum())
+
+    model, acc, n_train, n_held = fit(labels)
+    frag_lp = _fragment_log_probs(predict_log_probs(model, crops), cf, len(T), T.index)
+    accepted = 0
+    for gf in gfs[1: int(o["accumulate"]) + 1]:     # accumulate global fragments identified with certainty
+        fr = gf["fragments"]
+        lp = frag_lp[T.index.get_indexer(fr)]
+        r, c = linear_sum_assignment(-lp)
+        ok = (lp.argmax(1)[r] == c).all() and (np.exp(lp[r, c]) >= float(o["accumulate_certainty"])).all()
+        ok = ok and all(labels.get(fr[i], c[j]) == c[j] for j, i in enumerate(r))
+        if ok:
+            labels.update({fr[i]: int(c[j]) for j, i in enumerate(r)})
+            accepted += 1
+    if accepted:
+        model, acc, n_train, n_held = fit(labels, model, max(1, int(o["epochs"]) // 2))
+        frag_lp = _fragment_log_probs(predict_log_probs(model, crops), cf, len(T), T.index)
+    counts = np.bincount(cf, minlength=0)
+    ncrop = np.array([counts[f] if f < len(counts) else 0 for f in T.index])
+    ev = np.minimum(ncrop, int(o["evidence_crops"]))[:, None] * float(o["appearance_weight"])
+    z = ev * frag_lp
+    app = z - z.max(1, keepdims=True)
+    app = app - np.log(np.exp(app).sum(1, keepdims=True))
+    app[T["ambiguous"].to_numpy() | (ncrop == 0)] = 0.0
+    info = {"mode": "appearance+motion", "heldout_accuracy": acc, "chance": 1.0 / n,
+            "train_crops": n_train, "heldout_crops": n_held, "global_fragments_used": 1 + accepted,
+            "anchor_min_length": int(best["min_length"]), "epochs": int(o["epochs"]),
+            "crop_px": int(o["crop_px"])}
+    return app, info
+
+
+def _fragment_log_probs(lp, cf, n_frag, index):
+    """Mean per-crop log-probability of each fragment ([F, n]; zeros for fragments without crops)."""
+    out = np.zeros((n_frag, lp.shape[1]))
+    pos = pd.Index(index).get_indexer(cf)
+    np.add.at(out, pos, lp)
+    cnt = np.bincount(pos, minlength=n_frag)[:, None]
+    return np.where(cnt > 0, out / np.maximum(cnt, 1), 0.0)
+
+
+def _anchor(frag, gfs, n) -> tuple[int, list[int]]:
+    """Frame and fragments that fix identities 1..N: the best global fragment, or else the
+    frame with the most individual fragments (their longest N)."""
+    if gfs:
+        return gfs[0]["frame"], list(gfs[0]["fragments"])
+    r = frag.rows[~frag.rows["ambiguous"]]
+    if r.empty:
+        r = frag.rows
+    if r.empty:
+        return 0, []
+    f = int(r.groupby("frame").size().idxmax())
+    here = r[r["frame"] == f]["fragment"].unique()
+    length = frag.table.set_index("fragment")["n"]
+    return f, [int(i) for i in length.loc[here].sort_values(ascending=False).index[:n]]
+
+
+def assign_fragments(T: pd.DataFrame, anchor, app, o, bl, n):
+    """Identity (0..n-1, -1 none) and confidence per fragment (positions in ``T``)."""
+    F = len(T)
+    ident = np.full(F, -1)
+    conf = np.zeros(F)
+    pos = {f: i for i, f in enumerate(T.index)}
+    t_anchor, members = anchor
+    busy: list[list[int]] = [[] for _ in range(n)]      # positions of assigned fragments per identity
+    for k, f in enumerate(members[:n]):
+        ident[pos[f]], conf[pos[f]] = k, 1.0
+        busy[k].append(pos[f])
+    s, e = T["start"].to_numpy(), T["end"].to_numpy()
+    a = {"s": s, "e": e, "p0": T[["x0", "y0"]].to_numpy(float), "p1": T[["x1", "y1"]].to_numpy(float),
+         "v0": T[["vx0", "vy0"]].to_numpy(float), "v1": T[["vx1", "vy1"]].to_numpy(float), "n": T["n"].to_numpy()}
+    rev = {"s": -e, "e": -s, "p0": a["p1"], "p1": a["p0"], "v0": -a["v1"], "v1": -a["v0"], "n": a["n"]}
+    fwd = [i for i in np.lexsort((-a["n"], s)) if ident[i] < 0 and s[i] > t_anchor]
+    bwd = [i for i in np.lexsort((-a["n"], -e)) if ident[i] < 0 and s[i] <= t_anchor]
+    for order, arr in ((fwd, a), (bwd, rev)):
+        _sweep(order, arr, ident, conf, busy, app, o, bl, n)
+    return ident, conf
+
+
+def _sweep(order, a, ident, conf, busy, app, o, bl, n):
+    s, e = a["s"], a["e"]
+    sig0, sig1 = float(o["motion_sigma_bl"]) * bl, float(o["motion_sigma_growth"]) * bl
+    pending = list(order)
+    while pending:
+        group = [pending[0]]
+        for c in pending[1:]:
+            if s[c] > s[group[0]] + int(o["group_window"]):
+                break
+            if all(s[c] <= e[m] and s[m] <= e[c] for m in group):
+                group.append(c)
+        for c in group:
+            pending.remove(c)
+        cost = np.full((len(group), n), BIG)
+        for r, f in enumerate(group):
+            for k in range(n):
+                prev = [j for j in busy[k] if not (e[j] < s[f] or s[j] > e[f])]
+                if prev:
+                    continue                                  # k is busy during f
+                before = [j for j in busy[k] if e[j] < s[f]]
+                if before:
+                    j = max(before, key=lambda j: e[j])
+                    gap = s[f] - e[j]
+                    p = a["p1"][j] + a["v1"][j] * min(gap, int(o["max_extrapolation"]))
+                    sig = sig0 + sig1 * gap
+                    d2 = float(((p - a["p0"][f]) ** 2).sum())
+                    m = 0.5 * d2 / sig**2 + 2 * np.log(sig / bl)
+                else:
+                    m = float(o["new_identity_cost"])
+                cost[r, k] = m - app[f, k]
+        rows, cols = linear_sum_assignment(cost)
+        for r, k in zip(rows, cols, strict=True):
+            if cost[r, k] >= BIG:
+                continue
+            f = group[r]
+            free = cost[r] < BIG
+            z = -cost[r, free]
+            p = np.exp(z - z.max())
+            conf[f] = float(p[np.flatnonzero(free).tolist().index(k)] / p.sum())
+            ident[f] = k
+            busy[k].append(f)
+
+
+def _output(frag, T, ident, conf, pred, o):
+    pos = {f: i for i, f in enumerate(T.index)}
+    rows = frag.rows
+    fi = rows["fragment"].map(pos).to_numpy()
+    k = ident[fi]
+    keep = k >= 0
+    prey = rows[keep].assign(track_id=(k[keep] + 1).astype(np.int64))
+    cols = ["recording", "frame", "track_id", "role", "x", "y", "confidence"]
+    out = pd.concat([pred[cols], prey[cols]], ignore_index=True).sort_values(["frame", "track_id"], kind="stable")
+    mx = int(o["max_listed"])
+    un = [{"fragment": int(f), "frames": [int(T.at[f, "start"]), int(T.at[f, "end"])], "rows": int(T.at[f, "n"])}
+          for i, f in enumerate(T.index) if ident[i] < 0]
+    low = [{"fragment": int(f), "identity": int(ident[i] + 1), "frames": [int(T.at[f, "start"]), int(T.at[f, "end"])],
+            "rows": int(T.at[f, "n"]), "confidence": round(float(conf[i]), 3), "crossing": bool(T.at[f, "ambiguous"])}
+           for i, f in enumerate(T.index) if ident[i] >= 0 and conf[i] < float(o["min_confidence"])]
+    if un:
+        log.warning("%d fragment(s) (%d rows) got no identity (more prey than n_prey at once)",
+                    len(un), sum(u["rows"] for u in un))
+    return out.reset_index(drop=True), {
+        "unassigned": {"fragments": len(un), "rows": int(sum(u["rows"] for u in un)), "list": un[:mx]},
+        "low_confidence": {"threshold": float(o["min_confidence"]), "fragments": len(low),
+                           "rows": int(sum(u["rows"] for u in low)), "list": low[:mx]}}
+
+
+def _coverage(out, n, tracks, o, rep):
+    f0, f1 = int(tracks["frame"].min()), int(tracks["frame"].max())
+    span = f1 - f0 + 1
+    prey = out[out["role"].astype(str) == "prey"]
+    ids = {}
+    edge = int(o["edge_frames"])
+    late, early = [], []
+    for k in range(1, n + 1):
+        r = prey[prey["track_id"] == k]
+        if r.empty:
+            ids[str(k)] = {"coverage": 0.0, "first": None, "last": None}
+            late.append(k)
+            continue
+        a, b = int(r["frame"].min()), int(r["frame"].max())
+        ids[str(k)] = {"coverage": round(len(r) / span, 4), "first": a, "last": b}
+        if a > f0 + edge:
+            late.append(k)
+        if b < f1 - edge:
+            early.append(k)
+    rep["entering_leaving"] = {"edge_frames": edge, "start_late": late, "end_early": early,
+                               "flag": bool(late or early)}
+    if late or early:
+        rep["warnings"].append(f"identities starting late {late} / ending early {early}: animals may "
+                               "enter or leave the view, or were not detected there")
+    return ids

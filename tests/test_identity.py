@@ -1,0 +1,229 @@
+"""The identity stage: fragments, the known count, the appearance CNN, global assignment and
+its report, on tiny rendered scenes whose prey differ in shade (tests/identity_helpers.py)."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from identity_helpers import bounce_paths, shade_fish
+from video_helpers import render
+
+from ppgail.data.schema import read_tracks
+from ppgail.video.clean import clean_tracks
+from ppgail.video.deepsort import track_recording
+from ppgail.video.detect import detect_video
+from ppgail.video.evaluate import evaluate_tracks
+from ppgail.video.fragments import cut_fragments, estimate_count, global_fragments
+from ppgail.video.identity import DEFAULTS, IdentityError, assign_fragments, identify_recording
+from ppgail.video.io import VideoError
+
+SHADES = {1: 0.45, 2: 1.0, 3: 0.7, 4: 0.85}
+OPTS = {"min_crops_per_identity": 10}
+
+
+def _table(rows):
+    return pd.DataFrame(rows, columns=["recording", "frame", "track_id", "role", "x", "y", "confidence"])
+
+
+def _swap(gt, a, b, at):
+    sw = gt.copy()
+    late = sw["frame"] >= at
+    ia, ib = (sw["track_id"] == a) & late, (sw["track_id"] == b) & late
+    sw.loc[ia, "track_id"], sw.loc[ib, "track_id"] = b, a
+    return sw
+
+
+@pytest.fixture(scope="module")
+def bounce(tmp_path_factory):
+    """Prey 1 and 2 meet head-on and turn back at frame 40 (motion says: they passed)."""
+    tmp = tmp_path_factory.mktemp("bounce")
+    video, gtp, st, _ = render(tmp, bounce_paths(80, speed=1.2, gap=3, dwell=0), name="b")
+    shaded = shade_fish(video, gtp, SHADES, radius=0.7 * st.prey_length_px)
+    return shaded, pd.read_parquet(gtp), st.prey_length_px
+
+
+@pytest.fixture(scope="module")
+def dwell(tmp_path_factory):
+    """Prey 1 and 2 lie on top of each other for 40 frames: the tracker loses one (a new id)."""
+    tmp = tmp_path_factory.mktemp("dwell")
+    video, gtp, st, _ = render(tmp, bounce_paths(120, speed=1.0, gap=1, dwell=40), name="d")
+    shaded = shade_fish(video, gtp, SHADES, radius=0.7 * st.prey_length_px)
+    return shaded, pd.read_parquet(gtp), st.prey_length_px
+
+
+# ----------------------------------------------------------------------------- fragments
+def test_fragments_are_cut_at_a_crossing_and_at_merges():
+    rows = [("r", t, 1, "prey", 2.0 * t, 2.0 * t, 1.0) for t in range(40)]          # diagonal down
+    rows += [("r", t, 2, "prey", 2.0 * t, 78 - 2.0 * t, 1.0) for t in range(40)]    # diagonal up: X at t ~ 19.5
+    rows += [("r", t, 3, "prey", 200.0, 5.0 + t, np.nan if 10 <= t < 13 else 1.0) for t in range(40)]   # a merge
+    fr = cut_fragments(_table(rows), body_length=10.0, split_distance=1.0)
+    T = fr.table
+    for tid in (1, 2):
+        f = T[T["track_id"] == tid].sort_values("start")
+        assert f["ambiguous"].tolist() == [False, True, False]
+        close = f.iloc[1]
+        # |dy| = |78 - 4t| < 10 <=> 17 < t < 22
+        assert (close["start"], close["end"]) == (17, 22)
+    f3 = T[T["track_id"] == 3].sort_values("start")
+    assert f3["ambiguous"].tolist() == [False, True, False] and (f3.iloc[1]["start"], f3.iloc[1]["end"]) == (10, 12)
+    assert fr.rows.groupby("fragment")["track_id"].nunique().eq(1).all()      # a fragment is one track
+    # velocities at the ends: track 1 moves (2, 2) px/frame
+    f1 = T[T["track_id"] == 1].iloc[0]
+    assert (f1["vx1"], f1["vy1"]) == pytest.approx((2.0, 2.0))
+    # global fragments: frames with all 3 individual and no crossing alive
+    gf = global_fragments(fr, 3)
+    assert gf and all(len(g["fragments"]) == 3 for g in gf)
+    assert gf[0]["min_length"] == max(g["min_length"] for g in gf)
+    assert global_fragments(fr, 4) == []
+
+
+def test_count_is_the_stable_mode_of_detections():
+    rows = []
+    for t in range(50):
+        n = 5 if t < 40 else (4 if t < 47 else 6)           # merges hide one, a false detection adds one
+        rows += [("r", t, i, "prey", 10.0 * i, 0.0, 1.0) for i in range(n)]
+    rows += [("r", t, 9, "prey", 99.0, 0.0, np.nan) for t in range(50)]       # interpolated rows: not counted
+    c = estimate_count(_table(rows))
+    assert c == {"n": 5, "fraction_at_mode": 0.8, "frames_counted": 50}
+    # frames with no detection count as 0 when the length of the video is known
+    assert estimate_count(_table(rows), n_frames=100)["n"] == 0
+
+
+def test_assignment_never_gives_one_identity_to_overlapping_fragments():
+    rng = np.random.default_rng(0)
+    F, n = 60, 5
+    start = rng.integers(0, 200, F)
+    T = pd.DataFrame({"start": start, "end": start + rng.integers(1, 40, F), "n": 1, "ambiguous": False,
+                      "x0": rng.uniform(0, 50, F), "y0": 0.0, "x1": rng.uniform(0, 50, F), "y1": 0.0,
+                      "vx0": 0.0, "vy0": 0.0, "vx1": 0.0, "vy1": 0.0})
+    T["n"] = T["end"] - T["start"] + 1
+    anchor = (int(T["start"].iloc[0]), [0])
+    app = np.log(rng.dirichlet(np.ones(n), F))           # appearance that would like collisions
+    ident, conf = assign_fragments(T, anchor, app, DEFAULTS, 10.0, n)
+    s, e = T["start"].to_numpy(), T["end"].to_numpy()
+    for i in range(F):
+        for j in range(i + 1, F):
+            if ident[i] >= 0 and ident[i] == ident[j]:
+                assert e[i] < s[j] or e[j] < s[i], (i, j)
+    # every frame has at most n fragments, so a fragment lacks an identity only where > n overlap
+    for i in np.flatnonzero(ident < 0):
+        alive = ((s <= e[i]) & (e >= s[i]) & (ident >= 0)).sum()
+        assert alive >= n
+    assert ((conf >= 0) & (conf <= 1)).all() and (ident >= 0).sum() > F // 2
+
+
+# ----------------------------------------------------------------------------- appearance
+def test_the_cnn_learns_the_individuals_and_training_matters(bounce):
+    video, gt, bl = bounce
+    _, rep = identify_recording(gt, video, OPTS, 0, bl, 80)
+    m = rep["model"]
+    assert m["mode"] == "appearance+motion" and m["heldout_crops"] >= 20
+    assert m["heldout_accuracy"] >= 0.7 and m["heldout_accuracy"] > 2.5 * m["chance"]
+    _, rep0 = identify_recording(gt, video, {**OPTS, "epochs": 0}, 0, bl, 80)
+    assert rep0["model"]["heldout_accuracy"] < m["heldout_accuracy"] - 0.3
+    # seeded: the same seed gives the same model
+    _, rep_again = identify_recording(gt, video, OPTS, 0, bl, 80)
+    assert rep_again["model"]["heldout_accuracy"] == m["heldout_accuracy"]
+
+
+def test_appearance_undoes_a_swap_that_motion_accepts(bounce):
+    """Tracks that swap prey 1 and 2 where they turn back: motion continuity alone keeps the
+    swap (it looks like they swam through each other); the appearance model undoes it."""
+    video, gt, bl = bounce
+    sw = _swap(gt, 1, 2, 40)
+    before = evaluate_tracks(sw, gt, threshold=bl)["mean"]["prey"]["idf1"]
+    out, _ = identify_recording(sw, video, OPTS, 0, bl, 80)
+    after = evaluate_tracks(out, gt, threshold=bl)["mean"]["prey"]
+    assert before < 0.8 and after["idf1"] == pytest.approx(1.0) and after["num_switches"] == 0
+    motion, rep_m = identify_recording(sw, video, {**OPTS, "appearance_weight": 0.0}, 0, bl, 80)
+    assert evaluate_tracks(motion, gt, threshold=bl)["mean"]["prey"]["idf1"] < 0.8
+
+
+def test_identify_restores_n_identities_that_tracking_split(dwell):
+    """Real detection + DeepSORT + cleaning on a long merge: the tracker gives the reappearing
+    fish a new id (5 identities for 4 fish); identify gives exactly 4 and a higher IDF1."""
+    video, gt, bl = dwell
+    det, _ = detect_video(video, {"kind": "threshold", "n_background": 60}, recording="rec", progress=False)
+    tr, _ = track_recording(det, {"max_age": 30, "n_init": 1, "embedder": None}, n_frames=120, progress=False)
+    body = float(np.nanmedian(det["length"]))
+    raw, _, _ = clean_tracks(tr, {"link_gap": 10, "link_dist": "auto", "min_length": 5}, body_length=body)
+    out, rep = identify_recording(raw, video, OPTS, 0, body, 120)
+    e_raw = evaluate_tracks(raw, gt, threshold=bl)["mean"]["prey"]
+    e_id = evaluate_tracks(out, gt, threshold=bl)["mean"]["prey"]
+    assert raw.loc[raw["role"] == "prey", "track_id"].nunique() > 4           # the scene defeats the tracker
+    assert sorted(out.loc[out["role"] == "prey", "track_id"].unique()) == [1, 2, 3, 4]
+    assert e_id["idf1"] > e_raw["idf1"] + 0.05 and e_id["num_switches"] == 0
+    assert rep["n_prey"] == 4 and "estimated" in rep["n_prey_source"]
+    assert set(rep["identities"]) == {"1", "2", "3", "4"}
+    assert all(v["coverage"] > 0.5 for v in rep["identities"].values())
+
+
+# ----------------------------------------------------------------------------- bad input
+def test_too_few_global_fragments_falls_back_to_motion_and_says_so(bounce):
+    video, gt, bl = bounce
+    out, rep = identify_recording(gt, video, {"min_crops_per_identity": 500}, 0, bl, 80)
+    assert rep["model"]["mode"] == "motion_only" and "min_crops_per_identity=500" in rep["model"]["reason"]
+    assert out.loc[out["role"] == "prey", "track_id"].nunique() == 4
+    # n_prey larger than ever visible: no global fragment at all
+    out5, rep5 = identify_recording(gt, video, {**OPTS, "n_prey": 5}, 0, bl, 80)
+    assert rep5["global_fragments"] == 0 and "no global fragment" in rep5["model"]["reason"]
+    assert rep5["identities"]["5"]["coverage"] == 0.0 and 5 in rep5["entering_leaving"]["start_late"]
+
+
+def test_more_prey_than_n_prey_warns_with_frames_and_lists_what_is_left_out(bounce, caplog):
+    video, gt, bl = bounce
+    with caplog.at_level("WARNING"):
+        out, rep = identify_recording(gt, video, {**OPTS, "n_prey": 3}, 0, bl, 80)
+    assert "more prey visible than n_prey=3" in caplog.text
+    assert rep["frames_with_more_prey_than_n"] == [[0, 79]] and rep["warnings"]
+    assert sorted(out.loc[out["role"] == "prey", "track_id"].unique()) == [1, 2, 3]
+    left = rep["unassigned"]
+    assert left["rows"] > 0 and left["rows"] == (gt["role"] == "prey").sum() - (out["role"] == "prey").sum()
+    assert all(len(u["frames"]) == 2 for u in left["list"])
+
+
+def test_animals_entering_are_flagged_and_bad_input_is_named(bounce, tmp_path):
+    video, gt, bl = bounce
+    late = gt[~((gt["track_id"] == 4) & (gt["frame"] < 50))]       # prey 4 swims in at frame 50
+    _, rep = identify_recording(late, video, {**OPTS, "n_prey": 4}, 0, bl, 80)
+    el = rep["entering_leaving"]
+    assert el["flag"] and len(el["start_late"]) == 1 and el["end_early"] == []
+    first = rep["identities"][str(el["start_late"][0])]["first"]
+    assert first == 50
+    with pytest.raises(VideoError, match="missing.mp4: no such video file"):
+        identify_recording(gt, tmp_path / "missing.mp4", OPTS, 0, bl, 80)
+    with pytest.raises(IdentityError, match=r"identity: unknown option\(s\) \['epoch'\]"):
+        identify_recording(gt, video, {"epoch": 3}, 0, bl, 80)
+    with pytest.raises(IdentityError, match="identity.split_distance must be > 0"):
+        identify_recording(gt, video, {"split_distance": 0}, 0, bl, 80)
+    with pytest.raises(IdentityError, match="body length"):
+        identify_recording(gt, video, OPTS, 0, float("nan"), 80)
+
+
+# ----------------------------------------------------------------------------- stage
+def test_identify_stage_writes_tracks_and_report(make_cfg, bounce, tmp_path):
+    """``stages.identify.run`` on the track stage's output (``identity.input``), with the
+    detections' metadata naming the video; the overlay marks what the report lists."""
+    from ppgail.data.schema import make_recording_meta, write_tracks
+    from ppgail.stages import identify, overlay
+    from ppgail.video.detections import write_detections
+
+    video, gt, bl = bounce
+    cfg = make_cfg("expert=video", "identity.min_crops_per_identity=10", "video.overlay.stop=20")
+    det, dmeta = detect_video(video, {"kind": "threshold", "n_background": 40}, recording="rec", progress=False)
+    write_detections(det, cfg.video.detections, {"rec": dmeta})
+    rec = {"rec": make_recording_meta(fps=10.0, dt=1.0, width=160.0, height=160.0, source="video", units="px")}
+    write_tracks(_swap(gt, 1, 2, 40), cfg.identity.input, rec)
+    res = identify.run(cfg)
+    tracks, meta = read_tracks(cfg.video.tracks)
+    assert sorted(tracks.loc[tracks["role"] == "prey", "track_id"].unique()) == [1, 2, 3, 4]
+    assert meta["video"]["identity"]["min_crops_per_identity"] == 10
+    rep = json.loads(res.report.read_text())["recordings"]["rec"]
+    assert rep["n_prey"] == 4 and rep["model"]["heldout_accuracy"] is not None
+    md = res.summary.read_text()
+    assert "prey identities: **4**" in md and "held-out accuracy" in md
+    # the stage takes the body length from the detections (a little off the render's): ~1 row off
+    assert evaluate_tracks(tracks, gt, threshold=bl)["mean"]["prey"]["idf1"] > 0.99
+    o = overlay.run(cfg)
+    assert o.video.exists()
