@@ -227,3 +227,32 @@ def test_identify_stage_writes_tracks_and_report(make_cfg, bounce, tmp_path):
     assert evaluate_tracks(tracks, gt, threshold=bl)["mean"]["prey"]["idf1"] > 0.99
     o = overlay.run(cfg)
     assert o.video.exists()
+
+
+def test_overlay_greys_out_low_confidence_rows(tmp_path):
+    """Identities keep their colour; the rows the report flags are drawn grey ("id?")."""
+    import cv2
+    from video_helpers import lines
+
+    from ppgail.video.io import read_frames
+    from ppgail.video.overlay import overlay_video, uncertain_mask
+
+    video, gtp, st, _ = render(tmp_path, lines(2, 16, speed=2.5, gap=40))
+    gt = pd.read_parquet(gtp)
+    flags = [{"identity": 1, "frames": [5, 9]}]
+    m = uncertain_mask(gt, flags)
+    assert m.sum() == 5 and set(gt.loc[m, "frame"]) == set(range(5, 10)) and set(gt.loc[m, "track_id"]) == {1}
+    out = overlay_video(video, tmp_path / "ov.mp4", gt, start=0, stop=16, progress=False, uncertain=flags)
+    frames = read_frames(out, [3, 7, 13])
+
+    def saturated_near(t, tid):
+        r = gt[(gt["frame"] == t) & (gt["track_id"] == tid)].iloc[0]
+        x, y, h = int(r["x"]), int(r["y"]), int(st.prey_length_px)
+        hsv = cv2.cvtColor(frames[t][max(0, y - h):y + h, max(0, x - 2 * h):x + h], cv2.COLOR_BGR2HSV)
+        return int((hsv[..., 1] > 120).sum())
+
+    # flagged: grey "1?" (a few tinted pixels are mp4 chroma bleed); the other fish and the same
+    # fish before/after the flagged frames keep their colour
+    flagged = saturated_near(7, 1)
+    assert flagged < 0.3 * saturated_near(7, 2)
+    assert flagged < 0.3 * saturated_near(13, 1) and flagged < 0.5 * saturated_near(3, 1)

@@ -64,10 +64,19 @@ def test_video_stages_end_to_end(make_cfg):
     assert str(cfg.video.tracks) == str(cfg.paths.tracks)               # expert=video reads it
     assert json.loads(t.report.read_text())["tracks_out"] >= 5
     e = track_eval.run(cfg)
-    # 4 prey beside a predator 4 body lengths long: one swap next to it costs ~0.12 IDF1, so the
-    # identity bar is loose here (the 900-frame, 32-prey figures are in the README)
+    ident = json.loads(t.identity.report.read_text())["recordings"]["demo"]
+    assert ident["n_prey"] == 4 and sorted(tracks.loc[tracks["role"] == "prey", "track_id"].unique()) == [1, 2, 3, 4]
+    raw, _ = read_tracks(cfg.identity.input)               # the cleaned tracks before identities
+    gt, _ = read_tracks(cfg.video.ground_truth)
+    e_raw = evaluate_tracks(raw, gt, threshold=14.4)["mean"]["prey"]
     assert e.metrics["prey"]["mota"] > 0.9 and e.metrics["prey"]["count_mae"] < 0.5
-    assert e.metrics["prey"]["idf1"] > 0.7
+    # Identity bar (issue 14): the tracker alone reaches prey IDF1 0.877 on this 60-frame scene
+    # (4 prey beside a predator 4 body lengths long: one swap next to it costs ~0.12); the
+    # identity stage (motion-only here: 60 frames give fewer than 20 crops per identity) brings
+    # it to 0.996. Over seeds 0/1/2 the tracker gives 0.877/0.720/0.859 and identify
+    # 0.996/0.782/0.966 (2026-12-15), so 0.9 holds for this seed, not for every scene this short.
+    assert e.metrics["prey"]["idf1"] > 0.9
+    assert e.metrics["prey"]["idf1"] > e_raw["idf1"] + 0.05        # fails if identify is bypassed
     assert json.loads(e.report.read_text())["body_length_px"] == pytest.approx(14.4)
     o = overlay.run(cfg)
     assert o.video.exists() and o.recording == "demo"

@@ -2,10 +2,15 @@
 
     python -m ppgail.stages.overlay video.overlay.start=300 video.overlay.stop=600
     python -m ppgail.stages.overlay video.overlay.recording=trial_07 video.overlay.scale=0.5
+
+Each identity keeps its colour; with tracks from the identity stage, the fragments its report
+(``identity.report``) lists as low-confidence are drawn grey with ``id?``, and prey detections
+without a track (unassigned fragments) get a grey ``?``.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,15 +33,19 @@ def run(cfg: DictConfig) -> OverlayResult:
     setup_job(cfg)
     o = cfg.video.overlay
     det, dmeta = read_detections(cfg.video.detections)
-    tracks, _ = read_tracks(cfg.video.tracks)
+    tracks, meta = read_tracks(cfg.video.tracks)
     recs = list(dmeta["recordings"])
     rec = str(o.recording) if o.get("recording") else recs[0]
     if rec not in dmeta["recordings"]:
         raise ValueError(f"video.overlay.recording={rec!r} is not in {cfg.video.detections} (have {recs[:5]})")
     src = dmeta["recordings"][rec]["video"]
+    uncertain = None
+    rep = Path(cfg.identity.report)
+    if meta.get("video", {}).get("identity") is not None and rep.exists():   # tracks from the identity stage
+        uncertain = json.loads(rep.read_text()).get("recordings", {}).get(rec, {}).get("low_confidence", {}).get("list")
     out = overlay_video(src, Path(o.out), tracks[tracks["recording"] == rec], det[det["recording"] == rec],
                         start=int(o.start), stop=None if o.stop is None else int(o.stop), trail=int(o.trail),
-                        scale=float(o.scale))
+                        scale=float(o.scale), uncertain=uncertain)
     return OverlayResult(video=out, recording=rec)
 
 
