@@ -24,21 +24,27 @@ def shade_fish(video: Path, gt_path: Path, factors: dict[int, float], radius: fl
     by = {f: g for f, g in gt.groupby("frame")}
     reader = VideoReader(video)
     out = Path(out or video.with_name(video.stem + "_shaded.mp4"))
-    vw = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), reader.info.fps,
-                         (reader.info.width, reader.info.height), True)
-    yy, xx = np.mgrid[0:reader.info.height, 0:reader.info.width]
+    W, H = reader.info.width, reader.info.height
+    vw = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), reader.info.fps, (W, H), True)
+    r = int(np.ceil(radius))
+    oy, ox = np.mgrid[-r:r + 1, -r:r + 1]
     for t, frame in reader:
         img = frame.astype(np.float32)
         g = by.get(t)
         if g is not None and len(g):
-            bg = np.median(img, axis=(0, 1))
+            bg = np.median(img[::8, ::8], axis=(0, 1))
             p = g[["x", "y"]].to_numpy(float)
-            d = np.hypot(xx[..., None] - p[:, 0], yy[..., None] - p[:, 1])
-            near = d.argmin(-1)
-            inside = d.min(-1) <= radius
-            f = np.array([factors.get(int(i), 1.0) for i in g["track_id"]], np.float32)[near]
-            f = np.where(inside, f, 1.0)[..., None]
-            img = np.clip(bg - (bg - img) * f, 0, 255)
+            fac = np.array([factors.get(int(i), 1.0) for i in g["track_id"]], np.float32)
+            src = img.copy()
+            for j, (x, y) in enumerate(p):       # a local window per fish; a pixel goes to the nearest fish
+                cx, cy = int(round(x)), int(round(y))
+                yy, xx = cy + oy, cx + ox
+                ok = (yy >= 0) & (yy < H) & (xx >= 0) & (xx < W)
+                near = np.flatnonzero(np.hypot(*(p - p[j]).T) < 2 * radius)
+                d = np.hypot(xx[..., None] - p[near, 0], yy[..., None] - p[near, 1])
+                mine = ok & (d.argmin(-1) == np.flatnonzero(near == j)[0]) & (d.min(-1) <= radius)
+                ys, xs = yy[mine], xx[mine]
+                img[ys, xs] = np.clip(bg - (bg - src[ys, xs]) * fac[j], 0, 255)
         vw.write(img.astype(np.uint8))
     vw.release()
     return out

@@ -98,6 +98,7 @@ def test_assignment_never_gives_one_identity_to_overlapping_fragments():
                       "x0": rng.uniform(0, 50, F), "y0": 0.0, "x1": rng.uniform(0, 50, F), "y1": 0.0,
                       "vx0": 0.0, "vy0": 0.0, "vx1": 0.0, "vy1": 0.0})
     T["n"] = T["end"] - T["start"] + 1
+    T["track_id"] = np.arange(F)
     anchor = (int(T["start"].iloc[0]), [0])
     app = np.log(rng.dirichlet(np.ones(n), F))           # appearance that would like collisions
     ident, conf = assign_fragments(T, anchor, app, DEFAULTS, 10.0, n)

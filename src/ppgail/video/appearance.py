@@ -2,9 +2,10 @@
 
 Crops are cut from the grey frames around each fish, rotated so the body axis (the heading
 of the track) is horizontal - top-down, a fish looks the same in any orientation - and scaled
-so ``crop_bl`` body lengths fill ``crop_px`` pixels. Each crop has its median (the local
-background) subtracted, so the vignetting and lighting gradient of the tank drop out while a
-fish's own shade and size stay.
+so ``crop_bl`` body lengths fill ``crop_px`` pixels. Each crop is divided by its median (the
+local background) - ``2 (c / median - 1)`` - so the vignetting and lighting gradient of the
+tank (multiplicative) drop out while a fish's own shade (the fraction of light it absorbs) and
+size stay.
 
 :class:`IdNet` (three 3x3 conv blocks + a linear layer) is trained on the crops of the global
 fragments (all N fish visible and separate, labelled by which fragment they belong to;
@@ -79,7 +80,8 @@ def extract_crops(video: str | Path, req: pd.DataFrame, body_length: float, crop
             M[:, 2] += (crop_px / 2 - xs[k], crop_px / 2 - ys[k])
             c = cv2.warpAffine(gray, M, (crop_px, crop_px), flags=cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
-            out[order[k]] = (c - np.median(c)) / 64.0
+            med = max(float(np.median(c)), 1.0)
+            out[order[k]] = 2.0 * (c / med - 1.0)
             k += 1
     return out
 
@@ -102,8 +104,10 @@ class IdNet(nn.Module):
 
 
 def augment(x: torch.Tensor, g: torch.Generator, rot: float = 0.25, shift: float = 0.06,
-            gain: float = 0.1, noise: float = 0.03) -> torch.Tensor:
-    """Random half turn, mirror across the body axis, small rotation/shift, gain and noise."""
+            gain: float = 0.03, noise: float = 0.03) -> torch.Tensor:
+    """Random half turn, mirror across the body axis, small rotation/shift, gain and noise.
+    The gain stays small: shade is what tells individuals apart (crops are already divided by
+    their background), so a large brightness jitter would teach the model to ignore it."""
     b = x.shape[0]
     half = torch.rand(b, generator=g) < 0.5
     x = torch.where(half[:, None, None, None], x.flip(-1, -2), x)
@@ -178,9 +182,26 @@ def train_idnet(crops: np.ndarray, labels: np.ndarray, n: int, g: torch.Generato
 
 
 @torch.no_grad()
-def predict_log_probs(model: IdNet, crops: np.ndarray, batch: int = 2048) -> np.ndarray:
-    """``[M, n]`` log-probabilities of each identity per crop."""
+def predict_logits(model: IdNet, crops: np.ndarray, batch: int = 2048) -> np.ndarray:
+    """``[M, n]`` identity logits per crop."""
     model.eval()
     X = torch.as_tensor(crops, dtype=torch.float32)[:, None]
-    outs = [F.log_softmax(model(X[i:i + batch]), -1) for i in range(0, len(X), batch)]
+    outs = [model(X[i:i + batch]) for i in range(0, len(X), batch)]
     return torch.cat(outs).numpy() if outs else np.zeros((0, model.head.out_features), np.float32)
+
+
+def log_softmax(z: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+    z = z / temperature
+    z = z - z.max(-1, keepdims=True)
+    return z - np.log(np.exp(z).sum(-1, keepdims=True))
+
+
+def calibrate_temperature(logits: np.ndarray, labels: np.ndarray) -> float:
+    """Temperature scaling (Guo et al. 2017): the ``T`` in a log-spaced grid minimising the
+    held-out negative log-likelihood of ``softmax(logits / T)``, so that a weak model's
+    probabilities are flat instead of overconfident."""
+    if not len(labels):
+        return 1.0
+    grid = np.geomspace(0.25, 64.0, 49)
+    nll = [-log_softmax(logits, t)[np.arange(len(labels)), labels].mean() for t in grid]
+    return float(grid[int(np.argmin(nll))])

@@ -33,14 +33,17 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import torch
 from scipy.optimize import linear_sum_assignment
 
 from ppgail.seeding import generator
 from ppgail.video.appearance import (
+    calibrate_temperature,
     extract_crops,
     headings,
     holdout_mask,
-    predict_log_probs,
+    log_softmax,
+    predict_logits,
     train_idnet,
 )
 from ppgail.video.fragments import cut_fragments, estimate_count, global_fragments
@@ -49,12 +52,12 @@ log = logging.getLogger(__name__)
 BIG = 1e9
 
 DEFAULTS: dict[str, Any] = {
-    "n_prey": None, "split_distance": 1.0, "crop_px": 24, "crop_bl": 1.6,
-    "crops_per_fragment": 16, "train_crops_per_fragment": 120, "min_crops_per_identity": 20,
-    "holdout": 0.2, "epochs": 12, "batch": 128, "lr": 3e-3, "width": 16, "accumulate": 8,
+    "n_prey": None, "split_distance": 1.0, "crop_px": 20, "crop_bl": 1.6,
+    "crops_per_fragment": 16, "train_crops_per_fragment": 60, "min_crops_per_identity": 20,
+    "holdout": 0.2, "epochs": 20, "batch": 128, "lr": 1e-2, "width": 16, "threads": 1, "accumulate": 8,
     "accumulate_certainty": 0.8, "evidence_crops": 8, "appearance_weight": 1.0,
     "motion_sigma_bl": 0.5, "motion_sigma_growth": 0.3, "max_extrapolation": 10,
-    "new_identity_cost": 12.0, "group_window": 3, "min_confidence": 0.6, "edge_frames": 30,
+    "new_identity_cost": 12.0, "same_track_bonus": 2.0, "group_window": 3, "min_confidence": 0.6, "edge_frames": 30,
     "max_listed": 200,
 }
 
@@ -120,7 +123,12 @@ def identify_recording(tracks: pd.DataFrame, video, opts: dict, seed: int, body_
                         "crossing": int(T["ambiguous"].sum()), "split_distance_bl": float(o["split_distance"])}
     gfs = global_fragments(frag, n)
     rep["global_fragments"] = len(gfs)
-    app, rep["model"] = _appearance(frag, gfs, video, o, seed, n, body_length)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(int(o["threads"]))   # a tiny CNN: more threads only wait on each other
+    try:
+        app, rep["model"] = _appearance(frag, gfs, video, o, seed, n, body_length)
+    finally:
+        torch.set_num_threads(threads)
     anchor = _anchor(frag, gfs, n)
     ident, conf = assign_fragments(T, anchor, app, o, body_length, n)
     out, listing = _output(frag, T, ident, conf, pred, o)
@@ -171,14 +179,15 @@ def _appearance(frag, gfs, video, o, seed, n, bl):
         held = holdout_mask(cf[sel], cframe[sel], float(o["holdout"]))
         m = train_idnet(crops[sel][~held], y[~held], n, g, epochs=epochs, batch=int(o["batch"]),
                         lr=float(o["lr"]), width=int(o["width"]), model=model)
-        acc = None
+        acc, temp = None, 1.0
         if held.any():
-            lp = predict_log_probs(m, crops[sel][held])
-            acc = float((lp.argmax(1) == y[held]).mean())
-        return m, acc, int((~held).sum()), int(held.sum())
+            z = predict_logits(m, crops[sel][held])
+            acc = float((z.argmax(1) == y[held]).mean())
+            temp = calibrate_temperature(z, y[held])
+        return m, acc, temp, int((~held).sum()), int(held.sum())
 
-    model, acc, n_train, n_held = fit(labels)
-    frag_lp = _fragment_log_probs(predict_log_probs(model, crops), cf, len(T), T.index)
+    model, acc, temp, n_train, n_held = fit(labels)
+    frag_lp = _fragment_log_probs(log_softmax(predict_logits(model, crops), temp), cf, len(T), T.index)
     accepted = 0
     for gf in gfs[1: int(o["accumulate"]) + 1]:     # accumulate global fragments identified with certainty
         fr = gf["fragments"]
@@ -190,16 +199,15 @@ def _appearance(frag, gfs, video, o, seed, n, bl):
             labels.update({fr[i]: int(c[j]) for j, i in enumerate(r)})
             accepted += 1
     if accepted:
-        model, acc, n_train, n_held = fit(labels, model, max(1, int(o["epochs"]) // 2))
-        frag_lp = _fragment_log_probs(predict_log_probs(model, crops), cf, len(T), T.index)
-    counts = np.bincount(cf, minlength=0)
-    ncrop = np.array([counts[f] if f < len(counts) else 0 for f in T.index])
+        model, acc, temp, n_train, n_held = fit(labels, model, max(1, int(o["epochs"]) // 2))
+        frag_lp = _fragment_log_probs(log_softmax(predict_logits(model, crops), temp), cf, len(T), T.index)
+    counts = np.bincount(cf, minlength=len(T))
+    ncrop = counts[T.index.to_numpy()]
+    # crops of one fragment are not independent: its evidence counts as at most evidence_crops crops
     ev = np.minimum(ncrop, int(o["evidence_crops"]))[:, None] * float(o["appearance_weight"])
-    z = ev * frag_lp
-    app = z - z.max(1, keepdims=True)
-    app = app - np.log(np.exp(app).sum(1, keepdims=True))
+    app = log_softmax(ev * frag_lp)
     app[T["ambiguous"].to_numpy() | (ncrop == 0)] = 0.0
-    info = {"mode": "appearance+motion", "heldout_accuracy": acc, "chance": 1.0 / n,
+    info = {"mode": "appearance+motion", "heldout_accuracy": acc, "chance": 1.0 / n, "temperature": temp,
             "train_crops": n_train, "heldout_crops": n_held, "global_fragments_used": 1 + accepted,
             "anchor_min_length": int(best["min_length"]), "epochs": int(o["epochs"]),
             "crop_px": int(o["crop_px"])}
@@ -244,8 +252,9 @@ def assign_fragments(T: pd.DataFrame, anchor, app, o, bl, n):
         busy[k].append(pos[f])
     s, e = T["start"].to_numpy(), T["end"].to_numpy()
     a = {"s": s, "e": e, "p0": T[["x0", "y0"]].to_numpy(float), "p1": T[["x1", "y1"]].to_numpy(float),
-         "v0": T[["vx0", "vy0"]].to_numpy(float), "v1": T[["vx1", "vy1"]].to_numpy(float), "n": T["n"].to_numpy()}
-    rev = {"s": -e, "e": -s, "p0": a["p1"], "p1": a["p0"], "v0": -a["v1"], "v1": -a["v0"], "n": a["n"]}
+         "v0": T[["vx0", "vy0"]].to_numpy(float), "v1": T[["vx1", "vy1"]].to_numpy(float), "n": T["n"].to_numpy(),
+         "tid": T["track_id"].to_numpy()}
+    rev = {"s": -e, "e": -s, "p0": a["p1"], "p1": a["p0"], "v0": -a["v1"], "v1": -a["v0"], "n": a["n"], "tid": a["tid"]}
     fwd = [i for i in np.lexsort((-a["n"], s)) if ident[i] < 0 and s[i] > t_anchor]
     bwd = [i for i in np.lexsort((-a["n"], -e)) if ident[i] < 0 and s[i] <= t_anchor]
     for order, arr in ((fwd, a), (bwd, rev)):
@@ -280,6 +289,8 @@ def _sweep(order, a, ident, conf, busy, app, o, bl, n):
                     sig = sig0 + sig1 * gap
                     d2 = float(((p - a["p0"][f]) ** 2).sum())
                     m = 0.5 * d2 / sig**2 + 2 * np.log(sig / bl)
+                    if a["tid"][j] == a["tid"][f] and gap <= int(o["group_window"]):
+                        m -= float(o["same_track_bonus"])    # the tracker linked them
                 else:
                     m = float(o["new_identity_cost"])
                 cost[r, k] = m - app[f, k]
