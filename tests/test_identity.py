@@ -123,6 +123,8 @@ def test_the_cnn_learns_the_individuals_and_training_matters(bounce):
     assert m["heldout_accuracy"] >= 0.7 and m["heldout_accuracy"] > 2.5 * m["chance"]
     _, rep0 = identify_recording(gt, video, {**OPTS, "epochs": 0}, 0, bl, 80)
     assert rep0["model"]["heldout_accuracy"] < m["heldout_accuracy"] - 0.3
+    # a model below identity.min_accuracy is not used for the assignment, and the report says so
+    assert rep0["model"]["mode"] == "motion_only" and "identity.min_accuracy=0.5" in rep0["model"]["reason"]
     # seeded: the same seed gives the same model
     _, rep_again = identify_recording(gt, video, OPTS, 0, bl, 80)
     assert rep_again["model"]["heldout_accuracy"] == m["heldout_accuracy"]
@@ -194,6 +196,9 @@ def test_animals_entering_are_flagged_and_bad_input_is_named(bounce, tmp_path):
     assert first == 50
     with pytest.raises(VideoError, match="missing.mp4: no such video file"):
         identify_recording(gt, tmp_path / "missing.mp4", OPTS, 0, bl, 80)
+    (tmp_path / "empty.mp4").write_bytes(b"")
+    with pytest.raises(VideoError, match="empty.mp4: the file is empty"):      # also when motion-only
+        identify_recording(gt, tmp_path / "empty.mp4", {"min_crops_per_identity": 10**6}, 0, bl, 80)
     with pytest.raises(IdentityError, match=r"identity: unknown option\(s\) \['epoch'\]"):
         identify_recording(gt, video, {"epoch": 3}, 0, bl, 80)
     with pytest.raises(IdentityError, match="identity.split_distance must be > 0"):

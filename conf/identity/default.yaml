@@ -11,6 +11,7 @@ crops_per_fragment: 16        # crops classified per fragment
 train_crops_per_fragment: 60  # crops per member of a global fragment (training)
 min_crops_per_identity: 20    # fewer in the best global fragment -> motion-only assignment
 holdout: 0.2                  # last part (in time) of each training fragment held out
+min_accuracy: 0.5             # held-out accuracy below this -> motion-only (the model cannot tell them apart)
 epochs: 20
 batch: 128
 lr: 0.01

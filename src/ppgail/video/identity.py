@@ -47,6 +47,7 @@ from ppgail.video.appearance import (
     train_idnet,
 )
 from ppgail.video.fragments import cut_fragments, estimate_count, global_fragments
+from ppgail.video.io import probe
 
 log = logging.getLogger(__name__)
 BIG = 1e9
@@ -54,7 +55,7 @@ BIG = 1e9
 DEFAULTS: dict[str, Any] = {
     "n_prey": None, "split_distance": 1.0, "crop_px": 20, "crop_bl": 1.6,
     "crops_per_fragment": 16, "train_crops_per_fragment": 60, "min_crops_per_identity": 20,
-    "holdout": 0.2, "epochs": 20, "batch": 128, "lr": 1e-2, "width": 16, "threads": 1, "accumulate": 8,
+    "holdout": 0.2, "min_accuracy": 0.5, "epochs": 20, "batch": 128, "lr": 1e-2, "width": 16, "threads": 1, "accumulate": 8,
     "accumulate_certainty": 0.8, "evidence_crops": 8, "appearance_weight": 1.0,
     "motion_sigma_bl": 0.5, "motion_sigma_growth": 0.3, "max_extrapolation": 10,
     "new_identity_cost": 12.0, "same_track_bonus": 2.0, "group_window": 3, "min_confidence": 0.6, "edge_frames": 30,
@@ -100,6 +101,7 @@ def identify_recording(tracks: pd.DataFrame, video, opts: dict, seed: int, body_
     o = options(opts)
     if not body_length or not np.isfinite(body_length) or body_length <= 0:
         raise IdentityError(f"the identity stage needs the prey body length in px, got {body_length!r}")
+    probe(video)        # a missing, empty or unreadable video fails here, naming the file, even if motion-only
     role = tracks["role"].astype(str)
     prey, pred = tracks[role == "prey"], tracks[role == "predator"]
     rep: dict[str, Any] = {"warnings": []}
@@ -201,16 +203,21 @@ def _appearance(frag, gfs, video, o, seed, n, bl):
     if accepted:
         model, acc, temp, n_train, n_held = fit(labels, model, max(1, int(o["epochs"]) // 2))
         frag_lp = _fragment_log_probs(log_softmax(predict_logits(model, crops), temp), cf, len(T), T.index)
+    base = {"heldout_accuracy": acc, "chance": 1.0 / n, "temperature": temp, "train_crops": n_train,
+            "heldout_crops": n_held, "global_fragments_used": 1 + accepted,
+            "anchor_min_length": int(best["min_length"]), "epochs": int(o["epochs"]), "crop_px": int(o["crop_px"])}
+    if acc is not None and acc < float(o["min_accuracy"]):
+        # a model that cannot tell the individuals apart would only add noise to motion continuity
+        return app, {"mode": "motion_only", **base,
+                     "reason": f"the appearance model's held-out accuracy {acc:.3f} is below "
+                               f"identity.min_accuracy={o['min_accuracy']} (chance {1.0 / n:.3f})"}
     counts = np.bincount(cf, minlength=len(T))
     ncrop = counts[T.index.to_numpy()]
     # crops of one fragment are not independent: its evidence counts as at most evidence_crops crops
     ev = np.minimum(ncrop, int(o["evidence_crops"]))[:, None] * float(o["appearance_weight"])
     app = log_softmax(ev * frag_lp)
     app[T["ambiguous"].to_numpy() | (ncrop == 0)] = 0.0
-    info = {"mode": "appearance+motion", "heldout_accuracy": acc, "chance": 1.0 / n, "temperature": temp,
-            "train_crops": n_train, "heldout_crops": n_held, "global_fragments_used": 1 + accepted,
-            "anchor_min_length": int(best["min_length"]), "epochs": int(o["epochs"]),
-            "crop_px": int(o["crop_px"])}
+    info = {"mode": "appearance+motion", **base}
     return app, info
 
 
