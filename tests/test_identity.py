@@ -217,6 +217,8 @@ def test_identify_stage_writes_tracks_and_report(make_cfg, bounce, tmp_path):
 
     video, gt, bl = bounce
     cfg = make_cfg("expert=video", "identity.min_crops_per_identity=10", "video.overlay.stop=20")
+    with pytest.raises(IdentityError, match=r"tracks_raw.parquet: no such tracks file \(identity.input\); run"):
+        identify.run(cfg)
     det, dmeta = detect_video(video, {"kind": "threshold", "n_background": 40}, recording="rec", progress=False)
     write_detections(det, cfg.video.detections, {"rec": dmeta})
     rec = {"rec": make_recording_meta(fps=10.0, dt=1.0, width=160.0, height=160.0, source="video", units="px")}

@@ -93,6 +93,9 @@ def run(cfg: DictConfig, raw: pd.DataFrame | None = None, recordings: dict | Non
     metadata, as the track stage passes them) into ``video.tracks``."""
     setup_job(cfg)
     if raw is None:
+        if not Path(cfg.identity.input).exists():
+            raise IdentityError(f"{cfg.identity.input}: no such tracks file (identity.input); run "
+                                "`python -m ppgail.stages.track` first, it writes the cleaned tracks there")
         raw, meta = read_tracks(cfg.identity.input)
         recordings = meta["recordings"]
     det, det_meta = read_detections(cfg.video.detections)
