@@ -53,7 +53,8 @@ def test_video_stages_end_to_end(make_cfg):
     cfg = make_cfg("expert=video", "video.render.width=240", "video.render.height=240",
                    "video.render.prey_length=0.06", "video.render.predator_length=0.25",
                    "video.demo.n_prey=4", "video.demo.frames=60", "video.labels.n_frames=3",
-                   "video.overlay.stop=10", "video.clean.min_length=5")
+                   "video.overlay.stop=10", "video.clean.min_length=5",
+                   "identity.n_prey=4")  # the known count (the modal count is 3: one prey hides in the predator's blob)
     r = render.run(cfg)
     assert r.frames == 60 and r.data_yaml.exists() and r.summary["n_prey"] == 4
     d = detect.run(cfg)
@@ -85,6 +86,15 @@ def test_video_stages_end_to_end(make_cfg):
     assert prey["count_mae"] <= det_mae + 0.1, (prey["count_mae"], det_mae)
     assert prey["mota"] >= 1 - det_mae / 4 - 0.05, (prey["mota"], det_mae)
     assert prey["idf1"] > 0.8
+    ident = json.loads(t.identity.report.read_text())["recordings"]["demo"]
+    assert ident["n_prey"] == 4 and ident["n_prey_source"].startswith("given") and sorted(tracks.loc[tracks["role"] == "prey", "track_id"].unique()) == [1, 2, 3, 4]
+    raw, _ = read_tracks(cfg.identity.input)               # the cleaned tracks before identities
+    e_raw = evaluate_tracks(raw, gt, threshold=14.4)["mean"]["prey"]
+    # Identity stage: exactly the known 4 prey identities, never worse than the raw tracks. In
+    # this episode the tracker already keeps 4 identities (0 switches), so identify has nothing
+    # to repair here; tests/test_identity.py holds the scenes where bypassing it fails (a split
+    # fish, an appearance swap).
+    assert prey["idf1"] >= e_raw["idf1"] - 1e-9
     assert json.loads(e.report.read_text())["body_length_px"] == pytest.approx(14.4)
     o = overlay.run(cfg)
     assert o.video.exists() and o.recording == "demo"
