@@ -81,9 +81,12 @@ stages:
       - conf/experiment/demo_video.yaml
       - conf/tracker/mlflow.yaml
       - data/video/detections.parquet
+      - data/video/demo.mp4
       - src/ppgail/stages/track.py
+      - src/ppgail/stages/identify.py
       - src/ppgail/video
       - src/ppgail/data
+      - conf/identity/default.yaml
     params:
       - conf/mot/deepsort.yaml:
       - conf/video/default.yaml:
@@ -93,6 +96,9 @@ stages:
           - attacks
     outs:
       - data/tracks/video.parquet
+      - data/video/tracks_raw.parquet
+      - data/video/reports/identity.json
+      - data/video/reports/identity.md
   track_eval:
     cmd: python -m ppgail.stages.track_eval experiment=demo_video
     deps:
