@@ -25,6 +25,7 @@ defaults:
   - _self_                 # before experiment/ablation/debug so their `# @package _global_` values win
   - experiment: null
   - ablation: null
+  - lever: none             # one signal lever of the chase ablation (conf/lever, docs/trainers.md)
   - debug: null
   - override hydra/job_logging: default
 
@@ -55,6 +56,7 @@ train:
   mmd_bandwidth: null        # RBF bandwidth; null = median heuristic
   sinkhorn_blur: 0.05        # geomloss blur (entropic regularisation scale)
   score_chunk: 256           # windows per encoder/critic call (memory bound of the ES rollout)
+  time_budget_s: null        # stop after this many seconds of training (equal wall-clock ablations); null = no limit
   run_dir: null              # checkpoints; null = ${paths.gail}/<run_name or expert-confighash>
   bc_weight: 0.0            # >0: ES fitness minus bc_weight x BC MSE of each candidate (BC loss kept during training)
   bc_batch: 16               # expert windows of that BC term per generation

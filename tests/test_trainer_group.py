@@ -93,3 +93,43 @@ def test_attack_stratified_start_states(make_cfg):
                             "trainer.stratify.radius=30"), torch.device("cpu"))
     idx = tr.start_indices(32)
     assert set(idx.tolist()) <= set(tr.sampler.attack.tolist())
+
+
+def test_levers_compose_with_every_trainer():
+    from ppgail.config import active_stabilisers
+
+    for t in ("es", "ppo", "bptt"):
+        c = compose([f"trainer={t}", "lever=bc_kept"])
+        assert "bc_pretrain" in active_stabilisers(c) and c.lever_name == "bc_kept"
+        assert (c.train.bc_weight, c.trainer.bc_weight) == (10.0, 1.0)
+    assert compose(["lever=critic_features"]).critic.input == "features"
+    assert compose(["lever=stratified"]).trainer.stratify.attack_share == 0.5
+    assert compose(["lever=pooled_noise"]).policy.noise == "pooled"
+    assert compose(["lever=protect_aug"]).encoder.augment.protect_relations is True
+
+
+def test_chase_ablation_sweep_runs_on_joblib_with_one_mlflow_run_per_job(tmp_path):
+    """The sweep config, cut down to 2 jobs, through Hydra's multirun and the joblib launcher."""
+    import subprocess
+    import sys
+
+    from mlflow.tracking import MlflowClient
+
+    cmd = [sys.executable, "train.py", "-m", "experiment=chase_ablation", "debug=tiny",
+           "hydra/launcher=joblib_local", "hydra.launcher.n_jobs=1", f"paths.root={tmp_path}",
+           "trainer=es", "lever=none,critic_features", "seed=0", "train.num_generations=1",
+           f"hydra.sweep.dir={tmp_path}/multirun"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
+                       cwd=__import__("pathlib").Path(__file__).parents[1])
+    assert r.returncode == 0, r.stderr[-2000:]
+    client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path}/outputs/mlflow.db")
+    runs = client.search_runs([e.experiment_id for e in client.search_experiments()])
+    runs = [x for x in runs if x.data.tags.get("stage") == "gail"]
+    names = sorted(x.info.run_name for x in runs if x.data.tags.get("sweep") == "chase_ablation")
+    assert names == ["chase-es-critic_features-s0", "chase-es-none-s0"]
+    assert all(x.info.status == "FINISHED" for x in runs)
+
+
+def test_time_budget_stops_the_run_and_still_reports(make_cfg):
+    s = job.run(make_cfg("train.num_generations=50", "train.time_budget_s=0"))
+    assert s.generations == 0 and "final/last/prey/feat_sinkhorn_mean" in s.final

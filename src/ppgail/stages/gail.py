@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 
 import hydra
@@ -162,9 +163,18 @@ def run(cfg: DictConfig, callback=None) -> Summary:
             print("[gail] expert band (MC, disjoint training-split expert batches of "
                   f"{ev.n_eval} windows): " + ", ".join(f"{k}={v:.4g}" for k, v in base.items()))
         M = trainer.M
+        budget = cfg.train.get("time_budget_s")
+        budget = None if budget is None else float(budget)
+        t_start = time.perf_counter() - float(rs.last.get("perf/elapsed_s", 0.0))
         bar = tqdm(total=M, initial=trainer.generation, desc=f"gail {cfg.expert.name}", unit="gen")
         try:
             while trainer.generation < M:
+                if budget is not None and time.perf_counter() - t_start > budget:
+                    print(f"\n[gail] train.time_budget_s={budget:g} reached after {trainer.generation} "
+                          "generations: stopping (equal wall-clock comparisons)")
+                    trainer.M = M = trainer.generation
+                    _checkpoint(trainer, ev, rs, rdir, cfg, tracker)
+                    break
                 gen = trainer.generation
                 try:
                     m, snap = trainer.generation_step(ev)
@@ -176,6 +186,7 @@ def run(cfg: DictConfig, callback=None) -> Summary:
                         f"({good or 'none yet'}); lower es.<role>.lr / critic.<role>.lr or enable "
                         "stabilisers (es_clip, disc_noise), then resume=true"
                     ) from None
+                m["perf/elapsed_s"] = time.perf_counter() - t_start
                 rs.pending.append((gen, m))
                 rs.last.update(m)
                 evals = {k: v for k, v in m.items() if k.startswith("eval/")}
