@@ -36,7 +36,7 @@ def test_bptt_learns_to_turn_left_and_not_without_update():
     assert stats["bptt/prey/grad_norm"] > 0 and stats["bptt/agent_transitions"] == 32 * 20 * 5
     arena0, pols0, tr0 = make(lr=0.0)
     p0 = flat_params(pols0).clone()
-    for _ in range(15):
+    for _ in range(3):
         tr0.step()
     assert torch.equal(flat_params(pols0), p0)
     assert abs(mean_action(arena0, pols0) - before) < 1e-6

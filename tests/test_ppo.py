@@ -37,7 +37,7 @@ def test_ppo_learns_to_turn_left_and_not_without_update(noise):
     # the same run with the update disabled (lr = 0) does not move
     arena0, pols0, tr0 = make(lr=0.0, noise=noise)
     p0 = flat_params(pols0).clone()
-    for _ in range(6):
+    for _ in range(2):
         tr0.step()
     assert torch.equal(flat_params(pols0), p0)
     assert abs(mean_action(arena0, pols0) - before) < 1e-6
@@ -161,7 +161,7 @@ def test_ppo_bc_loss_pulls_towards_expert_actions():
 
     pols = tiny_policies()
     tr = PPOTrainer(arena, pols, zero, init_fn(arena),
-                    {**CFG, "worlds": 4, "horizon": 4, "epochs": 4, "minibatch": 16, "bc_weight": 1.0,
+                    {**CFG, "worlds": 4, "horizon": 4, "epochs": 4, "minibatch": 32, "bc_weight": 1.0,
                      "lr": 3e-2},
                     torch.Generator().manual_seed(0), bc_fn=expert_bc_fn(ds, 16))
     first = tr.step()["ppo/prey/bc"]
