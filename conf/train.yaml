@@ -12,6 +12,7 @@ defaults:
   - encoder: default
   - critic: default
   - es: default
+  - trainer: es            # es (thesis) | ppo | bptt: the policy update (docs/trainers.md)
   - stabiliser: [ema, es_clip, disc_noise, param_decay]   # multi-select (thesis §4.5)
   - reward: mean
   - discriminator: per_role
