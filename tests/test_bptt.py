@@ -3,6 +3,7 @@ import copy
 import pytest
 import torch
 from trainer_helpers import (
+    constant_expert,
     flat_params,
     init_fn,
     mean_action,
@@ -98,23 +99,11 @@ def test_bptt_non_finite_reward_names_quantity():
         tr.step()
 
 
-def _constant_expert(arena, action):
-    """A stand-in expert dataset: 16 one-frame windows whose every action is ``action``."""
-    from types import SimpleNamespace
-
-    s = arena.random_state((16,), 20.0, torch.Generator().manual_seed(3))
-    roles = {}
-    for r, f in arena.observe(s).items():
-        x = torch.cat([f.x, torch.full_like(f.x[..., :1], action)], -1)
-        roles[r] = SimpleNamespace(x=x[:, None], mask=f.mask[:, None], agent_mask=f.agent_mask[:, None])
-    return SimpleNamespace(roles=roles, sample=lambda split, n, gen: torch.randint(16, (n,), generator=gen))
-
-
 def test_bptt_bc_loss_pulls_towards_expert_actions():
     """With only a BC term (zero reward) the policy's actions move to the expert's."""
     arena = tiny_arena()
     g = torch.Generator().manual_seed(3)
-    ds = _constant_expert(arena, 0.9)
+    ds = constant_expert(arena, 0.9)
 
     def zero(win):
         return {r: (w.x[:, 1:, :, 0, 0] * 0.0, w.agent_mask[:, 1:]) for r, w in win.items()}

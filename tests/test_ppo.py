@@ -149,12 +149,12 @@ def test_trainer_config_group_composes(make_cfg, name):
 
 
 def test_ppo_bc_loss_pulls_towards_expert_actions():
-    from test_bptt import _constant_expert
+    from trainer_helpers import constant_expert
 
     from ppgail.train.bptt import expert_bc_fn
 
     arena = tiny_arena()
-    ds = _constant_expert(arena, 0.9)
+    ds = constant_expert(arena, 0.9)
 
     def zero(win):
         return {r: (w.x[:, 1:, :, 0, 0] * 0.0, w.agent_mask[:, 1:]) for r, w in win.items()}

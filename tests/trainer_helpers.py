@@ -1,5 +1,7 @@
 """Tiny arena, policies and hand-made rewards for the gradient-trainer tests."""
 
+from types import SimpleNamespace
+
 import torch
 
 from ppgail.models.policy import ModularPolicy
@@ -53,3 +55,13 @@ def mean_action(arena, policies, seed=123, worlds=64, steps=8):
 
 def flat_params(policies):
     return torch.cat([torch.nn.utils.parameters_to_vector(p.parameters()) for p in policies.values()])
+
+
+def constant_expert(arena, action):
+    """A stand-in expert dataset: 16 one-frame windows whose every action is ``action``."""
+    s = arena.random_state((16,), 20.0, torch.Generator().manual_seed(3))
+    roles = {}
+    for r, f in arena.observe(s).items():
+        x = torch.cat([f.x, torch.full_like(f.x[..., :1], action)], -1)
+        roles[r] = SimpleNamespace(x=x[:, None], mask=f.mask[:, None], agent_mask=f.agent_mask[:, None])
+    return SimpleNamespace(roles=roles, sample=lambda split, n, gen: torch.randint(16, (n,), generator=gen))
