@@ -238,3 +238,22 @@ def test_stratify_errors_name_the_keys():
         attack_mask(ds.pos, ds.present, 1, 0.0)
     with pytest.raises(ValueError, match="needs a predator"):
         attack_mask(ds.pos, ds.present, 0, 8.0)
+
+
+def test_window_attack_mask_matches_positions_and_policy_fallback():
+    from ppgail.train.stratify import window_attack_mask
+
+    arena = tiny_arena(n_prey=3)
+    s = arena.random_state((64, 3), 40.0, torch.Generator().manual_seed(4))  # [B, T, A]
+    obs = arena.observe(s)["predator"]
+    by_pos = attack_mask(s.pos, s.present, 1, 8.0)
+    by_feat = window_attack_mask(obs.x, obs.mask, 8.0, arena.dist_scale)
+    assert 0 < int(by_pos.sum()) < 64 and torch.equal(by_pos, by_feat)
+    s_mask = StratifiedSampler.from_mask(by_feat, 0.5)
+    idx = s_mask.sample(40, torch.Generator().manual_seed(0))
+    assert int(by_feat[idx].sum()) == 20
+    none = torch.zeros(10, dtype=torch.bool)
+    with pytest.raises(ValueError, match="no window is an attack"):
+        StratifiedSampler.from_mask(none, 0.5)
+    lax = StratifiedSampler.from_mask(none, 0.5, strict=False)  # a rollout without attacks
+    assert lax.sample(8, torch.Generator().manual_seed(0)).shape == (8,)

@@ -11,6 +11,12 @@ batches and for the rollout start states (frame 0 of the drawn windows, e.g.
 :func:`ppgail.train.rollout.initial_state`), so policy and expert batches are stratified
 alike. ``attack_share: null`` keeps today's ``ExpertDataset.sample`` (weights from
 ``expert.attack_weight``): :func:`sampler_from_cfg` then returns None.
+
+Policy windows carry features, not positions: :func:`window_attack_mask` finds their
+attack windows from the predator's neighbour rows (range = ``hypot(dx, dy) * dist_scale``),
+the same criterion, and ``StratifiedSampler.from_mask(..., strict=False)`` stratifies a
+policy batch, falling back to the other stratum when a rollout produced no attack (or only
+attack) windows.
 """
 
 from __future__ import annotations
@@ -32,6 +38,17 @@ def attack_mask(pos: torch.Tensor, present: torch.Tensor, n_predators: int,
     return near.flatten(1).any(dim=1)
 
 
+def window_attack_mask(predator_x: torch.Tensor, predator_mask: torch.Tensor, radius: float,
+                       dist_scale: float) -> torch.Tensor:
+    """Attack windows ``[B]`` from the predator's windows ``x [B, T, 1, N, F]`` (channels
+    ``dx, dy, ...`` in arena diagonals) and ``mask [B, T, 1, N]``: some present prey closer
+    than ``radius`` at some frame (the criterion of :func:`attack_mask`)."""
+    if not float(radius) > 0:
+        raise ValueError(f"trainer.stratify.radius must be > 0, got {radius}")
+    rng = torch.hypot(predator_x[..., 0], predator_x[..., 1]) * float(dist_scale)
+    return ((rng < float(radius)) & predator_mask).flatten(1).any(dim=1)
+
+
 def attack_split(ds, radius: float, split: str = "train") -> tuple[torch.Tensor, torch.Tensor]:
     """Window indices of ``split`` of an :class:`~ppgail.data.tensors.ExpertDataset`:
     ``(attack, rest)``."""
@@ -45,10 +62,16 @@ def attack_split(ds, radius: float, split: str = "train") -> tuple[torch.Tensor,
 class StratifiedSampler:
     """Draws ``round(n * share)`` windows from ``attack`` and the rest from ``rest``."""
 
-    def __init__(self, attack: torch.Tensor, rest: torch.Tensor, share: float):
+    def __init__(self, attack: torch.Tensor, rest: torch.Tensor, share: float, strict: bool = True):
         share = float(share)
         if not 0.0 <= share <= 1.0:
             raise ValueError(f"trainer.stratify.attack_share must be in [0, 1], got {share}")
+        if not strict and attack.numel() == 0:
+            share = 0.0  # policy windows without an attack: all from the rest
+        elif not strict and rest.numel() == 0:
+            share = 1.0
+        if attack.numel() == 0 and rest.numel() == 0:
+            raise ValueError("StratifiedSampler needs at least one window")
         if share > 0 and attack.numel() == 0:
             raise ValueError(f"trainer.stratify.attack_share={share} but no window is an attack "
                              "window: raise trainer.stratify.radius or set attack_share: null")
@@ -76,6 +99,12 @@ class StratifiedSampler:
         out = torch.cat(parts) if parts else torch.zeros(0, dtype=torch.long, device=dev)
         out = out[torch.randperm(n, generator=generator, device=dev)]
         return out.to(self.attack.device)
+
+    @classmethod
+    def from_mask(cls, attack: torch.Tensor, share: float, strict: bool = True) -> StratifiedSampler:
+        """From a ``[B]`` bool attack mask of a batch of windows (e.g. :func:`window_attack_mask`)."""
+        idx = torch.arange(attack.numel(), device=attack.device)
+        return cls(idx[attack], idx[~attack], share, strict)
 
     @classmethod
     def from_dataset(cls, ds, share: float, radius: float, split: str = "train") -> StratifiedSampler:
