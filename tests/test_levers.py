@@ -238,3 +238,52 @@ def test_stratify_errors_name_the_keys():
         attack_mask(ds.pos, ds.present, 1, 0.0)
     with pytest.raises(ValueError, match="needs a predator"):
         attack_mask(ds.pos, ds.present, 0, 8.0)
+
+
+def test_window_attack_mask_matches_positions_and_policy_fallback():
+    from ppgail.train.stratify import window_attack_mask
+
+    arena = tiny_arena(n_prey=3)
+    s = arena.random_state((64, 3), 40.0, torch.Generator().manual_seed(4))  # [B, T, A]
+    obs = arena.observe(s)["predator"]
+    by_pos = attack_mask(s.pos, s.present, 1, 8.0)
+    by_feat = window_attack_mask(obs.x, obs.mask, 8.0, arena.dist_scale)
+    assert 0 < int(by_pos.sum()) < 64 and torch.equal(by_pos, by_feat)
+    s_mask = StratifiedSampler.from_mask(by_feat, 0.5)
+    idx = s_mask.sample(40, torch.Generator().manual_seed(0))
+    assert int(by_feat[idx].sum()) == 20
+    none = torch.zeros(10, dtype=torch.bool)
+    with pytest.raises(ValueError, match="no window is an attack"):
+        StratifiedSampler.from_mask(none, 0.5)
+    lax = StratifiedSampler.from_mask(none, 0.5, strict=False)  # a rollout without attacks
+    assert lax.sample(8, torch.Generator().manual_seed(0)).shape == (8,)
+
+
+def test_vicreg_passes_the_protected_rows_to_both_views(monkeypatch):
+    """encoder.augment.protect_relations reaches the VICReg views (prey: the predator row)."""
+    from omegaconf import OmegaConf
+
+    from ppgail.train import vicreg
+
+    seen = []
+    real = vicreg.augment_view
+
+    def spy(*a, **k):
+        seen.append(a[7] if len(a) > 7 else k.get("protect"))
+        return real(*a, **k)
+
+    monkeypatch.setattr(vicreg, "augment_view", spy)
+    cfg = OmegaConf.create({"augment": {"state_noise": 0.0, "neighbour_dropout": 0.5, "feature_dropout": 0.0,
+                                        "protect_relations": True, "protect_k": 1},
+                            "weights": {"invariance": 25.0, "variance": 25.0, "covariance": 1.0},
+                            "variance_target": 1.0})
+    from ppgail.models.encoder import TransitionEncoder
+
+    enc = TransitionEncoder(5, 8, 4, 16)
+    x = torch.randn(4, 3, 2, 5, 5)
+    m = torch.ones(4, 3, 2, 5, dtype=torch.bool)
+    a = torch.ones(4, 3, 2, dtype=torch.bool)
+    out = vicreg._views_loss(enc, torch.nn.Linear(enc.out_dim, 8),
+                             x, m, a, cfg, 0, None, role="prey", n_predators=1)
+    assert out is not None
+    assert len(seen) == 2 and all(p is not None and bool(p[..., 0].all()) for p in seen)

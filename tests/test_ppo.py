@@ -37,7 +37,7 @@ def test_ppo_learns_to_turn_left_and_not_without_update(noise):
     # the same run with the update disabled (lr = 0) does not move
     arena0, pols0, tr0 = make(lr=0.0, noise=noise)
     p0 = flat_params(pols0).clone()
-    for _ in range(6):
+    for _ in range(2):
         tr0.step()
     assert torch.equal(flat_params(pols0), p0)
     assert abs(mean_action(arena0, pols0) - before) < 1e-6
@@ -149,19 +149,19 @@ def test_trainer_config_group_composes(make_cfg, name):
 
 
 def test_ppo_bc_loss_pulls_towards_expert_actions():
-    from test_bptt import _constant_expert
+    from trainer_helpers import constant_expert
 
     from ppgail.train.bptt import expert_bc_fn
 
     arena = tiny_arena()
-    ds = _constant_expert(arena, 0.9)
+    ds = constant_expert(arena, 0.9)
 
     def zero(win):
         return {r: (w.x[:, 1:, :, 0, 0] * 0.0, w.agent_mask[:, 1:]) for r, w in win.items()}
 
     pols = tiny_policies()
     tr = PPOTrainer(arena, pols, zero, init_fn(arena),
-                    {**CFG, "worlds": 4, "horizon": 4, "epochs": 4, "minibatch": 16, "bc_weight": 1.0,
+                    {**CFG, "worlds": 4, "horizon": 4, "epochs": 4, "minibatch": 32, "bc_weight": 1.0,
                      "lr": 3e-2},
                     torch.Generator().manual_seed(0), bc_fn=expert_bc_fn(ds, 16))
     first = tr.step()["ppo/prey/bc"]

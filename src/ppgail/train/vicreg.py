@@ -32,7 +32,7 @@ from ppgail.models.encoder import TransitionEncoder, transition_mask
 from ppgail.models.mlp import MLP
 from ppgail.seeding import build_module
 from ppgail.seeding import generator as named_generator
-from ppgail.train.augment import augment_view
+from ppgail.train.augment import augment_view, protect_from_cfg
 
 
 def vicreg_terms(z1: torch.Tensor, z2: torch.Tensor, variance_target: float = 1.0,
@@ -81,12 +81,16 @@ class VICRegResult:
         return self.history[-1] if self.history else {}
 
 
-def _views_loss(encoder, projector, xb, mb, ab, cfg, flag_channel, generator):
+def _views_loss(encoder, projector, xb, mb, ab, cfg, flag_channel, generator,
+                role: str = "prey", n_predators: int = 0):
     aug = cfg.augment
+    # encoder.augment.protect_relations: the predator row of a prey / the nearest-prey rows of
+    # the predator are never dropped, so invariance cannot teach the encoder to ignore them
+    protect = protect_from_cfg(aug, xb, mb, role, n_predators)
     x1, m1 = augment_view(xb, mb, float(aug.state_noise), float(aug.neighbour_dropout),
-                          float(aug.feature_dropout), flag_channel, generator)
+                          float(aug.feature_dropout), flag_channel, generator, protect)
     x2, m2 = augment_view(xb, mb, float(aug.state_noise), float(aug.neighbour_dropout),
-                          float(aug.feature_dropout), flag_channel, generator)
+                          float(aug.feature_dropout), flag_channel, generator, protect)
     valid = transition_mask(ab)
     y1 = encoder(x1, m1)[valid]
     y2 = encoder(x2, m2)[valid]
@@ -114,6 +118,7 @@ def fit_encoder(
     generator: torch.Generator | None = None,
     progress: bool = True,
     init_generator: torch.Generator | None = None,
+    n_predators: int = 0,
 ) -> VICRegResult:
     """Train a :class:`TransitionEncoder` on state windows with VICReg.
 
@@ -161,7 +166,7 @@ def fit_encoder(
         for s in range(0, len(perm), bs):
             b = perm[s:s + bs]
             out = _views_loss(encoder, projector, x[b], mask[b], agent_mask[b], cfg,
-                              flag_channel, generator)
+                              flag_channel, generator, role=role, n_predators=n_predators)
             if out is None:
                 continue
             loss, stats = out
@@ -186,7 +191,7 @@ def fit_encoder(
                 for s in range(0, len(vb), bs):
                     b = vb[s:s + bs]
                     out = _views_loss(encoder, projector, x[b], mask[b], agent_mask[b], cfg,
-                                      flag_channel, generator)
+                                      flag_channel, generator, role=role, n_predators=n_predators)
                     if out is not None:
                         vals.append(out[1]["loss"])
                 if vals:
@@ -238,7 +243,7 @@ def train_encoders(cfg, ds, device: torch.device | str | None = None, tracker=No
                           ds.split["train"], ds.split.get("val"), cfg.encoder,
                           flag_channel=flag_channel(layout[role]["channels"]), role=role,
                           tracker=tracker, generator=gen, progress=progress,
-                          init_generator=init)
+                          init_generator=init, n_predators=int(ds.n_predators))
         out[role] = res.encoder
         out.results[role] = res
     summary = {r: res.final for r, res in out.results.items()}
