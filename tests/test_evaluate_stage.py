@@ -141,3 +141,11 @@ def test_locate_checkpoint(root, trained, tmp_path):
         evaluate.locate(at(root, "expert=couzin_prey"))
     with pytest.raises(evaluate.EvaluateError, match="which"):
         evaluate.locate(at(root, EXPERT, "evaluate.which=middle"))
+
+
+def test_unknown_evaluate_section_is_named():
+    from ppgail.stages.evaluate import EvaluateError, selected_sections
+
+    assert [m.__name__.rsplit(".", 1)[1] for m in selected_sections(compose(["evaluate.sections=[long_horizon]"]))] == ["long_horizon"]
+    with pytest.raises(EvaluateError, match=r"unknown section\(s\) \['nope'\]"):
+        selected_sections(compose(["evaluate.sections=[nope]"]))

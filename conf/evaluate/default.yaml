@@ -7,6 +7,7 @@ run_id: null
 checkpoint: null
 
 evaluate:
+  sections: null            # subset of [long_horizon, compare, policy_maps, prediction, leadership, clusters, movies]; null = all
   which: best               # best (by Sinkhorn) or last checkpoint of a GAIL run dir
   episodes: 16              # expert windows whose frame 0 starts the comparison rollouts (§6.1)
   compare_steps: null       # steps of the comparison rollouts; null = train.pert_steps

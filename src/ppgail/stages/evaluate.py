@@ -69,6 +69,18 @@ __all__ = ["EvaluateError", "EvaluateResult", "latest_gail_run", "locate", "run"
 SECTIONS = (long_horizon, compare, policy_maps, prediction, leadership, clusters, movies)
 
 
+def selected_sections(cfg) -> tuple:
+    """``evaluate.sections`` (names of ``ppgail.analysis`` modules; null = all, in order)."""
+    want = cfg.evaluate.get("sections")
+    if want is None:
+        return SECTIONS
+    names = {m.__name__.rsplit(".", 1)[1]: m for m in SECTIONS}
+    bad = [w for w in want if w not in names]
+    if bad:
+        raise EvaluateError(f"evaluate.sections: unknown section(s) {bad}; expected a subset of {list(names)}")
+    return tuple(names[w] for w in want)
+
+
 @dataclass
 class EvaluateResult:
     out_dir: Path
@@ -129,7 +141,7 @@ def run(cfg: DictConfig) -> EvaluateResult:
         out.skipped.update(skipped)
         ctx = Context(ecfg, ds, arena, named, units_of(ecfg), device, sources)
         with torch.no_grad():
-            for section in SECTIONS:
+            for section in selected_sections(ecfg):
                 section.report(ctx, out)
         summary = write_summary(out, ecfg, ckpt, run_id, meta, time.perf_counter() - t0)
         tracker.log_artifact(summary, artifact_path="evaluate")
