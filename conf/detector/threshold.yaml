@@ -1,11 +1,17 @@
 # OpenCV background model + threshold + blob analysis: fast CPU default for clean top-down
 # footage (ppgail.video.detectors.threshold). null sizes are calibrated from the video.
 kind: threshold
-roi: null                   # [x0, y0, x1, y1] rectangle, or [[x, y], ...] polygon, in pixels
+roi: auto                   # auto = the tank floor + compartments found in the background image
+                            # (ppgail.video.roi.find_tank); null = the whole frame; [x0, y0, x1, y1]
+                            # or [[x, y], ...] in pixels; or a mask PNG (python -m ppgail.video.roi)
+compartment_classes: [predator]   # classes kept inside a compartment (the predator's corner)
+polarity: auto              # fish darker (dark) or lighter (light) than the floor; auto = decided
+                            # from the sampled frames (reported in the calibration)
 n_background: 40            # frames sampled across the video for the background model
 background_percentile: 75   # per-pixel percentile of those frames: fish are dark, so a high one ignores slow fish
-threshold: auto             # grey levels darker than the background; auto = threshold_fraction x the
-                            # median darkest pixel of the blobs (fish; shadows stay below)
+threshold: auto             # grey levels from the background; auto = threshold_fraction x the
+                            # typical blob peak (fish), kept above the shadows' peaks when the
+                            # blob peaks form a fish and a shadow group
 threshold_fraction: 0.5
 prey_area: null             # px; null = median blob area of the sampled frames
 prey_length: null           # px; null = calibrated

@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from ppgail.video.detections import CLASSES, COLUMNS, coerce_detections
 from ppgail.video.io import VideoError, VideoReader, probe
-from ppgail.video.roi import Roi
+from ppgail.video.roi import Roi, background_of
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg")
 
@@ -57,10 +57,12 @@ def keep_best_predator(det: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return {k: v[keep] for k, v in det.items()}
 
 
-def apply_roi(det: dict[str, np.ndarray], roi: Roi) -> tuple[dict[str, np.ndarray], int]:
-    """Drop detections whose point (cx, cy) is outside the region of interest."""
-    inside = roi.contains(det["cx"], det["cy"])
-    return {k: v[inside] for k, v in det.items()}, int((~inside).sum())
+def apply_roi(det: dict[str, np.ndarray], roi: Roi, compartment_classes=(1,)) -> tuple[dict[str, np.ndarray], int]:
+    """Drop detections whose point (cx, cy) is outside the region of interest; in a compartment
+    (ROI label >= 2, e.g. the predator's corner) only ``compartment_classes`` are kept."""
+    reg = roi.region(det["cx"], det["cy"])
+    keep = (reg == 1) | ((reg >= 2) & np.isin(det["cls"], list(compartment_classes)))
+    return {k: v[keep] for k, v in det.items()}, int((~keep).sum())
 
 
 def _options(node) -> dict:
@@ -104,8 +106,13 @@ def detect_video(
     video = Path(video)
     opts = _options(detector_cfg)
     info = probe(video)
-    roi = Roi.from_cfg(opts.get("roi"), info.width, info.height)
     det = detector if detector is not None else make_detector(opts, video, device)
+    roi = getattr(det, "roi", None) if detector is None else None
+    if roi is None:
+        spec = opts.get("roi")
+        bg = background_of(video, int(opts.get("n_background", 40))) if spec == "auto" else None
+        roi = Roi.from_cfg(spec, info.width, info.height, background=bg)
+    comp_cls = [CLASSES.index(c) for c in opts.get("compartment_classes", ["predator"])]
     kind = opts.get("kind", "threshold")
     recording = recording or video.stem
     reader = VideoReader(video, start=start, stop=stop, gray=(kind == "threshold"))
@@ -116,7 +123,7 @@ def detect_video(
     def _collect(t, d):
         nonlocal dropped_roi, n_pred_frames
         d = keep_best_predator(d)
-        d, nd = apply_roi(d, roi)
+        d, nd = apply_roi(d, roi, comp_cls)
         dropped_roi += nd
         n_pred_frames += int((d["cls"] == 1).any())
         parts["frame"].append(np.full(len(d["cls"]), t, np.int64))
@@ -155,7 +162,7 @@ def detect_video(
     meta = {"video": str(video), "fps": info.fps, "width": info.width, "height": info.height,
             "n_frames": info.n_frames, "frames_read": len(reader) - reader.skipped,
             "skipped_frames": reader.skipped, "skipped_frame_indices": reader.skipped_frames[:100],
-            "detector": kind, "roi": roi.to_list(), "dropped_outside_roi": dropped_roi,
+            "detector": kind, "roi": roi.to_list(), "roi_report": roi.report(), "dropped_outside_roi": dropped_roi,
             "predator_frames": n_pred_frames}
     if hasattr(det, "cal"):
         meta["calibration"] = det.cal.to_dict()

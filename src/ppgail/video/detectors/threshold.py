@@ -33,7 +33,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ppgail.video.detectors.calibrate import fish_threshold, polarity_score
 from ppgail.video.io import VideoError, probe, read_frames
+from ppgail.video.roi import Roi
 
 
 class ThresholdError(ValueError):
@@ -49,9 +51,14 @@ class Calibration:
     predator_area: float | None
     predator_width: float | None
     contrast: float
+    polarity: str = "dark"                 # dark-on-light or light-on-dark fish (decided, or set)
+    polarity_scores: dict | None = None    # summed blob contrast of each polarity
+    noise: float | None = None             # robust sd of the frame - background, grey levels
+    shadow_level: float | None = None      # typical peak of the blobs rejected as shadows
+    blobs_rejected_as_shadow: int = 0      # of the sampled frames' blobs
 
     def to_dict(self) -> dict:
-        return {k: (None if v is None else float(v)) for k, v in self.__dict__.items()}
+        return {k: (v if isinstance(v, (str, dict, int)) or v is None else float(v)) for k, v in self.__dict__.items()}
 
 
 def shape_of(xy: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float, float, float]:
@@ -153,6 +160,7 @@ class ThresholdDetector:
         self.bg = background
         self.cal = cal
         self.o = opts
+        self.roi, self.mask = None, None       # set by fit (detector.roi): the tank mask
         Wp = cal.prey_width
         self.min_area = float(opts.get("min_area_frac", 0.3)) * cal.prey_area
         self.kernel = None
@@ -181,35 +189,50 @@ class ThresholdDetector:
         if len(stack) < 3:
             raise VideoError(f"{video}: need >= 3 decodable frames for the background model, got {len(stack)}")
         pct = float(opts.get("background_percentile", 75))
-        bg = np.percentile(stack, pct, axis=0).astype(np.uint8) if pct != 50 else np.median(stack, 0).astype(np.uint8)
-        diffs = [cv2.subtract(bg, f) for f in stack[:: max(1, len(stack) // 12)]]
+        H, W = stack.shape[1:]
+        roi = Roi.from_cfg(opts.get("roi"), W, H, background=np.median(stack, 0).astype(np.uint8)
+                           if opts.get("roi") == "auto" else None)
+        mask = roi.mask() if roi.labels is not None else None   # auto / mask PNG: mask the difference
+        sub = stack[:: max(1, len(stack) // 12)]
+        bg_hi = np.percentile(stack, pct, axis=0).astype(np.uint8) if pct != 50 else np.median(stack, 0).astype(np.uint8)
+        bg_lo = np.percentile(stack, 100 - pct, axis=0).astype(np.uint8) if pct != 50 else bg_hi
+        dark = [cv2.subtract(bg_hi, f) for f in sub]     # fish darker than the floor
+        light = [cv2.subtract(f, bg_lo) for f in sub]    # fish lighter than the floor
+        if mask is not None:
+            dark = [d * mask for d in dark]
+            light = [d * mask for d in light]
+        max_blob = 0.05 * H * W
+        pol = str(opts.get("polarity", "auto"))
+        # polarity scored against the median background: a fish covers a pixel in fewer than
+        # half of the frames, while a low percentile would hold ghosts of passing dark fish
+        med = np.median(stack, 0).astype(np.uint8)
+        nz = np.abs(stack[0].astype(np.int16) - med.astype(np.int16))
+        floor_p = max(6 * (1.4826 * float(np.median(nz if mask is None else nz[mask > 0])) + 0.5), 8.0)
+        scores = {}
+        for name in ("dark", "light"):
+            ds = [cv2.subtract(med, f) if name == "dark" else cv2.subtract(f, med) for f in sub]
+            scores[name] = polarity_score([d * mask for d in ds] if mask is not None else ds, floor_p, max_blob)
+        if pol == "auto":
+            pol = "light" if scores["light"] > scores["dark"] else "dark"
+        elif pol not in ("dark", "light"):
+            raise ThresholdError(f"detector.polarity must be auto, dark or light, got {pol!r}")
+        bg, diffs = (bg_hi, dark) if pol == "dark" else (bg_lo, light)
         d_all = np.concatenate([d.ravel() for d in diffs])
-        noise = 1.4826 * float(np.median(np.abs(stack[0].astype(np.int16) - bg.astype(np.int16)))) + 0.5
+        nz = np.abs(stack[0].astype(np.int16) - bg.astype(np.int16))
+        noise = 1.4826 * float(np.median(nz if mask is None else nz[mask > 0])) + 0.5
         thr = opts.get("threshold", "auto")
+        shadow = {"shadow_level": None, "blobs_rejected_as_shadow": 0}
         if thr in (None, "auto"):
-            # half the typical fish darkness: the median over blobs (mostly prey) of their
-            # darkest pixel, from blobs clearly above the noise floor; shadows stay below it
-            from scipy import ndimage
-
-            # (area-weighted, so compression speckle and noise blobs do not count)
+            # threshold_fraction x the typical fish peak (area-weighted median of the blob
+            # peaks, so compression speckle and noise blobs do not count), above the shadows
             floor = max(6 * noise, 8.0)
-            peaks, sizes = [], []
-            for d in diffs:
-                lab, n = ndimage.label(d > floor)
-                if n:
-                    idx = np.arange(1, n + 1)
-                    size = ndimage.sum_labels(np.ones_like(d), lab, idx)
-                    mx = ndimage.maximum(d, lab, idx)
-                    peaks.extend(mx[size >= 4].tolist())
-                    sizes.extend(size[size >= 4].tolist())
-            if len(peaks) < 3:
-                raise ThresholdError(f"{video}: no blobs darker than the background by > {floor:.0f} "
-                                     "grey levels in the sampled frames: no fish to calibrate on "
-                                     "(set detector.threshold and detector.prey_area by hand)")
-            order = np.argsort(peaks)
-            cum = np.cumsum(np.asarray(sizes, float)[order])
-            typical = float(np.asarray(peaks)[order][np.searchsorted(cum, cum[-1] / 2)])
-            thr = max(floor, float(opts.get("threshold_fraction", 0.5)) * typical)
+            res = fish_threshold(diffs, floor, float(opts.get("threshold_fraction", 0.5)), max_blob)
+            if res["threshold"] is None:
+                raise ThresholdError(f"{video}: no blobs {'darker' if pol == 'dark' else 'lighter'} than the "
+                                     f"background by > {floor:.0f} grey levels in the sampled frames: no fish "
+                                     "to calibrate on (set detector.threshold and detector.prey_area by hand)")
+            thr = res["threshold"]
+            shadow = {k: res[k] for k in ("shadow_level", "blobs_rejected_as_shadow")}
         thr = float(thr)
         contrast = float(np.percentile(d_all[d_all > thr], 90)) if (d_all > thr).sum() > 10 else 2 * thr
         # blob statistics of the sampled frames
@@ -256,14 +279,20 @@ class ThresholdDetector:
                 ws.append(shape_of(np.stack([xs, ys], 1).astype(float), np.ones(len(xs)))[3])
             pw = float(np.median(ws)) if ws else 3 * prey_width
         cal = Calibration(threshold=thr, prey_area=prey_area, prey_length=prey_length, prey_width=prey_width,
-                          predator_area=None if pa is None else float(pa), predator_width=pw, contrast=contrast)
-        return cls(bg, cal, opts)
+                          predator_area=None if pa is None else float(pa), predator_width=pw, contrast=contrast,
+                          polarity=pol, polarity_scores={k: round(v, 2) for k, v in scores.items()},
+                          noise=noise, **shadow)
+        det = cls(bg, cal, opts)
+        det.roi, det.mask = roi, mask
+        return det
 
     # ------------------------------------------------------------------ per frame
     def detect(self, gray: np.ndarray) -> dict[str, np.ndarray]:
         """Detections of one grey frame as arrays (see ``ppgail.video.detections``)."""
         cal, o = self.cal, self.o
-        d = cv2.subtract(self.bg, gray)
+        d = cv2.subtract(self.bg, gray) if self.cal.polarity == "dark" else cv2.subtract(gray, self.bg)
+        if self.mask is not None:
+            d *= self.mask
         _, mask = cv2.threshold(d, cal.threshold, 1, cv2.THRESH_BINARY)
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         out = {k: [] for k in ("cls", "box", "cx", "cy", "conf", "angle", "length", "area")}

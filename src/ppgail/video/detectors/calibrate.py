@@ -1,0 +1,79 @@
+"""Calibration decisions of the threshold detector: fish polarity, shadow rejection, tank mask.
+
+* **Polarity** (``detector.polarity: auto``): fish are either darker than the tank floor
+  (dark-on-light, the thesis' look) or lighter (light-on-dark). Both differences from the
+  background are scored over the sampled frames: the summed peak contrast, above the noise
+  floor, of the compact blobs each one contains. Fish are sharp and high-contrast; a shadow
+  of a light fish (it lies on the other side of the background) and glare are soft and weak,
+  so the polarity of the fish scores higher. The report gives both scores.
+* **Shadows**: a fish's shadow has the fish's polarity on a light floor but is blurred and
+  weaker. The blob peaks of the sampled frames then fall in two groups (a 1-D two-class
+  split of the log peaks, Otsu's criterion); when the groups are clearly apart, the fish are
+  the high group, the threshold stays above the shadows' typical peak and the report says
+  how many shadow blobs it rejected.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+
+def blob_peaks(diffs: list[np.ndarray], floor: float, max_area: float) -> tuple[np.ndarray, np.ndarray]:
+    """Peak difference and area of each blob above ``floor`` (>= 4 px, <= ``max_area``)."""
+    peaks, sizes = [], []
+    for d in diffs:
+        lab, n = ndimage.label(d > floor)
+        if n:
+            idx = np.arange(1, n + 1)
+            size = ndimage.sum_labels(np.ones_like(d, dtype=np.float32), lab, idx)
+            mx = ndimage.maximum(d, lab, idx)
+            ok = (size >= 4) & (size <= max_area)
+            peaks.extend(mx[ok].tolist())
+            sizes.extend(size[ok].tolist())
+    return np.asarray(peaks, float), np.asarray(sizes, float)
+
+
+def polarity_score(diffs: list[np.ndarray], floor: float, max_area: float) -> float:
+    """Summed (peak - floor) of the compact blobs, per sampled frame (see module docstring)."""
+    p, _ = blob_peaks(diffs, floor, max_area)
+    return float((p - floor).sum() / max(len(diffs), 1))
+
+
+def two_groups(peaks: np.ndarray, min_ratio: float = 1.6, min_share: float = 0.1) -> float | None:
+    """The split value between a low (shadow/noise) and a high (fish) group of blob peaks, or
+    ``None`` when the peaks do not form two clearly separate groups (Otsu on log peaks)."""
+    if len(peaks) < 8:
+        return None
+    lp = np.sort(np.log(np.maximum(peaks, 1e-3)))
+    n = len(lp)
+    c = np.cumsum(lp)
+    k = np.arange(1, n)
+    m0, m1 = c[:-1] / k, (c[-1] - c[:-1]) / (n - k)
+    between = k * (n - k) * (m1 - m0) ** 2
+    i = int(np.argmax(between))
+    lo, hi = lp[: i + 1], lp[i + 1:]
+    if min(len(lo), len(hi)) < min_share * n or np.exp(np.median(hi) - np.median(lo)) < min_ratio:
+        return None
+    return float(np.exp(0.5 * (lo[-1] + hi[0])))
+
+
+def fish_threshold(diffs: list[np.ndarray], floor: float, fraction: float, max_area: float) -> dict:
+    """Automatic threshold: ``fraction`` x the typical fish peak (area-weighted median of the
+    fish blobs' peaks), kept above the shadows' peaks when a shadow group exists."""
+    peaks, sizes = blob_peaks(diffs, floor, max_area)
+    if len(peaks) < 3:
+        return {"threshold": None, "n_blobs": int(len(peaks))}
+    split = two_groups(peaks)
+    fish = peaks >= split if split is not None else np.ones(len(peaks), bool)
+    order = np.argsort(peaks[fish])
+    cum = np.cumsum(sizes[fish][order])
+    typical = float(peaks[fish][order][np.searchsorted(cum, cum[-1] / 2)])
+    thr = max(floor, fraction * typical)
+    shadow_level = None
+    if split is not None:
+        low = peaks[~fish]
+        shadow_level = float(np.median(low))
+        thr = max(thr, min(1.1 * float(np.quantile(low, 0.9)), 0.8 * typical))
+    return {"threshold": float(thr), "typical_peak": typical, "shadow_level": shadow_level,
+            "n_blobs": int(len(peaks)), "blobs_rejected_as_shadow": int((~fish).sum()) if split is not None else 0}
