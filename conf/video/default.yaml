@@ -35,6 +35,10 @@ render:                                 # ppgail.video.render.Style; sizes are f
   glare: true
   wall_clearance: 0.5                   # fish centres stay >= this many prey lengths inside the walls
   noise_std: 2.5
+  style: null                           # a style seed: draw the whole look from it (floor, polarity,
+                                        # contrast, colour, shadows, glare, blur, noise, JPEG, sizes,
+                                        # bending, vignetting; ppgail.video.render_style); null = this look
+  appearance: identical                 # identical prey, or individual (size, shade, marking per prey)
 
 clean:                                  # ppgail.video.track.clean_tracks
   max_speed: auto                       # px/frame; auto = speed_factor x the speed_quantile of all steps

@@ -20,7 +20,6 @@ a frame at once (numpy), and filled with sub-pixel, anti-aliased ``cv2.fillPoly`
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,212 +29,11 @@ import pandas as pd
 from tqdm import tqdm
 
 from ppgail.data.schema import atomic_path, make_recording_meta, write_tracks
+from ppgail.video.render_scene import Scene, frames_per_step_for, scene_from_tracks
+from ppgail.video.render_style import Individuals, RenderError, Style, bent
 
 CLASS_NAMES = ("prey", "predator", "predator_head")
 _SHIFT = 3  # sub-pixel bits of cv2.fillPoly
-
-
-class RenderError(ValueError):
-    """Bad input to the renderer (tracks table, sizes); the message names the field."""
-
-
-@dataclass
-class Style:
-    """Look of the rendered tank. Sizes are fractions of the frame width (resolution-free)."""
-
-    width: int = 1080
-    height: int = 1080
-    fps: float = 30.0
-    margin: float = 0.04            # tank wall band between the arena and the frame edge
-    prey_length: float = 0.015      # thesis: ~30 px in 2048^2 frames -> 16 px at 1080^2
-    prey_aspect: float = 0.24       # body width / length
-    predator_length: float = 0.075
-    predator_aspect: float = 0.14
-    head_fraction: float = 0.3      # front part of the predator labelled predator_head
-    background: float = 228.0       # grey level of the tank floor
-    vignette: float = 0.12          # relative darkening at the frame corners
-    noise_std: float = 2.5          # grey levels
-    prey_darkness: float = 0.62     # fraction of the light a prey body absorbs
-    predator_darkness: float = 0.58
-    head_darkness: float = 0.75
-    shadow: bool = True
-    shadow_strength: float = 0.22
-    shadow_offset: tuple[float, float] = (0.35, 0.45)   # in prey lengths (x, y)
-    shadow_blur: float = 0.25                            # Gaussian sigma in prey lengths
-    motion_blur: bool = True
-    blur_samples: int = 3
-    exposure: float = 0.6           # fraction of a frame's displacement smeared
-    glare: bool = True
-    glare_spots: int = 4
-    glare_strength: float = 18.0    # grey levels added at a spot's centre
-    walls: bool = True
-    wall_clearance: float = 0.5     # fish centres stay this many prey lengths inside the walls
-    seed: int = 0
-
-    @classmethod
-    def from_cfg(cls, node: Any, **over) -> Style:
-        d = dict(node or {})
-        d.update(over)
-        known = {f for f in cls.__dataclass_fields__}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise RenderError(f"video.render: unknown option(s) {unknown}; known: {sorted(known)}")
-        if "shadow_offset" in d:
-            d["shadow_offset"] = tuple(d["shadow_offset"])
-        s = cls(**d)
-        if s.width < 32 or s.height < 32:
-            raise RenderError(f"video.render: width/height must be >= 32 px, got {s.width}x{s.height}")
-        if not (0 < s.prey_length < 0.5 and 0 < s.predator_length < 0.5):
-            raise RenderError("video.render: prey_length/predator_length are fractions of the "
-                              f"frame width in (0, 0.5), got {s.prey_length}, {s.predator_length}")
-        if s.fps <= 0:
-            raise RenderError(f"video.render.fps must be > 0, got {s.fps}")
-        return s
-
-    @property
-    def prey_length_px(self) -> float:
-        return self.prey_length * self.width
-
-    @property
-    def predator_length_px(self) -> float:
-        return self.predator_length * self.width
-
-    @property
-    def arena_px(self) -> tuple[float, float, float, float]:
-        """(x0, y0, x1, y1) of the arena (inside the tank walls) in pixels."""
-        m = self.margin * min(self.width, self.height)
-        return (m, m, self.width - m, self.height - m)
-
-    @property
-    def swim_px(self) -> tuple[float, float, float, float]:
-        """(x0, y0, x1, y1) that the simulated arena maps onto: the tank interior inset by
-        ``wall_clearance`` prey lengths, so a fish at the simulation's boundary touches the
-        wall instead of lying half over it (a body cannot enter the wall)."""
-        c = self.wall_clearance * self.prey_length_px
-        x0, y0, x1, y1 = self.arena_px
-        return (x0 + c, y0 + c, x1 - c, y1 - c)
-
-
-# ----------------------------------------------------------------------------- scene
-@dataclass
-class Scene:
-    """Positions in pixels of every agent in every frame of one recording."""
-
-    recording: str
-    pos: np.ndarray          # [T, A, 2] float
-    heading: np.ndarray      # [T, A] rad, direction of motion
-    present: np.ndarray      # [T, A] bool
-    is_predator: np.ndarray  # [A] bool
-    track_ids: np.ndarray    # [A] int
-    meta: dict = field(default_factory=dict)
-
-    @property
-    def n_frames(self) -> int:
-        return self.pos.shape[0]
-
-
-def _headings(pos: np.ndarray, present: np.ndarray) -> np.ndarray:
-    """Heading of motion per frame: backward difference (the kinematics convention), the
-    forward difference at frame 0, the previous heading while an agent stands still."""
-    vel = np.zeros_like(pos)
-    vel[1:] = pos[1:] - pos[:-1]
-    vel[0] = vel[1] if len(pos) > 1 else 0.0
-    speed = np.linalg.norm(vel, axis=-1)
-    h = np.arctan2(vel[..., 1], vel[..., 0])
-    still = (speed < 1e-6) | ~present
-    for t in range(1, len(h)):  # carry forward over still frames (rare; loop over time only)
-        if still[t].any():
-            h[t] = np.where(still[t], h[t - 1], h[t])
-    return h
-
-
-def scene_from_tracks(
-    df: pd.DataFrame,
-    meta: dict,
-    style: Style,
-    recording: str | None = None,
-    frames_per_step: int = 1,
-    max_frames: int | None = None,
-    start: int = 0,
-) -> Scene:
-    """Scale one recording of a tracks table into the arena of ``style`` (pixels).
-
-    Arena units map linearly onto the pixel arena inside the tank walls (recording metadata
-    ``width``/``height``), inset by ``style.wall_clearance`` prey lengths (``Style.swim_px``).
-    ``frames_per_step`` > 1 renders each simulation step as that many video frames (cubic
-    Catmull-Rom interpolation of the positions), so a coarse simulation step becomes realistic
-    per-frame motion; ``start``/``max_frames`` cut a stretch.
-    """
-    recs = list(pd.unique(df["recording"]))
-    if not recs:
-        raise RenderError("tracks table is empty: nothing to render")
-    recording = recording if recording is not None else recs[0]
-    if recording not in recs:
-        raise RenderError(f"recording {recording!r} not in the tracks table (have {recs[:5]})")
-    rmeta = meta.get("recordings", {}).get(recording)
-    if rmeta is None:
-        raise RenderError(f"recording {recording!r} has no metadata (width/height) in the tracks file")
-    d = df[df["recording"] == recording]
-    ids = np.sort(d["track_id"].unique())
-    f0, f1 = int(d["frame"].min()), int(d["frame"].max())
-    T = f1 - f0 + 1
-    col = {t: i for i, t in enumerate(ids)}
-    pos = np.full((T, len(ids), 2), np.nan)
-    ti = d["frame"].to_numpy() - f0
-    ai = np.array([col[t] for t in d["track_id"].to_numpy()])
-    pos[ti, ai, 0] = d["x"].to_numpy()
-    pos[ti, ai, 1] = d["y"].to_numpy()
-    roles = d.groupby("track_id", observed=True)["role"].first().reindex(ids).astype(str).to_numpy()
-    is_pred = roles == "predator"
-    if is_pred.sum() > 1:
-        raise RenderError(f"recording {recording!r} has {is_pred.sum()} predator tracks; at most 1 is rendered")
-    x0, y0, x1, y1 = style.swim_px
-    sx = (x1 - x0) / float(rmeta["width"])
-    sy = (y1 - y0) / float(rmeta["height"])
-    pos = np.stack([x0 + pos[..., 0] * sx, y0 + pos[..., 1] * sy], -1)
-    present = np.isfinite(pos).all(-1)
-    if frames_per_step > 1:
-        pos, present = _upsample(pos, present, int(frames_per_step))
-    pos = np.where(present[..., None], pos, np.nan)
-    pos[..., 0] = np.clip(pos[..., 0], x0, x1)
-    pos[..., 1] = np.clip(pos[..., 1], y0, y1)
-    pos, present = pos[start:], present[start:]
-    if max_frames is not None:
-        pos, present = pos[:max_frames], present[:max_frames]
-    if len(pos) < 2:
-        raise RenderError(f"recording {recording!r}: fewer than 2 frames to render")
-    return Scene(recording=str(recording), pos=pos, heading=_headings(np.nan_to_num(pos), present),
-                 present=present, is_predator=is_pred, track_ids=ids,
-                 meta={"source": rmeta.get("source", "unknown"), "scale_px_per_unit": sx,
-                       "frames_per_step": int(frames_per_step)})
-
-
-def _upsample(pos: np.ndarray, present: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Catmull-Rom interpolation of [T, A, 2] positions to (T-1)*k+1 frames."""
-    T = pos.shape[0]
-    p = np.nan_to_num(pos)
-    pm1 = np.concatenate([p[:1], p[:-1]])
-    pp2 = np.concatenate([p[2:], p[-1:], p[-1:]])[: T]
-    s = np.arange(k) / k
-    s2, s3 = s * s, s * s * s
-    # Catmull-Rom basis for segments [t, t+1]
-    b = np.stack([-0.5 * s3 + s2 - 0.5 * s, 1.5 * s3 - 2.5 * s2 + 1,
-                  -1.5 * s3 + 2 * s2 + 0.5 * s, 0.5 * s3 - 0.5 * s2], 0)  # [4, k]
-    P = np.stack([pm1[:-1], p[:-1], p[1:], pp2[:-1]], 0)  # [4, T-1, A, 2]
-    seg = np.einsum("ck,ctad->tkad", b, P).reshape((T - 1) * k, *p.shape[1:])
-    out = np.concatenate([seg, p[-1:]])
-    pres = present[:-1] & present[1:]
-    pres = np.repeat(pres, k, axis=0)
-    pres = np.concatenate([pres, present[-1:]])
-    return out, pres
-
-
-def frames_per_step_for(step_px: float, style: Style, prey_speed_bl: float) -> int:
-    """Video frames per simulation step so prey move ``prey_speed_bl`` body lengths a frame
-    (thesis: ~10 px/frame at 2160^2 with ~32 px prey, i.e. ~0.3 body lengths per frame)."""
-    if prey_speed_bl <= 0:
-        raise RenderError(f"video.prey_speed_bl must be > 0, got {prey_speed_bl}")
-    return max(1, int(round(step_px / (prey_speed_bl * style.prey_length_px))))
 
 
 # ----------------------------------------------------------------------------- shapes
@@ -269,6 +67,13 @@ def _place(template: np.ndarray, pos: np.ndarray, heading: np.ndarray) -> np.nda
     return np.stack([pos[:, None, 0] + c * tx - s * ty, pos[:, None, 1] + s * tx + c * ty], -1)
 
 
+def _place_each(templates: np.ndarray, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """Rotate and translate one template per fish ([A, K, 2]) at once: [A, K, 2]."""
+    c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    tx, ty = templates[:, :, 0], templates[:, :, 1]
+    return np.stack([pos[:, None, 0] + c * tx - s * ty, pos[:, None, 1] + s * tx + c * ty], -1)
+
+
 def _fill(mask: np.ndarray, polys: np.ndarray, value: int) -> None:
     if len(polys):
         pts = np.round(polys * (1 << _SHIFT)).astype(np.int32)
@@ -293,13 +98,17 @@ class AquariumRenderer:
         yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
         r2 = ((xx - W / 2) ** 2 + (yy - H / 2) ** 2) / ((W / 2) ** 2 + (H / 2) ** 2)
         bg = style.background * (1 - style.vignette * r2)
+        if style.gradient:
+            ramp = ((xx - W / 2) * np.cos(style.gradient_angle) + (yy - H / 2) * np.sin(style.gradient_angle)) / max(W, H)
+            bg = bg * (1 + style.gradient * ramp)
         # static texture of the floor (low-frequency unevenness)
-        tex = cv2.GaussianBlur(self.rng.normal(0, 1, (H, W)).astype(np.float32), (0, 0), max(2.0, 2 * L))
-        bg = bg + 2.0 * tex / (tex.std() + 1e-6)
+        tex = cv2.GaussianBlur(self.rng.normal(0, 1, (H, W)).astype(np.float32), (0, 0),
+                               max(2.0, style.texture_scale * L))
+        bg = bg + style.texture * tex / (tex.std() + 1e-6)
         if style.walls:
             x0, y0, x1, y1 = style.arena_px
             wall = (xx < x0) | (xx > x1) | (yy < y0) | (yy > y1)
-            bg = np.where(wall, bg * 0.78, bg)
+            bg = np.where(wall, np.minimum(bg * style.wall_gain, 255.0), bg)
             t = max(1, int(round(0.15 * L)))
             cv2.rectangle(bg, (int(x0), int(y0)), (int(x1), int(y1)), float(style.background * 0.55), t)
             # the partitioned corner (the predator's start compartment, §3.1)
@@ -315,6 +124,8 @@ class AquariumRenderer:
         self.head_tpl = self.pred_tpl[front]
         self.ink = np.zeros((H, W), np.uint8)
         self.acc = np.zeros((H, W), np.float32)
+        self.ind: Individuals | None = None
+        self.plain = style.appearance == "identical" and style.bend == 0
         n = style.glare_spots if style.glare else 0
         self.glare_xy = self.rng.uniform(0.15, 0.85, (n, 2)) * [W, H]
         self.glare_v = self.rng.normal(0, 0.0008, (n, 2)) * [W, H]
@@ -322,17 +133,33 @@ class AquariumRenderer:
         self.glare_phase = self.rng.uniform(0, 2 * np.pi, n)
 
     # -- geometry shared by drawing and labels
+    def individuals(self, n: int) -> Individuals:
+        if self.ind is None or len(self.ind.size) != n:
+            self.ind = Individuals.draw(self.s, n)
+        return self.ind
+
     def polygons(self, pos: np.ndarray, heading: np.ndarray, present: np.ndarray,
-                 is_pred: np.ndarray) -> dict[str, np.ndarray]:
+                 is_pred: np.ndarray, t: int = 0) -> dict[str, np.ndarray]:
         prey = present & ~is_pred
         pred = present & is_pred
-        return {
-            "prey": _place(self.prey_tpl, pos[prey], heading[prey]),
-            "predator": _place(self.pred_tpl, pos[pred], heading[pred]),
-            "predator_head": _place(self.head_tpl, pos[pred], heading[pred]),
-            "prey_idx": np.flatnonzero(prey),
-            "pred_idx": np.flatnonzero(pred),
-        }
+        out = {"prey_idx": np.flatnonzero(prey), "pred_idx": np.flatnonzero(pred)}
+        if self.plain:
+            out.update(prey=_place(self.prey_tpl, pos[prey], heading[prey]),
+                       predator=_place(self.pred_tpl, pos[pred], heading[pred]),
+                       predator_head=_place(self.head_tpl, pos[pred], heading[pred]))
+            return out
+        ind = self.individuals(len(is_pred))
+        s = self.s
+        i = out["prey_idx"]
+        amp = s.bend * np.sin(ind.freq[i] * t + ind.phase[i])
+        tpl = bent(self.prey_tpl, s.prey_length_px, amp) * ind.size[i][:, None, None]
+        out["prey"] = _place_each(tpl, pos[prey], heading[prey])
+        j = out["pred_idx"]
+        pamp = 0.6 * s.bend * np.sin(0.5 * ind.freq[j] * t + ind.phase[j])
+        Lp = s.predator_length_px
+        out["predator"] = _place_each(bent(self.pred_tpl, Lp, pamp), pos[pred], heading[pred])
+        out["predator_head"] = _place_each(bent(self.head_tpl, Lp, pamp), pos[pred], heading[pred])
+        return out
 
     def frame(self, t: int, pos: np.ndarray, heading: np.ndarray, present: np.ndarray,
               is_pred: np.ndarray, vel: np.ndarray) -> np.ndarray:
@@ -344,8 +171,11 @@ class AquariumRenderer:
             f = (k / (n - 1) - 0.5) * s.exposure if n > 1 else 0.0  # centred on the frame time
             p = pos - vel * f
             self.ink.fill(0)
-            polys = self.polygons(p, heading, present, is_pred)
-            _fill(self.ink, polys["prey"], 255 * s.prey_darkness)
+            polys = self.polygons(p, heading, present, is_pred, t)
+            if self.plain:
+                _fill(self.ink, polys["prey"], 255 * s.prey_darkness)
+            else:
+                self._fill_individuals(polys, p, heading)
             _fill(self.ink, polys["predator"], 255 * s.predator_darkness)
             _fill(self.ink, polys["predator_head"], 255 * s.head_darkness)
             self.acc += self.ink
@@ -359,11 +189,43 @@ class AquariumRenderer:
             dx, dy = (int(round(o * L)) for o in s.shadow_offset)
             sh = np.roll(sh, (dy, dx), axis=(0, 1))
             img *= 1.0 - s.shadow_strength * np.minimum(sh * 2.0, 1.0)
-        img *= 1.0 - ink
+        if s.polarity == "dark":
+            img *= 1.0 - ink
+        else:                                   # light fish: the ink brightens towards white
+            img += (255.0 - img) * ink
+        self.last_ink = ink
         if s.glare and len(self.glare_xy):
             self._glare(img, t, pos, present, is_pred, vel)
+        if s.blur > 0:
+            img = cv2.GaussianBlur(img, (0, 0), s.blur)
         img += self.noise[t % len(self.noise)] if t % 2 == 0 else self.noise[t % len(self.noise)][::-1]
         return np.clip(img, 0, 255).astype(np.uint8)
+
+    def _fill_individuals(self, polys, pos, heading) -> None:
+        """Prey of individual shade (binned into 16 levels, one fill each) and their markings."""
+        s = self.s
+        ind = self.individuals(len(pos))
+        i = polys["prey_idx"]
+        if not len(i):
+            return
+        level = np.clip(s.prey_darkness * ind.shade[i], 0.05, 0.97)
+        q = np.round(level * 255 / 8) * 8
+        for v in np.unique(q):
+            _fill(self.ink, polys["prey"][q == v], v)
+        g = ind.mark_gain[i]
+        sel = np.abs(g) > 0.02
+        if sel.any():
+            L, W = s.prey_length_px, s.prey_length_px * s.prey_aspect
+            ii = i[sel]
+            u = ind.mark_pos[ii] * L * ind.size[ii]
+            c = pos[ii] + np.stack([np.cos(heading[ii]), np.sin(heading[ii])], 1) * u[:, None]
+            rad = 0.5 * W * ind.mark_size[ii] * ind.size[ii]
+            ang = np.linspace(0, 2 * np.pi, 10, endpoint=False)
+            circ = c[:, None, :] + rad[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], 1)[None]
+            mv = np.clip(level[sel] * (1 + g[sel]), 0.05, 0.99)
+            mq = np.round(mv * 255 / 8) * 8
+            for v in np.unique(mq):
+                _fill(self.ink, circ[mq == v], v)
 
     def _glare(self, img, t, pos, present, is_pred, vel) -> None:
         s = self.s
@@ -387,10 +249,21 @@ class AquariumRenderer:
             gy = np.exp(-0.5 * ((np.arange(y0, y1) - cy) / (0.6 * r)) ** 2).astype(np.float32)
             img[y0:y1, x0:x1] += a * gy[:, None] * gx[None, :]
 
-    @staticmethod
-    def to_bgr(gray: np.ndarray) -> np.ndarray:
-        """Three-channel frame for the (colour) mp4 container."""
-        return cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+    def to_bgr(self, gray: np.ndarray) -> np.ndarray:
+        """Three-channel frame for the (colour) mp4 container: the floor and fish tints
+        (the fish part of a pixel ~ its ink over the prey contrast), then JPEG compression."""
+        s = self.s
+        if s.tint_floor == (1.0, 1.0, 1.0) and s.tint_fish == (1.0, 1.0, 1.0):
+            bgr = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+        else:
+            g = gray.astype(np.float32)
+            fish = np.minimum(self.last_ink / max(s.prey_darkness, 1e-3), 1.0)[..., None]
+            tf, tb = np.asarray(s.tint_fish, np.float32), np.asarray(s.tint_floor, np.float32)
+            bgr = np.clip(g[..., None] * (tb + fish * (tf - tb)), 0, 255).astype(np.uint8)
+        if s.jpeg_quality:
+            ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(s.jpeg_quality)])
+            bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        return bgr
 
 
 # ----------------------------------------------------------------------------- labels
@@ -434,7 +307,12 @@ def ground_truth(scene: Scene, renderer: AquariumRenderer) -> pd.DataFrame:
     if scene.is_predator.any():
         j = int(np.flatnonzero(scene.is_predator)[0])
         ok = scene.present[:, j]
-        head = _place(renderer.head_tpl, np.nan_to_num(scene.pos[:, j]), scene.heading[:, j])
+        if renderer.plain:
+            head = _place(renderer.head_tpl, np.nan_to_num(scene.pos[:, j]), scene.heading[:, j])
+        else:   # bent bodies: the head box of the polygon drawn in each frame
+            head = np.stack([renderer.polygons(np.nan_to_num(scene.pos[t]), scene.heading[t],
+                                               np.arange(A) == j, scene.is_predator, t)["predator_head"][0]
+                             for t in range(T)])
         b = np.concatenate([head.min(1), head.max(1)], -1)
         x[ok, j] = (b[ok, 0] + b[ok, 2]) / 2
         y[ok, j] = (b[ok, 1] + b[ok, 3]) / 2
@@ -521,7 +399,7 @@ def render_labels(
         gray = r.frame(int(t), pos[t], scene.heading[t], scene.present[t], scene.is_predator, vel[t])
         split = "val" if t in val else "train"
         stem = f"{scene.recording}_{int(t):06d}"
-        lines = yolo_lines(r.polygons(pos[t], scene.heading[t], scene.present[t], scene.is_predator),
+        lines = yolo_lines(r.polygons(pos[t], scene.heading[t], scene.present[t], scene.is_predator, int(t)),
                            style.width, style.height)
         n_boxes += len(lines)
         with atomic_path(labels_dir / "images" / split / f"{stem}.jpg") as tmp:
@@ -538,6 +416,6 @@ def body_length_px(meta: dict) -> float | None:
     return (meta.get("render") or {}).get("prey_length_px")
 
 
-__all__ = ["Style", "Scene", "AquariumRenderer", "RenderError", "scene_from_tracks",
+__all__ = ["Style", "Scene", "Individuals", "AquariumRenderer", "RenderError", "scene_from_tracks",
            "frames_per_step_for", "render_video", "render_labels", "ground_truth", "yolo_lines", "label_frames",
            "write_data_yaml", "body_length_px", "CLASS_NAMES"]

@@ -1,0 +1,103 @@
+"""Blob geometry and the weighted Gaussian-mixture split of touching fish (threshold detector)."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+
+def shape_of(xy: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+    """Weighted centroid, body-axis angle (mod pi), length and width (4 sd along/across)."""
+    sw = w.sum()
+    c = (xy * w[:, None]).sum(0) / sw
+    d = xy - c
+    cov = (d * w[:, None]).T @ d / sw
+    return c, *_axes(cov)
+
+
+def _axes(cov: np.ndarray) -> tuple[float, float, float]:
+    a, b, cc = cov[0, 0], cov[0, 1], cov[1, 1]
+    tr, det = a + cc, a * cc - b * b
+    disc = math.sqrt(max(tr * tr / 4 - det, 0.0))
+    l1, l2 = tr / 2 + disc, max(tr / 2 - disc, 1e-6)
+    angle = 0.5 * math.atan2(2 * b, a - cc)
+    return angle % math.pi, 4.0 * math.sqrt(max(l1, 1e-6)) + 1.0, 4.0 * math.sqrt(l2) + 1.0
+
+
+def gmm_split(xy: np.ndarray, w: np.ndarray, k: int, length: float, iters: int = 25,
+              seed: int = 0, init: np.ndarray | None = None, width: float | None = None,
+              shape_prior: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted EM fit of ``k`` 2-D Gaussians; returns means [k, 2] and covariances [k, 2, 2].
+
+    Starts: ``init`` (e.g. where the fish were in the previous frame), k-means on the pixels,
+    and k points spread along the blob's major and along its minor axis; the fit with the
+    highest weighted log-likelihood wins.
+
+    ``shape_prior`` > 0 makes it a MAP fit with a fish-shaped prior on each covariance (an
+    inverse-Wishart-like shrinkage towards ``R(θ_k) diag((L/4)², (W/4)²) R(θ_k)ᵀ`` at the
+    component's own orientation θ_k, with ``shape_prior`` times the component's pixel weight
+    as prior weight): two fish overlapping side by side then split across the blob into two
+    thin fish instead of along it into two round halves.
+    """
+    n = len(xy)
+    w = w / w.sum()
+    c = (xy * w[:, None]).sum(0)
+    d0 = xy - c
+    cov0 = (d0 * w[:, None]).T @ d0
+    evals, evecs = np.linalg.eigh(cov0)
+    starts = [np.asarray(init, dtype=np.float64)] if init is not None and len(init) == k else []
+    for axis in (evecs[:, 1], evecs[:, 0]):
+        proj = d0 @ axis
+        qs = np.quantile(proj, (np.arange(k) + 0.5) / k)
+        starts.append(c + qs[:, None] * axis[None])
+    if n >= k:
+        crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.1)
+        cv2.setRNGSeed(seed)
+        _, _, centres = cv2.kmeans(xy.astype(np.float32), k, None, crit, 2, cv2.KMEANS_PP_CENTERS)
+        starts.append(centres.astype(np.float64))
+    best = (-np.inf, None, None)
+    x, y = xy[:, 0], xy[:, 1]
+    wd = max(float(width) if width else length / 4, 1.5)
+    for mu in starts:
+        mx, my = mu[:, 0].copy(), mu[:, 1].copy()
+        sxx = np.full(k, (length / 4) ** 2)
+        syy, sxy = sxx.copy(), np.zeros(k)
+        logpi = np.full(k, -math.log(k))
+        prev = -np.inf
+        for _ in range(iters):
+            # E step (closed-form 2x2 inverses; arrays [n, k])
+            det = sxx * syy - sxy * sxy
+            dx, dy = x[:, None] - mx[None], y[:, None] - my[None]
+            m = (syy * dx * dx - 2 * sxy * dx * dy + sxx * dy * dy) / det
+            logp = logpi - 0.5 * np.log(det) - 0.5 * m
+            top = logp.max(1, keepdims=True)
+            lse = top[:, 0] + np.log(np.exp(logp - top).sum(1))
+            r = np.exp(logp - lse[:, None]) * w[:, None]
+            ll = float((w * lse).sum())
+            # M step (+0.3 px^2 regularisation keeps thin fish non-degenerate)
+            nk = r.sum(0) + 1e-12
+            mx, my = (r * x[:, None]).sum(0) / nk, (r * y[:, None]).sum(0) / nk
+            dx, dy = x[:, None] - mx[None], y[:, None] - my[None]
+            sxx = (r * dx * dx).sum(0) / nk + 0.3
+            syy = (r * dy * dy).sum(0) / nk + 0.3
+            sxy = (r * dx * dy).sum(0) / nk
+            if shape_prior > 0:
+                th = 0.5 * np.arctan2(2 * sxy, sxx - syy)          # each component's body axis
+                c2, s2 = np.cos(th) ** 2, np.sin(th) ** 2
+                la, lb = ((length - 1) / 4) ** 2, ((wd - 1) / 4) ** 2   # length = 4 sd + 1 (_axes)
+                px, py, pxy = la * c2 + lb * s2, la * s2 + lb * c2, (la - lb) * np.cos(th) * np.sin(th)
+                a = shape_prior / (1 + shape_prior)
+                sxx, syy, sxy = (1 - a) * sxx + a * px, (1 - a) * syy + a * py, (1 - a) * sxy + a * pxy
+            logpi = np.log(nk / nk.sum())
+            if ll - prev < 1e-4:
+                break
+            prev = ll
+        if ll > best[0]:
+            cov = np.stack([np.stack([sxx, sxy], -1), np.stack([sxy, syy], -1)], -2)
+            best = (ll, np.stack([mx, my], -1), cov)
+    return best[1], best[2]
+
+
+__all__ = ["shape_of", "gmm_split", "_axes"]
