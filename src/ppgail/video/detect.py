@@ -107,7 +107,7 @@ def detect_video(
     opts = _options(detector_cfg)
     info = probe(video)
     det = detector if detector is not None else make_detector(opts, video, device)
-    roi = getattr(det, "roi", None) if detector is None else None
+    roi = getattr(det, "roi", None)       # the threshold detector's own (fitted on this video)
     if roi is None:
         spec = opts.get("roi")
         bg = background_of(video, int(opts.get("n_background", 40))) if spec == "auto" else None

@@ -15,19 +15,22 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
-from scipy import ndimage
 
 
 def blob_peaks(diffs: list[np.ndarray], floor: float, max_area: float) -> tuple[np.ndarray, np.ndarray]:
     """Peak difference and area of each blob above ``floor`` (>= 4 px, <= ``max_area``)."""
     peaks, sizes = [], []
     for d in diffs:
-        lab, n = ndimage.label(d > floor)
-        if n:
-            idx = np.arange(1, n + 1)
-            size = ndimage.sum_labels(np.ones_like(d, dtype=np.float32), lab, idx)
-            mx = ndimage.maximum(d, lab, idx)
+        n, lab = cv2.connectedComponents((d > floor).astype(np.uint8), connectivity=4)
+        if n > 1:
+            on = lab > 0
+            li, dv = lab[on], d[on]
+            size = np.bincount(li, minlength=n)[1:].astype(float)
+            mx = np.zeros(n, dv.dtype)
+            np.maximum.at(mx, li, dv)
+            mx = mx[1:].astype(float)
             ok = (size >= 4) & (size <= max_area)
             peaks.extend(mx[ok].tolist())
             sizes.extend(size[ok].tolist())

@@ -99,12 +99,16 @@ class ThresholdDetector:
             raise VideoError(f"{video}: need >= 3 decodable frames for the background model, got {len(stack)}")
         pct = float(opts.get("background_percentile", 75))
         H, W = stack.shape[1:]
-        roi = Roi.from_cfg(opts.get("roi"), W, H, background=np.median(stack, 0).astype(np.uint8)
-                           if opts.get("roi") == "auto" else None)
+        n = len(stack)
+        k_lo, k_mid = int(round((1 - pct / 100) * (n - 1))), (n - 1) // 2
+        part = np.partition(stack, sorted({k_lo, k_mid}), axis=0)   # nearest-rank lower percentile, median
+        med = part[k_mid]
+        roi = Roi.from_cfg(opts.get("roi"), W, H, background=med if opts.get("roi") == "auto" else None)
         mask = roi.mask() if roi.labels is not None else None   # auto / mask PNG: mask the difference
         sub = stack[:: max(1, len(stack) // 12)]
         bg_hi = np.percentile(stack, pct, axis=0).astype(np.uint8) if pct != 50 else np.median(stack, 0).astype(np.uint8)
-        bg_lo = np.percentile(stack, 100 - pct, axis=0).astype(np.uint8) if pct != 50 else bg_hi
+        bg_lo = part[k_lo] if pct != 50 else bg_hi
+        del part
         dark = [cv2.subtract(bg_hi, f) for f in sub]     # fish darker than the floor
         light = [cv2.subtract(f, bg_lo) for f in sub]    # fish lighter than the floor
         if mask is not None:
@@ -114,7 +118,6 @@ class ThresholdDetector:
         pol = str(opts.get("polarity", "auto"))
         # polarity scored against the median background: a fish covers a pixel in fewer than
         # half of the frames, while a low percentile would hold ghosts of passing dark fish
-        med = np.median(stack, 0).astype(np.uint8)
         nz = np.abs(stack[0].astype(np.int16) - med.astype(np.int16))
         floor_p = max(6 * (1.4826 * float(np.median(nz if mask is None else nz[mask > 0])) + 0.5), 8.0)
         scores = {}

@@ -1,0 +1,184 @@
+"""Randomised looks and a detector that copes: style seeds, appearance modes, polarity,
+shadows, the automatic tank ROI (issue 13, items 2-3)."""
+
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from video_helpers import TINY, lines, render, tracks_from_paths
+
+from ppgail.video.detect import detect_video
+from ppgail.video.render import AquariumRenderer, Individuals, Style, scene_from_tracks
+from ppgail.video.render_style import RenderError, sample_style
+from ppgail.video.roi import Roi, RoiError, find_tank, main as roi_main, read_mask, write_mask
+
+OPTS = {"kind": "threshold", "n_background": 20}
+
+
+def _frames(style: Style, paths, t=(0, 5)):
+    df, meta = tracks_from_paths(paths)
+    sc = scene_from_tracks(df, meta, style)
+    r = AquariumRenderer(style)
+    pos = np.nan_to_num(sc.pos)
+    vel = np.zeros_like(pos)
+    vel[1:] = pos[1:] - pos[:-1]
+    return [r.to_bgr(r.frame(k, pos[k], sc.heading[k], sc.present[k], sc.is_predator, vel[k])) for k in t], r, sc
+
+
+def test_style_is_determined_by_its_seed():
+    a, b, c = sample_style(7), sample_style(7), sample_style(8)
+    assert a == b and a != c
+    s1 = Style.from_cfg({**TINY, "style": 7})
+    assert s1.polarity == a["polarity"] and s1.background == pytest.approx(a["background"])
+    assert s1.width == 160                                     # sizes of the frame are the config's
+    f1, _, _ = _frames(s1, lines(3, 6))
+    f2, _, _ = _frames(Style.from_cfg({**TINY, "style": 7}), lines(3, 6))
+    f3, _, _ = _frames(Style.from_cfg({**TINY, "style": 8}), lines(3, 6))
+    assert all(np.array_equal(x, y) for x, y in zip(f1, f2, strict=True))
+    assert not np.array_equal(f1[0], f3[0])
+    # the styles span both polarities, dark and bright floors, with and without JPEG
+    draws = [sample_style(s) for s in range(40)]
+    assert {d["polarity"] for d in draws} == {"dark", "light"}
+    assert min(d["background"] for d in draws) < 90 and max(d["background"] for d in draws) > 200
+    assert any(d["jpeg_quality"] for d in draws) and any(not d["jpeg_quality"] for d in draws)
+    with pytest.raises(RenderError, match="video.render.style must be null or an integer"):
+        Style.from_cfg({**TINY, "style": "pretty"})
+    with pytest.raises(RenderError, match="appearance must be one of"):
+        Style.from_cfg({**TINY, "appearance": "twins"})
+
+
+def test_appearance_modes_identical_and_individual():
+    same = Individuals.draw(Style.from_cfg({**TINY, "appearance": "identical"}), 6)
+    assert np.all(same.size == 1) and np.all(same.shade == 1) and np.all(same.mark_gain == 0)
+    ind = Individuals.draw(Style.from_cfg({**TINY, "appearance": "individual"}), 6)
+    assert np.ptp(ind.size) > 0.02 and np.ptp(ind.shade) > 0.02 and np.abs(ind.mark_gain).max() > 0.05
+    # rendered: the fish of the identical mode have equal ink, the individuals do not
+    paths = {i + 1: np.stack([np.full(4, 20.0 + 20 * i), np.linspace(30, 33, 4)], 1) for i in range(4)}
+
+    def inks(appearance):
+        st = Style.from_cfg({**TINY, "appearance": appearance, "shadow": False, "motion_blur": False,
+                             "noise_std": 0.0, "vignette": 0.0, "texture": 0.0})
+        fr, r, sc = _frames(st, paths, t=(2,))
+        g = 255.0 - fr[0][..., 0].astype(float)
+        out = []
+        for x, y in sc.pos[2]:
+            x0, y0 = int(x), int(y)
+            out.append(g[y0 - 10:y0 + 10, x0 - 10:x0 + 10].sum())
+        return np.array(out)
+
+    same_ink, ind_ink = inks("identical"), inks("individual")
+    assert np.ptp(same_ink) / same_ink.mean() < 0.02
+    assert np.ptp(ind_ink) / ind_ink.mean() > 0.05
+
+
+@pytest.mark.parametrize("polarity", ["dark", "light"])
+def test_both_polarities_found_and_reported(tmp_path, polarity):
+    look = {"polarity": polarity, "background": 70.0 if polarity == "light" else 228.0, "prey_darkness": 0.6}
+    video, gtp, _, _ = render(tmp_path, lines(4, 20), **look)
+    det, meta = detect_video(video, OPTS, recording="rec", progress=False)
+    cal = meta["calibration"]
+    assert cal["polarity"] == polarity
+    other = "dark" if polarity == "light" else "light"
+    assert cal["polarity_scores"][polarity] > 2 * cal["polarity_scores"][other]
+    assert (det.groupby("frame").size() == 4).all() and det["frame"].nunique() == 20
+    gt = pd.read_parquet(gtp)
+    for f in (0, 19):
+        d, g = det[det["frame"] == f], gt[gt["frame"] == f]
+        dist = np.hypot(d["cx"].to_numpy()[:, None] - g["x"].to_numpy()[None], d["cy"].to_numpy()[:, None] - g["y"].to_numpy()[None])
+        assert dist.min(0).max() < 2.0
+
+
+def test_strong_shadows_are_rejected(tmp_path):
+    # shadows far enough to be separate blobs, and dark: a threshold at half the fish
+    # contrast would pick them up; the fish/shadow split keeps the count right
+    look = {"shadow_strength": 0.6, "shadow_offset": (0.0, 0.9), "shadow_blur": 0.2, "prey_darkness": 0.5}
+    video, _, _, _ = render(tmp_path, lines(4, 20, gap=24), **look)
+    det, meta = detect_video(video, OPTS, recording="rec", progress=False)
+    cal = meta["calibration"]
+    assert cal["shadow_level"] is not None and cal["blobs_rejected_as_shadow"] > 0
+    assert cal["threshold"] > cal["shadow_level"]
+    assert (det.groupby("frame").size() == 4).all() and det["frame"].nunique() == 20
+
+
+def _tank_video(path: Path, n_frames: int = 12, size: int = 240, shift: bool = False):
+    """A real-looking tank: mid-grey floor, bright walls, a bright diagonal barrier cutting off
+    a darker corner compartment; 5 dark fish swimming in the open. Returns fish positions."""
+    floor = np.full((size, size), 180, np.uint8)
+    floor[:12], floor[-12:], floor[:, :12], floor[:, -12:] = 250, 250, 250, 250
+    comp = np.array([[size - 12, size - 100], [size - 12, size - 12], [size - 100, size - 12]], np.int32)
+    cv2.fillPoly(floor, [comp], 120)
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (size, size), True)
+    rng = np.random.default_rng(0)
+    cv2.line(floor, (size - 110, size - 12), (size - 12, size - 110), 250, 6)
+    fish = []
+    for t in range(n_frames):
+        f = floor.copy()
+        off = 4 * int(t % 2) if shift else 0      # the barrier moves (camera shake, refraction)
+        cv2.line(f, (size - 110 + off, size - 12), (size - 12, size - 110 + off), 250, 6)
+        pts = []
+        for i in range(5):
+            x, y = 40 + 25 * i + 3 * t, 50 + 22 * i
+            cv2.ellipse(f, (x, y), (7, 2), 20, 0, 360, 60, -1)
+            pts.append((x, y))
+        fish.append(pts)
+        f = np.clip(f + rng.normal(0, 1.5, f.shape), 0, 255).astype(np.uint8)
+        vw.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
+    vw.release()
+    return floor, np.array(fish, float)
+
+
+def test_tank_roi_found_and_the_barrier_edge_is_no_fish(tmp_path):
+    video = tmp_path / "tank.mp4"
+    floor, fish = _tank_video(video, shift=True)
+    roi = find_tank(floor, body_length=14)
+    rep = roi.report()
+    assert rep["source"] == "auto" and len(rep["compartments"]) == 1
+    assert roi.region(np.array([120.0]), np.array([120.0]))[0] == 1            # open floor: the arena
+    assert roi.region(np.array([220.0]), np.array([220.0]))[0] == 2            # the corner compartment
+    assert roi.region(np.array([5.0, 179.0]), np.array([120.0, 179.0])).tolist() == [0, 0]  # wall, barrier
+    det, meta = detect_video(video, {**OPTS, "roi": "auto"}, recording="rec", progress=False)
+    assert meta["roi_report"]["source"] == "auto" and len(meta["roi_report"]["compartments"]) == 1
+    assert (det.groupby("frame").size() == 5).all() and det["frame"].nunique() == 12
+    on_edge = np.abs(det["cx"] + det["cy"] - (2 * 240 - 122)) < 15           # near the diagonal line
+    assert not on_edge.any()
+    # without the ROI the jittering barrier edge is taken for fish
+    raw, _ = detect_video(video, {**OPTS, "roi": None}, recording="rec", progress=False)
+    assert len(raw) > len(det)
+
+
+def test_mask_png_round_trip_and_helper(tmp_path, monkeypatch, capsys):
+    video = tmp_path / "tank.mp4"
+    floor, _ = _tank_video(video)
+    roi = find_tank(floor, body_length=14)
+    p = write_mask(roi, tmp_path / "roi.png")
+    back = read_mask(p, 240, 240)
+    np.testing.assert_array_equal(back.labels > 0, roi.labels > 0)
+    assert len(back.info["compartments"]) == 1 and back.region(np.array([120.0]), np.array([120.0]))[0] == 1
+    with pytest.raises(RoiError, match="mask is 240x240, the video is 100x100"):
+        read_mask(p, 100, 100)
+    with pytest.raises(RoiError, match="not a readable mask image"):
+        Roi.from_cfg(str(tmp_path / "nope.png"), 240, 240)
+    roi_main([str(video), "--out", str(tmp_path / "helper.png"), "--overlay", str(tmp_path / "drawn.png")])
+    assert (tmp_path / "helper.png").exists() and (tmp_path / "drawn.png").exists()
+    assert "detector.roi=" in capsys.readouterr().out
+    det, meta = detect_video(video, {**OPTS, "roi": str(tmp_path / "helper.png")}, recording="rec", progress=False)
+    assert meta["roi_report"]["source"] == "mask:helper.png" and (det.groupby("frame").size() == 5).all()
+
+
+def test_bench_tracking_episode_on_a_tiny_config(tmp_path):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import bench_tracking as bt
+
+    r = bt.episode(1000, 8, "individual", 16, 320, tmp_path / "ep", threads=1)
+    assert r["frames"] == 16 and r["n_prey"] == 8 and r["detected_polarity"] in ("dark", "light")
+    for k in ("idf1", "mota", "count_mae", "id_switches", "fps"):
+        assert np.isfinite(r[k])
+    assert 0 <= r["idf1"] <= 1 and r["fps"] > 0
+    s = bt.summarise([r, {**r, "idf1": 0.5, "style": 1001}])
+    assert s[0]["episodes"] == 2 and s[0]["idf1_worst"] == 0.5
+    assert s[0]["idf1_mean"] == pytest.approx((r["idf1"] + 0.5) / 2)
+    assert "| 8 | individual | 2 |" in bt.table(s)
+    assert not set(bt.TUNE_SEEDS) & set(bt.HELD_OUT_SEEDS)
