@@ -76,3 +76,59 @@ def test_training_on_native_resolution_tiles(tmp_path, make_cfg):
     assert make_detector(opts, video).kw["imgsz"] == 160
     det, meta = detect_video(video, opts, recording="v", progress=False)
     assert meta["frames_read"] == 8 and set(det["class"].unique()) <= {"prey", "predator"}
+
+
+def test_labels_from_randomised_looks(tmp_path, make_cfg):
+    """video.labels.styles shares the label frames out over one episode per style seed, each in
+    its own look; the set validates as a YOLO dataset and tiles at native resolution."""
+    import cv2
+    import torch
+
+    from ppgail.stages.render import write_label_set
+    from ppgail.video.labels import tile_dataset, validate_dataset
+    from ppgail.video.render_style import sample_style
+
+    cfg = make_cfg("video.labels.styles=[1000,1001]", "video.labels.n_frames=10", "video.demo.frames=20",
+                   "video.render.width=192", "video.render.height=192", "video.labels.appearance=individual",
+                   f"video.labels.dir={tmp_path / 'labels'}")
+    lab = write_label_set(cfg, 0, torch.device("cpu"))
+    assert lab["images"] == 10 and lab["val_images"] == 2 and set(lab["styles"]) == {1000, 1001}
+    assert {s["polarity"] for s in lab["styles"].values()} == {sample_style(1000)["polarity"],
+                                                               sample_style(1001)["polarity"]}
+    ds = validate_dataset(lab["data_yaml"])
+    assert ds["train"]["images"] + ds["val"]["images"] == 10
+    imgs = sorted((tmp_path / "labels" / "images").rglob("*.jpg"))
+    means = {p.name.split("_labels_style")[1][:4]: cv2.imread(str(p), cv2.IMREAD_GRAYSCALE).mean() for p in imgs}
+    assert abs(means["1000"] - means["1001"]) > 5          # two different looks
+    tiles = tile_dataset(lab["data_yaml"], tmp_path / "tiles", 96, 0.25)
+    assert validate_dataset(tiles)["train"]["images"] > ds["train"]["images"]
+
+
+def test_device_cuda_reaches_ultralytics(tmp_path, make_cfg, monkeypatch):
+    """device=cuda is passed through to ultralytics' train (as its device index)."""
+    import torch
+    import ultralytics
+
+    from ppgail.stages import detector_train
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    class FakeYolo:
+        def __init__(self, start):
+            seen["start"] = start
+
+        def train(self, **kw):
+            seen.update(kw)
+            raise Stop
+
+    monkeypatch.setattr(detector_train, "setup_job", lambda cfg: torch.device("cuda", 0))
+    monkeypatch.setattr(ultralytics, "YOLO", FakeYolo)
+    data = _labels(tmp_path)
+    cfg = make_cfg("tracker=none", "device=cuda", "detector=yolo", f"detector.train.data={data}",
+                   "detector.train.tile=64")
+    with pytest.raises(Stop):
+        detector_train.run(cfg)
+    assert seen["device"] == "0" and seen["imgsz"] == 64 and seen["data"].endswith("data.yaml")

@@ -21,6 +21,9 @@ labels:                                 # YOLO-format labels for detector_train
   n_frames: 100                         # thesis: 100 annotated frames
   val_fraction: 0.2
   seed_offset: 1                        # labels come from another simulated episode (seed + offset)
+  styles: null                          # list of style seeds: n_frames shared out over one episode per
+                                        # randomised look (e.g. [1000, 1001, ...]; never held-out seeds)
+  appearance: null                      # their appearance mode; null = video.render.appearance
 render:                                 # ppgail.video.render.Style; sizes are fractions of the width
   width: 1080                           # 2160 like the thesis' cut recordings
   height: 1080

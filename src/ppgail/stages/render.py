@@ -89,10 +89,11 @@ def simulate_tracks(sim_cfg: DictConfig, steps: int, warmup: int, device: torch.
     return df, meta
 
 
-def demo_scene(cfg: DictConfig, seed: int, recording: str, device: torch.device):
-    """The rendered scene of one simulated episode (and the render style, frames per step)."""
+def demo_scene(cfg: DictConfig, seed: int, recording: str, device: torch.device, **render_over):
+    """The rendered scene of one simulated episode (and the render style, frames per step);
+    ``render_over`` overrides ``video.render`` keys (e.g. ``style=<seed>``)."""
     v = cfg.video
-    style = Style.from_cfg(OmegaConf.to_container(v.render, resolve=True), seed=int(seed))
+    style = Style.from_cfg(OmegaConf.to_container(v.render, resolve=True), seed=int(seed), **render_over)
     sim_cfg = expert_config(str(v.demo.expert), seed, {"n_prey": v.demo.n_prey})
     env = sim_cfg.env
     x0, _, x1, _ = style.swim_px
@@ -106,6 +107,35 @@ def demo_scene(cfg: DictConfig, seed: int, recording: str, device: torch.device)
     scene = scene_from_tracks(df, meta, style, frames_per_step=k, max_frames=frames)
     scene.recording = recording
     return scene, style, k
+
+
+def write_label_set(cfg: DictConfig, seed: int, device: torch.device) -> dict:
+    """YOLO labels of ``video.labels.n_frames`` random frames of other episodes (seed +
+    ``seed_offset``). With ``video.labels.styles`` (a list of style seeds) the frames are shared
+    out over one episode per style, each in its own randomised look (and
+    ``video.labels.appearance``), so a detector trained on them has seen many looks."""
+    v = cfg.video
+    n_lab = int(v.labels.n_frames)
+    lseed = seed + int(v.labels.seed_offset)
+    styles = list(v.labels.get("styles") or [])
+    if not styles:
+        lscene, lstyle, _ = demo_scene(cfg, lseed, f"{v.demo.recording}_labels_s{lseed}", device)
+        return render_labels(lscene, Path(v.labels.dir), lstyle, label_frames(lscene.n_frames, n_lab, lseed),
+                             float(v.labels.val_fraction))
+    per = max(1, n_lab // len(styles))
+    app = str(v.labels.get("appearance") or v.render.get("appearance") or "identical")
+    out = {"images": 0, "val_images": 0, "boxes": 0, "styles": {}}
+    for i, st in enumerate(styles):
+        s_i = lseed + i
+        sc, style, _ = demo_scene(cfg, s_i, f"{v.demo.recording}_labels_style{int(st)}", device,
+                                  style=int(st), appearance=app)
+        r = render_labels(sc, Path(v.labels.dir), style, label_frames(sc.n_frames, per, s_i),
+                          float(v.labels.val_fraction))
+        for k in ("images", "val_images", "boxes"):
+            out[k] += r[k]
+        out["styles"][int(st)] = {"images": r["images"], "polarity": style.polarity}
+        out["data_yaml"] = r["data_yaml"]
+    return out
 
 
 def run(cfg: DictConfig) -> RenderResult:
@@ -122,10 +152,7 @@ def run(cfg: DictConfig) -> RenderResult:
     data_yaml = None
     n_lab = int(v.labels.n_frames)
     if n_lab > 0:
-        lseed = seed + int(v.labels.seed_offset)
-        lscene, lstyle, _ = demo_scene(cfg, lseed, f"{v.demo.recording}_labels_s{lseed}", device)
-        lab = render_labels(lscene, Path(v.labels.dir), lstyle, label_frames(lscene.n_frames, n_lab, lseed),
-                            float(v.labels.val_fraction))
+        lab = write_label_set(cfg, seed, device)
         summary["labels"] = lab
         data_yaml = Path(lab["data_yaml"])
     summary.update(frames_per_step=k, expert=str(v.demo.expert), seed=seed,
