@@ -150,6 +150,8 @@ def run_split(seeds, densities, appearances, frames, size, work, overrides, iden
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--held-out", type=int, default=12, help="how many of the 12 held-out style seeds")
+    ap.add_argument("--held-out-seeds", type=int, nargs="+", default=None,
+                    help="run these held-out seeds instead (a subset of HELD_OUT_SEEDS, e.g. to finish a split run)")
     ap.add_argument("--densities", type=int, nargs="+", default=[8, 32, 100])
     ap.add_argument("--appearances", nargs="+", default=["individual", "identical"])
     ap.add_argument("--frames", type=int, default=300)
@@ -160,6 +162,9 @@ def main() -> None:
     ap.add_argument("--identify", action="store_true")
     ap.add_argument("--out", default=None, help="write all rows and the summary as JSON here")
     a = ap.parse_args()
+    held = a.held_out_seeds or HELD_OUT_SEEDS[: a.held_out]
+    if set(held) - set(HELD_OUT_SEEDS):
+        raise SystemExit(f"--held-out-seeds {sorted(set(held) - set(HELD_OUT_SEEDS))} are not held-out seeds")
     bad = sorted(set(a.tune_seeds) & set(HELD_OUT_SEEDS))
     if bad:
         raise SystemExit(f"--tune-seeds {bad} are held-out seeds; tuning on them is not allowed")
@@ -183,10 +188,10 @@ def main() -> None:
                 print(f"tuning {ov}: mean prey IDF1 {score:.3f}")
                 if score > best:
                     best, chosen = score, ov
-        rows = run_split(HELD_OUT_SEEDS[: a.held_out], a.densities, a.appearances, a.frames, a.size,
+        rows = run_split(held, a.densities, a.appearances, a.frames, a.size,
                          work / "held_out", chosen, a.identify, a.threads)
     summary = summarise(rows)
-    print(f"\nheld-out style seeds {HELD_OUT_SEEDS[: a.held_out]}, {a.frames} frames at {a.size}^2, "
+    print(f"\nheld-out style seeds {held}, {a.frames} frames at {a.size}^2, "
           f"setting {chosen or 'default'}; {platform.processor() or platform.machine()}, {a.threads} threads")
     print(table(summary))
     if a.out:

@@ -53,6 +53,9 @@ def main() -> None:
     ap.add_argument("frames_dir", type=Path)
     ap.add_argument("--out", type=Path, default=Path("docs/img"))
     ap.add_argument("--size", type=int, default=640, help="thumbnail width")
+    ap.add_argument("--ext", default="jpg", help="thumbnail format (jpg or png)")
+    ap.add_argument("--before", default=None, help="a detections parquet of an earlier detector: "
+                    "also draw it (real_<frame>_before.<ext>) and print its counts")
     ap.add_argument("--only", default=None, help="comma-separated frame indices to draw (default all)")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. detector.roi=null")
     a = ap.parse_intermixed_args()
@@ -71,12 +74,23 @@ def main() -> None:
     print(json.dumps({"calibration": meta.get("calibration"), "roi": meta.get("roi_report", {}).get("source"),
                       "compartments": len(meta.get("roi_report", {}).get("compartments", []))}, indent=1))
     a.out.mkdir(parents=True, exist_ok=True)
+    before = None
+    if a.before:
+        import pandas as pd
+
+        before = pd.read_parquet(a.before)
+        bc = before[before["class"] == "prey"].groupby("frame").size().reindex(range(len(names)), fill_value=0)
     for i, n in enumerate(names):
         npred = int(((det["frame"] == i) & (det["class"] == "predator")).sum())
-        print(f"{n}: prey {int(counts[i])}, predator {npred}")
+        extra = f"  (before: prey {int(bc[i])})" if before is not None else ""
+        print(f"{n}: prey {int(counts[i])}, predator {npred}{extra}")
         if a.only is None or i in {int(v) for v in a.only.split(",")}:
             img = draw(frames[i], det[det["frame"] == i], meta.get("roi_report"), a.size / frames[i].shape[1])
-            cv2.imwrite(str(a.out / f"real_{Path(n).stem}.png"), img)
+            cv2.imwrite(str(a.out / f"real_{Path(n).stem}.{a.ext}"), img, [cv2.IMWRITE_JPEG_QUALITY, 80])
+            if before is not None:
+                b = before[before["frame"] == i]
+                cv2.imwrite(str(a.out / f"real_{Path(n).stem}_before.{a.ext}"),
+                            draw(frames[i], b, None, a.size / frames[i].shape[1]), [cv2.IMWRITE_JPEG_QUALITY, 80])
 
 
 if __name__ == "__main__":

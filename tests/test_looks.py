@@ -137,7 +137,7 @@ def test_tank_roi_found_and_the_barrier_edge_is_no_fish(tmp_path):
     rep = roi.report()
     assert rep["source"] == "auto" and len(rep["compartments"]) == 1
     assert roi.region(np.array([120.0]), np.array([120.0]))[0] == 1            # open floor: the arena
-    assert roi.region(np.array([220.0]), np.array([220.0]))[0] == 2            # the corner compartment
+    assert roi.region(np.array([205.0]), np.array([205.0]))[0] == 2            # the corner compartment
     assert roi.region(np.array([5.0, 179.0]), np.array([120.0, 179.0])).tolist() == [0, 0]  # wall, barrier
     det, meta = detect_video(video, {**OPTS, "roi": "auto"}, recording="rec", progress=False)
     assert meta["roi_report"]["source"] == "auto" and len(meta["roi_report"]["compartments"]) == 1

@@ -17,6 +17,7 @@ prey_area: null             # px; null = median blob area of the sampled frames
 prey_length: null           # px; null = calibrated
 predator_area: null         # px; null = calibrated (a blob >= predator_min_ratio prey areas)
 predator_min_ratio: 4.0
+predator_min_elongation: 2.0   # the predator's body (after the opening) is this elongated (length / width)
 predator_kernel: 1.3        # opening disc that separates the predator, in prey widths
 head_fraction: 0.3          # front fraction of the predator's body that is its head box
 chased_min_area: 0.6        # a piece cut off beyond the head end this many prey areas big is a prey

@@ -195,12 +195,12 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
     rq = max(1, int(round(0.25 * L)))
     shrink = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rq + 1, 2 * rq + 1))
 
-    def region(j, grow=disc):
+    def region(j, grow=disc, inset=shrink):
         m = cv2.dilate((lab == j).astype(np.uint8), grow)
         hull = cv2.convexHull(cv2.findNonZero(m))
         out = np.zeros_like(m)
         cv2.fillPoly(out, [hull], 1)
-        return cv2.erode(out, shrink), hull[:, 0, :].astype(np.float64)
+        return cv2.erode(out, inset), hull[:, 0, :].astype(np.float64)
 
     grow2 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (4 * r + 1, 4 * r + 1))
     labels = np.zeros((H, W), np.uint8)
@@ -216,7 +216,7 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
             continue                                    # beyond the walls (touches the frame border)
         if x < ax or y < ay or x + w > ax + 1.25 * aw or y + h > ay + 1.25 * ah:
             continue
-        m, poly = region(j, grow2)   # compartments are shaded: grown by a body length
+        m, poly = region(j, grow2, disc)   # shaded, with acute corners: grown by a body length, inset by half
         m &= (labels == 0)
         if len(comps) >= 253 or not m.any():
             continue

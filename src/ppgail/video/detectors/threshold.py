@@ -249,6 +249,12 @@ class ThresholdDetector:
         if bst[bj, cv2.CC_STAT_AREA] < 0.3 * cal.predator_area:
             return None
         core = (blab == bj).astype(np.uint8)
+        min_el = float(self.o.get("predator_min_elongation", 2.0))
+        if min_el > 0:        # a fish body, not a lump (a shaded corner, a shifted wall edge)
+            cy_, cx_ = np.nonzero(core)
+            _, _, ln0, wd0 = shape_of(np.stack([cx_, cy_], 1).astype(float), np.ones(len(cx_)))
+            if ln0 < min_el * wd0:
+                return None
         full = cv2.dilate(core, self.kernel) & sub
         rest = sub & (1 - cv2.dilate(full, np.ones((3, 3), np.uint8)))
         nr, rlab, rst, rcen = cv2.connectedComponentsWithStats(rest, connectivity=8)
