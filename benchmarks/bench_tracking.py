@@ -81,11 +81,14 @@ def episode(style_seed: int, n_prey: int, appearance: str, frames: int, size: in
 
     tracks, _ = read_tracks(cfg.video.tracks)
     prey = ev.metrics.get("prey", {})
+    pred = ev.metrics.get("predator", {})
     rec = next(iter(det.recordings.values()))
     cal = json.loads((Path(cfg.video.reports) / "detect.json").read_text())
     return {"style": style_seed, "n_prey": n_prey, "appearance": appearance, "frames": scene.n_frames,
             "idf1": prey.get("idf1"), "mota": prey.get("mota"), "count_mae": prey.get("count_mae"),
-            "id_switches": prey.get("num_switches"),
+            "id_switches": prey.get("num_switches"), "prey_recall": prey.get("recall"),
+            "prey_precision": prey.get("precision"), "predator_mota": pred.get("mota"),
+            "predator_count_mae": pred.get("count_mae"), "predator_recall": pred.get("recall"),
             "identities": int(tracks.loc[tracks["role"].astype(str) == "prey", "track_id"].nunique()),
             "fps": scene.n_frames / max(t3 - t0, 1e-9), "detect_s": t1 - t0, "track_s": t2 - t1,
             "identify_s": t3 - t2, "identify": ident, "prey_per_frame": rec["prey_per_frame"],
@@ -160,6 +163,8 @@ def main() -> None:
     ap.add_argument("--tune-grid", action="store_true", help="choose among GRID on the tuning seeds")
     ap.add_argument("--tune-seeds", type=int, nargs="+", default=TUNE_SEEDS)
     ap.add_argument("--identify", action="store_true")
+    ap.add_argument("--set", nargs="+", default=[], help="config overrides for every episode, e.g. "
+                    "detector=yolo detector.weights=best.pt (reported with the table)")
     ap.add_argument("--out", default=None, help="write all rows and the summary as JSON here")
     a = ap.parse_args()
     held = a.held_out_seeds or HELD_OUT_SEEDS[: a.held_out]
@@ -176,18 +181,18 @@ def main() -> None:
     cv2.setNumThreads(a.threads)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        chosen = GRID[0]
+        chosen = list(a.set) + GRID[0]
         tuning = []
         if a.tune_grid:
             best = -1.0
             for ov in GRID:
                 rows = run_split(a.tune_seeds, a.densities, a.appearances, a.frames, a.size, work / "tune",
-                                 ov, a.identify, a.threads)
+                                 list(a.set) + ov, a.identify, a.threads)
                 score = sum(r["idf1"] for r in rows) / len(rows)
                 tuning.append({"overrides": ov, "idf1_mean": score})
                 print(f"tuning {ov}: mean prey IDF1 {score:.3f}")
                 if score > best:
-                    best, chosen = score, ov
+                    best, chosen = score, list(a.set) + ov
         rows = run_split(held, a.densities, a.appearances, a.frames, a.size,
                          work / "held_out", chosen, a.identify, a.threads)
     summary = summarise(rows)
