@@ -24,6 +24,7 @@ chased_min_area: 0.6        # a piece cut off beyond the head end this many prey
 predator_min_speed: 0.5     # px/frame; slower, the head is the darker end
 min_area_frac: 0.3          # blobs below this fraction of a prey area are noise
 min_elongation: 1.3         # single-fish blobs must be this elongated (length / width)
+merge_fragments: true       # join two small pieces of one fish (a body cut by a lighter marking)
 split: true                 # split touching fish (weighted Gaussian mixture)
 split_ratio: 1.5            # a blob of >= this many prey areas holds round(area ratio) fish
 split_length: 1.6           # ... or one longer than this many prey lengths

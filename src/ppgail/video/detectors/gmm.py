@@ -100,4 +100,54 @@ def gmm_split(xy: np.ndarray, w: np.ndarray, k: int, length: float, iters: int =
     return best[1], best[2]
 
 
-__all__ = ["shape_of", "gmm_split", "_axes"]
+def merge_fragments(out: dict, prey_area: float, prey_length: float, max_frac: float = 0.75,
+                    max_dist: float = 0.75, min_align: float = 0.8) -> int:
+    """Join pairs of prey detections that are two pieces of one fish, in place: a body cut
+    in two by a lighter marking, a glint or a thin waist. One piece is smaller than
+    ``max_frac`` prey areas, the other smaller than 1.2, together at most 1.8 (a large
+    individual); their centroids lie within ``max_dist`` prey lengths, and the line between
+    them runs along both pieces' axes (``|cos| >= min_align``). Closest pairs first.
+    Returns how many pairs were joined."""
+    idx = [i for i, c in enumerate(out["cls"]) if c == 0 and out["area"][i] < 1.2 * prey_area]
+    if len(idx) < 2:
+        return 0
+    xy = np.array([[out["cx"][i], out["cy"][i]] for i in idx])
+    d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+    cand = []
+    for a in range(len(idx)):
+        for b in range(a + 1, len(idx)):
+            if d[a, b] > max_dist * prey_length or d[a, b] < 1e-6:
+                continue
+            aa, ab = out["area"][idx[a]], out["area"][idx[b]]
+            if min(aa, ab) >= max_frac * prey_area or aa + ab > 1.8 * prey_area:
+                continue
+            u = (xy[b] - xy[a]) / d[a, b]
+            al = [abs(math.cos(out["angle"][idx[k]]) * u[0] + math.sin(out["angle"][idx[k]]) * u[1]) for k in (a, b)]
+            if min(al) >= min_align:
+                cand.append((d[a, b], a, b))
+    used, drop = set(), []
+    for _, a, b in sorted(cand):
+        if a in used or b in used:
+            continue
+        used |= {a, b}
+        i, j = idx[a], idx[b]
+        wi, wj = out["area"][i], out["area"][j]
+        w = wi + wj
+        out["cx"][i] = (out["cx"][i] * wi + out["cx"][j] * wj) / w
+        out["cy"][i] = (out["cy"][i] * wi + out["cy"][j] * wj) / w
+        bi, bj = out["box"][i], out["box"][j]
+        out["box"][i] = [min(bi[0], bj[0]), min(bi[1], bj[1]), max(bi[2], bj[2]), max(bi[3], bj[3])]
+        u = (xy[b] - xy[a]) / d[a, b]
+        out["angle"][i] = math.atan2(u[1], u[0]) % math.pi
+        out["length"][i] = float(d[a, b] + 0.5 * (out["length"][i] + out["length"][j]))
+        out["area"][i] = w
+        out["conf"][i] = max(out["conf"][i], out["conf"][j])
+        drop.append(j)
+    if drop:
+        keep = [k for k in range(len(out["cls"])) if k not in set(drop)]
+        for k in out:
+            out[k] = [out[k][m] for m in keep]
+    return len(drop)
+
+
+__all__ = ["shape_of", "gmm_split", "_axes", "merge_fragments"]

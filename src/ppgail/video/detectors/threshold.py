@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 
 from ppgail.video.detectors.calibrate import fish_threshold, polarity_score
-from ppgail.video.detectors.gmm import _axes, gmm_split, shape_of
+from ppgail.video.detectors.gmm import _axes, gmm_split, merge_fragments, shape_of
 from ppgail.video.io import VideoError, probe, read_frames
 from ppgail.video.roi import Roi
 
@@ -232,6 +232,8 @@ class ThresholdDetector:
             self._prey(out, sub, x, y, d[y:y + sub.shape[0], x:x + sub.shape[1]])
         if pred_cands:
             self._predator(out, pred_cands)
+        if o.get("merge_fragments", True):
+            merge_fragments(out, cal.prey_area, cal.prey_length)
         self._prev = np.stack([np.asarray(out["cx"]), np.asarray(out["cy"])], 1).reshape(-1, 2)[
             np.asarray(out["cls"], dtype=int) == 0]
         return {k: np.asarray(v, dtype=np.float64 if k != "cls" else np.int64).reshape((-1, 4) if k == "box" else (-1,))
