@@ -182,3 +182,24 @@ def test_bench_tracking_episode_on_a_tiny_config(tmp_path):
     assert s[0]["idf1_mean"] == pytest.approx((r["idf1"] + 0.5) / 2)
     assert "| 8 | individual | 2 |" in bt.table(s)
     assert not set(bt.TUNE_SEEDS) & set(bt.HELD_OUT_SEEDS)
+
+
+def test_two_pieces_of_one_fish_are_joined_but_neighbours_are_not():
+    from ppgail.video.detectors.gmm import merge_fragments
+
+    def dets(rows):   # (cx, cy, angle, area)
+        return {"cls": [0] * len(rows), "box": [[x - 3, y - 2, x + 3, y + 2] for x, y, _, _ in rows],
+                "cx": [r[0] for r in rows], "cy": [r[1] for r in rows], "conf": [0.9] * len(rows),
+                "angle": [r[2] for r in rows], "length": [8.0] * len(rows), "area": [r[3] for r in rows]}
+
+    # a fish of length 16 cut across its middle: two aligned pieces 7 px apart
+    out = dets([(50, 50, 0.0, 30), (57, 50, 0.0, 45), (100, 100, 0.0, 60)])
+    assert merge_fragments(out, prey_area=60, prey_length=16) == 1
+    assert len(out["cx"]) == 2 and out["cx"][0] == pytest.approx((50 * 30 + 57 * 45) / 75) and out["area"][0] == 75
+    assert out["box"][0] == [47, 48, 60, 52]
+    # side by side (the line between them crosses their axes), or two whole fish: kept apart
+    side = dets([(50, 50, 0.0, 30), (50, 56, 0.0, 30)])
+    whole = dets([(50, 50, 0.0, 60), (60, 50, 0.0, 60)])
+    far = dets([(50, 50, 0.0, 30), (64, 50, 0.0, 30)])
+    assert merge_fragments(side, 60, 16) == 0 and merge_fragments(whole, 60, 16) == 0
+    assert merge_fragments(far, 60, 16) == 0 and len(far["cx"]) == 2
