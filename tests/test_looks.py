@@ -13,7 +13,8 @@ from video_helpers import TINY, lines, render, tracks_from_paths
 from ppgail.video.detect import detect_video
 from ppgail.video.render import AquariumRenderer, Individuals, Style, scene_from_tracks
 from ppgail.video.render_style import RenderError, sample_style
-from ppgail.video.roi import Roi, RoiError, find_tank, main as roi_main, read_mask, write_mask
+from ppgail.video.roi import Roi, RoiError, find_tank, read_mask, write_mask
+from ppgail.video.roi import main as roi_main
 
 OPTS = {"kind": "threshold", "n_background": 20}
 
