@@ -204,3 +204,23 @@ def test_two_pieces_of_one_fish_are_joined_but_neighbours_are_not():
     far = dets([(50, 50, 0.0, 30), (64, 50, 0.0, 30)])
     assert merge_fragments(side, 60, 16) == 0 and merge_fragments(whole, 60, 16) == 0
     assert merge_fragments(far, 60, 16) == 0 and len(far["cx"]) == 2
+
+
+def test_detect_stage_reports_what_it_decided(tmp_path, make_cfg):
+    """reports/detect.json says the polarity (with both scores), threshold, shadow rejection
+    and the tank ROI the threshold detector found, per recording."""
+    import json
+
+    from ppgail.stages import detect
+
+    video, _, _, _ = render(tmp_path, lines(4, 20), name="light", polarity="light", background=70.0)
+    cfg = make_cfg(f"video.input={video}", f"video.detections={tmp_path / 'det.parquet'}",
+                   f"video.reports={tmp_path / 'reports'}", "detector.n_background=20")
+    res = detect.run(cfg)
+    rep = json.loads(res.report.read_text())["recordings"]["light"]
+    cal = rep["calibration"]
+    assert cal["polarity"] == "light" and set(cal["polarity_scores"]) == {"dark", "light"}
+    for k in ("threshold", "noise", "shadow_level", "blobs_rejected_as_shadow", "prey_area", "prey_length"):
+        assert k in cal
+    assert rep["roi"]["source"] == "auto" and len(rep["roi"]["arena"]) >= 3
+    assert rep["prey_per_frame"] == pytest.approx(4.0)

@@ -6,7 +6,13 @@
 
 ``video.input`` is a video, a folder of videos or a glob; each video is one recording (its
 file stem). Writes ``video.detections`` (Parquet, atomically) with per-recording metadata
-(fps, size, skipped corrupt frames, ROI drops, calibration) and ``reports/detect.json``.
+(fps, size, skipped corrupt frames, ROI drops, calibration) and ``reports/detect.json``: per
+recording, what the detector decided (the threshold detector's calibration: fish polarity
+and both scores, threshold, shadow level and blobs rejected as shadow, sizes) and the tank
+ROI (``detector.roi=auto``: the arena polygon and the compartments found).
+
+    python -m ppgail.video.roi VIDEO --out roi.png    # the tank mask once, to edit by hand
+    python -m ppgail.stages.detect detector.roi=roi.png
 """
 
 from __future__ import annotations
@@ -59,7 +65,8 @@ def run(cfg: DictConfig) -> DetectResult:
                    "detections": int((det["recording"] == n).sum()),
                    "prey_per_frame": float((det[(det["recording"] == n) & (det["class"] == "prey")]
                                             .groupby("frame").size().sum()) / max(m["frames_read"], 1)),
-                   "predator_frames": m["predator_frames"], "dropped_outside_roi": m["dropped_outside_roi"]}
+                   "predator_frames": m["predator_frames"], "dropped_outside_roi": m["dropped_outside_roi"],
+                   "calibration": m.get("calibration"), "roi": m.get("roi_report")}
                for n, m in metas.items()}
     with atomic_path(report) as tmp:
         tmp.write_text(json.dumps({"detector": opts.get("kind"), "recordings": summary}, indent=2))
