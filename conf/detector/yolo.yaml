@@ -9,7 +9,8 @@ imgsz: native               # inference size: `native` = the frame size rounded 
                             # trained on tiles, the default), or a multiple of 32 = detector.train.imgsz
 batch: 8                    # frames per predict call
 max_det: 300
-roi: null                   # [x0, y0, x1, y1] or [[x, y], ...] in pixels
+roi: null                   # [x0, y0, x1, y1] or [[x, y], ...] in pixels; auto (the tank found in the median
+                            # of 40 sampled frames) or a mask PNG, as for detector=threshold
 train:                      # python -m ppgail.stages.detector_train
   data: ${paths.video}/labels/data.yaml   # YOLO-format labels (Label Studio export or the renderer's)
   epochs: 8                 # 8 x 2000 tiles: 35 min on 2 CPU cores, val mAP50 0.81 (README)
