@@ -1,12 +1,17 @@
 """``detector=threshold``: background model + threshold + blob analysis (fast CPU default).
 
-For clean top-down footage of dark fish on a light tank (thesis §3.1):
+For top-down footage of fish on a tank floor (thesis §3.1), dark-on-light or light-on-dark:
 
-1. **Background**: per-pixel percentile (median by default) over ``n_background`` frames
-   sampled across the video; fish are darker than it, so ``d = background - frame`` (clipped
-   at 0) is the fish "ink". Static tank walls, the partition and floor texture cancel.
-2. **Threshold**: ``d > threshold`` (``auto``: Otsu's split of the pixels clearly above the
-   noise floor, which separates fish bodies from their lighter shadows).
+0. **Tank and polarity** (``ppgail.video.detectors.calibrate``, ``ppgail.video.roi``):
+   ``detector.roi: auto`` finds the arena and its compartments in the median background and
+   masks the difference image to them; ``detector.polarity: auto`` decides whether fish are
+   darker or lighter than the floor. Both are in the calibration report.
+1. **Background**: per-pixel percentile over ``n_background`` frames sampled across the
+   video (``background_percentile`` for dark fish, 100 minus it for light fish), so
+   ``d = background - frame`` (dark) or ``frame - background`` (light), clipped at 0, is the
+   fish "ink". Static tank walls, the partition and floor texture cancel.
+2. **Threshold**: ``d > threshold`` (``auto``: ``threshold_fraction`` x the typical fish blob
+   peak, kept above a group of weaker shadow blobs when the peaks form two groups).
 3. **Blobs**: connected components; tiny ones (noise) are dropped, and single-fish-sized
    blobs that are not elongated (``min_elongation``) are rejected.
 4. **Predator by size**: a blob much larger than a prey is opened with a disc wider than a
@@ -20,6 +25,9 @@ For clean top-down footage of dark fish on a light tank (thesis §3.1):
    minor-axis starts) - each fish is an elongated Gaussian, MAP-shrunk towards a prey's
    length x width at its own orientation (``split_shape_prior``), so side-by-side,
    end-to-end and crossing pairs all separate.
+
+6. **Pieces of one fish are joined** (``merge_fragments``): two small detections along each
+   other's axis within 0.75 prey lengths (a body cut by a lighter marking) are one prey.
 
 Sizes (prey area, length and width, predator area and width) are calibrated from the
 sampled frames unless given in the config.
