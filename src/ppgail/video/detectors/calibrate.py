@@ -15,8 +15,31 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
+
+
+@dataclass
+class Calibration:
+    """What the threshold detector calibrated and decided on the sampled frames (reported)."""
+
+    threshold: float
+    prey_area: float
+    prey_length: float
+    prey_width: float
+    predator_area: float | None
+    predator_width: float | None
+    contrast: float
+    polarity: str = "dark"                 # dark-on-light or light-on-dark fish (decided, or set)
+    polarity_scores: dict | None = None    # summed blob contrast of each polarity
+    noise: float | None = None             # robust sd of the frame - background, grey levels
+    shadow_level: float | None = None      # typical peak of the blobs rejected as shadows
+    blobs_rejected_as_shadow: int = 0      # of the sampled frames' blobs
+
+    def to_dict(self) -> dict:
+        return {k: (v if isinstance(v, (str, dict, int)) or v is None else float(v)) for k, v in self.__dict__.items()}
 
 
 def blob_peaks(diffs: list[np.ndarray], floor: float, max_area: float) -> tuple[np.ndarray, np.ndarray]:

@@ -36,12 +36,11 @@ sampled frames unless given in the config.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from ppgail.video.detectors.calibrate import fish_threshold, polarity_score
+from ppgail.video.detectors.calibrate import Calibration, fish_threshold, polarity_score
 from ppgail.video.detectors.gmm import _axes, gmm_split, merge_fragments, shape_of
 from ppgail.video.io import VideoError, probe, read_frames
 from ppgail.video.roi import Roi
@@ -49,25 +48,6 @@ from ppgail.video.roi import Roi
 
 class ThresholdError(ValueError):
     """Calibration of the threshold detector failed; the message says on what."""
-
-
-@dataclass
-class Calibration:
-    threshold: float
-    prey_area: float
-    prey_length: float
-    prey_width: float
-    predator_area: float | None
-    predator_width: float | None
-    contrast: float
-    polarity: str = "dark"                 # dark-on-light or light-on-dark fish (decided, or set)
-    polarity_scores: dict | None = None    # summed blob contrast of each polarity
-    noise: float | None = None             # robust sd of the frame - background, grey levels
-    shadow_level: float | None = None      # typical peak of the blobs rejected as shadows
-    blobs_rejected_as_shadow: int = 0      # of the sampled frames' blobs
-
-    def to_dict(self) -> dict:
-        return {k: (v if isinstance(v, (str, dict, int)) or v is None else float(v)) for k, v in self.__dict__.items()}
 
 
 class ThresholdDetector:
