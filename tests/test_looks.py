@@ -224,3 +224,15 @@ def test_detect_stage_reports_what_it_decided(tmp_path, make_cfg):
         assert k in cal
     assert rep["roi"]["source"] == "auto" and len(rep["roi"]["arena"]) >= 3
     assert rep["prey_per_frame"] == pytest.approx(4.0)
+
+
+def test_a_line_drawn_on_the_floor_is_no_compartment():
+    """The renderer's partition is a line on the same floor (prey swim across it): its corner
+    joins the arena, so prey there are kept; the real barrier compartment is darker."""
+    st = Style.from_cfg({"width": 320, "height": 320, "glare": False})
+    r = AquariumRenderer(st)
+    roi = find_tank(np.clip(r.bg, 0, 255).astype(np.uint8), body_length=st.prey_length_px)
+    rep = roi.report()
+    assert rep["compartments"] == [] and len(rep["joined_to_arena"]) == 1
+    x0, y0, _, _ = st.arena_px
+    assert roi.region(np.array([x0 + 8.0]), np.array([y0 + 8.0]))[0] == 1     # inside the corner

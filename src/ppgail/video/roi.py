@@ -132,7 +132,7 @@ class Roi:
     def report(self) -> dict:
         """What the ROI is, for the calibration report: source, arena polygon, compartments."""
         out = {"source": self.info.get("source", "config"), "arena": [[round(v, 1) for v in p] for p in self.to_list()]}
-        for k in ("compartments", "arena_area_fraction", "wall_polarity", "edge_threshold"):
+        for k in ("compartments", "joined_to_arena", "arena_area_fraction", "edge_threshold"):
             if k in self.info:
                 out[k] = self.info[k]
         return out
@@ -154,7 +154,7 @@ def _polygon(region: np.ndarray, eps_frac: float = 0.004) -> np.ndarray:
 
 
 def find_tank(background: np.ndarray, body_length: float | None = None, min_compartment: float = 0.002,
-              edge_k: float = 8.0) -> Roi:
+              edge_k: float = 8.0, same_floor: float = 0.06) -> Roi:
     """The tank floor and its compartments in a grey background image (fish removed).
 
     Walls, barriers and partitions are sharp structures, bright (lit walls, a barrier's edge)
@@ -167,7 +167,9 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
     (beyond-the-wall strips do) and lies near the arena's bounding box. Each region is the
     convex hull of its component grown back to the structure, shrunk by a quarter body
     length, so a wall or barrier edge is never inside (static structure inside a region, a
-    line on the floor, cancels in the background difference).
+    line on the floor, cancels in the background difference). A compartment whose floor is
+    as bright as the arena's (within ``same_floor`` of it: a line drawn on the floor, not a
+    barrier one looks through) is joined to the arena (``joined_to_arena`` in the report).
     """
     g = np.asarray(background)
     if g.ndim == 3:
@@ -207,7 +209,8 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
     arena, arena_poly = region(arena_j)
     labels[arena > 0] = 1
     ax, ay, aw, ah = st[arena_j, :4]
-    comps = []
+    arena_level = float(np.median(g[arena > 0]))
+    comps, merged = [], []
     for j in np.argsort(-areas) + 1:
         if j == arena_j or st[j, cv2.CC_STAT_AREA] < min_compartment * st[arena_j, cv2.CC_STAT_AREA]:
             continue
@@ -220,10 +223,16 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
         m &= (labels == 0)
         if len(comps) >= 253 or not m.any():
             continue
+        level = float(np.median(g[m > 0]))
+        if abs(level - arena_level) < same_floor * arena_level:
+            # the same floor behind a mere line (a drawn partition): part of the arena
+            labels[m > 0] = 1
+            merged.append(poly.round(1).tolist())
+            continue
         labels[m > 0] = 2 + len(comps)
         comps.append({"label": 2 + len(comps), "polygon": poly.round(1).tolist(),
                       "area_fraction": round(float(m.sum()) / (H * W), 4)})
-    info = {"source": "auto", "compartments": comps, "arena_area_fraction": round(float(arena.sum()) / (H * W), 4),
+    info = {"source": "auto", "compartments": comps, "joined_to_arena": merged, "arena_area_fraction": round(float(arena.sum()) / (H * W), 4),
             "edge_threshold": round(thr, 2)}
     return Roi(arena_poly, W, H, labels=labels, info=info)
 
