@@ -236,3 +236,6 @@ def test_a_line_drawn_on_the_floor_is_no_compartment():
     assert rep["compartments"] == [] and len(rep["joined_to_arena"]) == 1
     x0, y0, _, _ = st.arena_px
     assert roi.region(np.array([x0 + 8.0]), np.array([y0 + 8.0]))[0] == 1     # inside the corner
+    # the strip along the drawn line is arena too (a fish crossing it is not cut)
+    c = 0.18 * (st.arena_px[2] - x0)
+    assert roi.region(np.array([x0 + c / 2]), np.array([y0 + c / 2]))[0] == 1

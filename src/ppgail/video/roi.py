@@ -232,6 +232,13 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
         labels[m > 0] = 2 + len(comps)
         comps.append({"label": 2 + len(comps), "polygon": poly.round(1).tolist(),
                       "area_fraction": round(float(m.sum()) / (H * W), 4)})
+    if merged:   # the arena is the convex hull of itself and the joined corners (the line cancels)
+        hull = cv2.convexHull(cv2.findNonZero((labels == 1).astype(np.uint8)))
+        full = np.zeros((H, W), np.uint8)
+        cv2.fillPoly(full, [hull], 1)
+        labels[(full > 0) & (labels == 0)] = 1     # both parts are inset already: the hull is too
+        arena_poly = hull[:, 0, :].astype(np.float64)
+        arena = (labels == 1).astype(np.uint8)
     info = {"source": "auto", "compartments": comps, "joined_to_arena": merged, "arena_area_fraction": round(float(arena.sum()) / (H * W), 4),
             "edge_threshold": round(thr, 2)}
     return Roi(arena_poly, W, H, labels=labels, info=info)
