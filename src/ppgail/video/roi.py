@@ -154,7 +154,8 @@ def _polygon(region: np.ndarray, eps_frac: float = 0.004) -> np.ndarray:
 
 
 def find_tank(background: np.ndarray, body_length: float | None = None, min_compartment: float = 0.002,
-              edge_k: float = 8.0, same_floor: float = 0.06) -> Roi:
+              edge_k: float = 8.0, same_floor: float = 0.06, spread: np.ndarray | None = None,
+              spread_min: float = 25.0) -> Roi:
     """The tank floor and its compartments in a grey background image (fish removed).
 
     Walls, barriers and partitions are sharp structures, bright (lit walls, a barrier's edge)
@@ -167,7 +168,11 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
     (beyond-the-wall strips do) and lies near the arena's bounding box. Each region is the
     convex hull of its component grown back to the structure, shrunk by a quarter body
     length, so a wall or barrier edge is never inside (static structure inside a region, a
-    line on the floor, cancels in the background difference). A compartment whose floor is
+    line on the floor, cancels in the background difference). ``spread`` (optional: the
+    per-pixel spread of the sampled frames, e.g. 75th minus 25th percentile) marks walls
+    and barriers that move between frames (camera shake, several recordings): near the
+    structure, pixels spreading by more than ``spread_min`` grey levels stay outside too.
+    A compartment whose floor is
     as bright as the arena's (within ``same_floor`` of it: a line drawn on the floor, not a
     barrier one looks through) is joined to the arena (``joined_to_arena`` in the report).
     """
@@ -194,22 +199,24 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
     # a region grown back over the dilation (to the structure's edge), as its convex hull,
     # shrunk by a quarter body length: static structure inside cancels in the background
     # difference, the edges of walls and barriers stay outside
-    rq = max(1, int(round(0.25 * L)))
+    rq = max(1, int(round(0.15 * L)))
+    rb = r + k // 2          # the dilation plus the box's half width: back to the edge itself
+    back = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rb + 1, 2 * rb + 1))
     shrink = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rq + 1, 2 * rq + 1))
 
-    def region(j, grow=disc, inset=shrink):
+    def region(j, grow=back, inset=shrink):
         m = cv2.dilate((lab == j).astype(np.uint8), grow)
         hull = cv2.convexHull(cv2.findNonZero(m))
         out = np.zeros_like(m)
         cv2.fillPoly(out, [hull], 1)
         return cv2.erode(out, inset), hull[:, 0, :].astype(np.float64)
 
-    grow2 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (4 * r + 1, 4 * r + 1))
+    grow2 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * (rb + r) + 1, 2 * (rb + r) + 1))
     labels = np.zeros((H, W), np.uint8)
     arena, arena_poly = region(arena_j)
     labels[arena > 0] = 1
     ax, ay, aw, ah = st[arena_j, :4]
-    arena_level = float(np.median(g[arena > 0]))
+    arena_level = float(np.median(g[lab == arena_j]))
     comps, merged = [], []
     for j in np.argsort(-areas) + 1:
         if j == arena_j or st[j, cv2.CC_STAT_AREA] < min_compartment * st[arena_j, cv2.CC_STAT_AREA]:
@@ -223,7 +230,7 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
         m &= (labels == 0)
         if len(comps) >= 253 or not m.any():
             continue
-        level = float(np.median(g[m > 0]))
+        level = float(np.median(g[lab == j]))     # its own floor, away from the edges
         if abs(level - arena_level) < same_floor * arena_level:
             # the same floor behind a mere line (a drawn partition): part of the arena
             labels[m > 0] = 1
@@ -238,6 +245,11 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
         cv2.fillPoly(full, [hull], 1)
         labels[(full > 0) & (labels == 0)] = 1     # both parts are inset already: the hull is too
         arena_poly = hull[:, 0, :].astype(np.float64)
+        arena = (labels == 1).astype(np.uint8)
+    if spread is not None:
+        near = cv2.dilate(raw, back)
+        moving = ((np.asarray(spread) > spread_min) & (near > 0)).astype(np.uint8)
+        labels[cv2.dilate(moving, disc) > 0] = 0
         arena = (labels == 1).astype(np.uint8)
     info = {"source": "auto", "compartments": comps, "joined_to_arena": merged, "arena_area_fraction": round(float(arena.sum()) / (H * W), 4),
             "edge_threshold": round(thr, 2)}

@@ -43,7 +43,7 @@ import numpy as np
 from ppgail.video.detectors.calibrate import Calibration, fish_threshold, polarity_score
 from ppgail.video.detectors.gmm import _axes, gmm_split, merge_fragments, shape_of
 from ppgail.video.io import VideoError, probe, read_frames
-from ppgail.video.roi import Roi
+from ppgail.video.roi import Roi, find_tank
 
 
 class ThresholdError(ValueError):
@@ -91,12 +91,15 @@ class ThresholdDetector:
         k_lo, k_mid = int(round((1 - pct / 100) * (n - 1))), (n - 1) // 2
         part = np.partition(stack, sorted({k_lo, k_mid}), axis=0)   # nearest-rank lower percentile, median
         med = part[k_mid]
-        roi = Roi.from_cfg(opts.get("roi"), W, H, background=med if opts.get("roi") == "auto" else None)
-        mask = roi.mask() if roi.labels is not None else None   # auto / mask PNG: mask the difference
-        sub = stack[:: max(1, len(stack) // 12)]
         bg_hi = np.percentile(stack, pct, axis=0).astype(np.uint8) if pct != 50 else np.median(stack, 0).astype(np.uint8)
         bg_lo = part[k_lo] if pct != 50 else bg_hi
         del part
+        if opts.get("roi") == "auto":   # moving walls: where the sampled frames spread widely
+            roi = find_tank(med, spread=cv2.subtract(bg_hi, bg_lo))
+        else:
+            roi = Roi.from_cfg(opts.get("roi"), W, H)
+        mask = roi.mask() if roi.labels is not None else None   # auto / mask PNG: mask the difference
+        sub = stack[:: max(1, len(stack) // 12)]
         dark = [cv2.subtract(bg_hi, f) for f in sub]     # fish darker than the floor
         light = [cv2.subtract(f, bg_lo) for f in sub]    # fish lighter than the floor
         if mask is not None:
