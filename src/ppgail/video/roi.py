@@ -166,8 +166,9 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
     body length): the **arena** is the largest one; a **compartment** is another one of at
     least ``min_compartment`` of the arena's area that does not touch the frame border
     (beyond-the-wall strips do) and lies near the arena's bounding box. Each region is the
-    convex hull of its component grown back to the structure, shrunk by a quarter body
-    length, so a wall or barrier edge is never inside (static structure inside a region, a
+    convex hull of its component grown back to the edge itself (the dilation plus the box's
+    half width), shrunk by 0.15 body lengths (compartments: half a body length), so a wall
+    or barrier edge is never inside (static structure inside a region, a
     line on the floor, cancels in the background difference). ``spread`` (optional: the
     per-pixel spread of the sampled frames, e.g. 75th minus 25th percentile) marks walls
     and barriers that move between frames (camera shake, several recordings): near the
@@ -197,7 +198,7 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
     areas = st[1:, cv2.CC_STAT_AREA]
     arena_j = 1 + int(np.argmax(areas))
     # a region grown back over the dilation (to the structure's edge), as its convex hull,
-    # shrunk by a quarter body length: static structure inside cancels in the background
+    # shrunk by 0.15 body lengths: static structure inside cancels in the background
     # difference, the edges of walls and barriers stay outside
     rq = max(1, int(round(0.15 * L)))
     rb = r + k // 2          # the dilation plus the box's half width: back to the edge itself
