@@ -134,20 +134,26 @@ def _tank_video(path: Path, n_frames: int = 12, size: int = 240, shift: bool = F
 def test_tank_roi_found_and_the_barrier_edge_is_no_fish(tmp_path):
     video = tmp_path / "tank.mp4"
     floor, fish = _tank_video(video, shift=True)
+    # the detector looks for the tank only when the frame spans >= 25 fish: scaled up 2x
+    big = tmp_path / "tank_big.mp4"
+    _tank_video(big, shift=True, size=480)
     roi = find_tank(floor, body_length=14)
     rep = roi.report()
     assert rep["source"] == "auto" and len(rep["compartments"]) == 1
     assert roi.region(np.array([120.0]), np.array([120.0]))[0] == 1            # open floor: the arena
     assert roi.region(np.array([205.0]), np.array([205.0]))[0] == 2            # the corner compartment
     assert roi.region(np.array([5.0, 179.0]), np.array([120.0, 179.0])).tolist() == [0, 0]  # wall, barrier
-    det, meta = detect_video(video, {**OPTS, "roi": "auto"}, recording="rec", progress=False)
+    det, meta = detect_video(big, {**OPTS, "roi": "auto"}, recording="rec", progress=False)
     assert meta["roi_report"]["source"] == "auto" and len(meta["roi_report"]["compartments"]) == 1
     assert (det.groupby("frame").size() == 5).all() and det["frame"].nunique() == 12
-    on_edge = np.abs(det["cx"] + det["cy"] - (2 * 240 - 122)) < 15           # near the diagonal line
+    on_edge = np.abs(det["cx"] + det["cy"] - (2 * 480 - 122)) < 15           # near the diagonal line
     assert not on_edge.any()
     # without the ROI the jittering barrier edge is taken for fish
-    raw, _ = detect_video(video, {**OPTS, "roi": None}, recording="rec", progress=False)
+    raw, _ = detect_video(big, {**OPTS, "roi": None}, recording="rec", progress=False)
     assert len(raw) > len(det)
+    # a frame only 17 fish lengths across: the whole frame, and the report says why
+    _, small = detect_video(video, {**OPTS, "roi": "auto"}, recording="rec", progress=False)
+    assert small["roi_report"]["source"].startswith("whole frame (auto needs >= 25 fish lengths")
 
 
 def test_mask_png_round_trip_and_helper(tmp_path, monkeypatch, capsys):
@@ -213,7 +219,8 @@ def test_detect_stage_reports_what_it_decided(tmp_path, make_cfg):
 
     from ppgail.stages import detect
 
-    video, _, _, _ = render(tmp_path, lines(4, 20), name="light", polarity="light", background=70.0)
+    video, _, _, _ = render(tmp_path, lines(4, 20), name="light", polarity="light", background=70.0,
+                            width=480, height=480, prey_length=0.02)
     cfg = make_cfg(f"video.input={video}", f"video.detections={tmp_path / 'det.parquet'}",
                    f"video.reports={tmp_path / 'reports'}", "detector.n_background=20")
     res = detect.run(cfg)

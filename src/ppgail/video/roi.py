@@ -220,19 +220,23 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
     arena_level = float(np.median(g[lab == arena_j]))
     comps, merged = [], []
     for j in np.argsort(-areas) + 1:
-        if j == arena_j or st[j, cv2.CC_STAT_AREA] < min_compartment * st[arena_j, cv2.CC_STAT_AREA]:
+        small = st[j, cv2.CC_STAT_AREA] < min_compartment * st[arena_j, cv2.CC_STAT_AREA]
+        if j == arena_j or st[j, cv2.CC_STAT_AREA] < 4:
             continue
         x, y, w, h = st[j, :4]
         if x == 0 or y == 0 or x + w >= W or y + h >= H:
             continue                                    # beyond the walls (touches the frame border)
         if x < ax or y < ay or x + w > ax + 1.25 * aw or y + h > ay + 1.25 * ah:
             continue
-        m, poly = region(j, grow2, disc)   # shaded, with acute corners: grown by a body length, inset by half
+        level = float(np.median(g[lab == j]))     # its own floor, away from the edges
+        same = abs(level - arena_level) < same_floor * arena_level
+        if small and not same:
+            continue                 # too small for a compartment (a small one of the same floor:
+        m, poly = region(j, grow2, disc)   # a corner cut off by a line, at a small frame size)
         m &= (labels == 0)
         if len(comps) >= 253 or not m.any():
             continue
-        level = float(np.median(g[lab == j]))     # its own floor, away from the edges
-        if abs(level - arena_level) < same_floor * arena_level:
+        if same:
             # the same floor behind a mere line (a drawn partition): part of the arena
             labels[m > 0] = 1
             merged.append(poly.round(1).tolist())
@@ -248,7 +252,7 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
         arena_poly = hull[:, 0, :].astype(np.float64)
         arena = (labels == 1).astype(np.uint8)
     if spread is not None:
-        near = cv2.dilate(raw, back)
+        near = raw                      # the structure itself: walls, not fish passing beside them
         moving = ((np.asarray(spread) > spread_min) & (near > 0)).astype(np.uint8)
         labels[cv2.dilate(moving, disc) > 0] = 0
         arena = (labels == 1).astype(np.uint8)

@@ -103,3 +103,16 @@ def fish_threshold(diffs: list[np.ndarray], floor: float, fraction: float, max_a
         thr = max(thr, min(1.1 * float(np.quantile(low, 0.9)), 0.8 * typical))
     return {"threshold": float(thr), "typical_peak": typical, "shadow_level": shadow_level,
             "n_blobs": int(len(peaks)), "blobs_rejected_as_shadow": int((~fish).sum()) if split is not None else 0}
+
+
+def rough_length(stack: np.ndarray, med: np.ndarray) -> float | None:
+    """A first guess of the fish length in px (for the tank finder, before calibration): the
+    median longer side of the boxes of blobs differing from the median background by > 6
+    noise levels (either polarity) in 4 sampled frames; ``None`` when there are too few."""
+    noise = 1.4826 * float(np.median(cv2.absdiff(stack[0], med))) + 0.5
+    lens = []
+    for f in stack[:: max(1, len(stack) // 4)][:4]:
+        n, _, st, _ = cv2.connectedComponentsWithStats((cv2.absdiff(f, med) > max(6 * noise, 10)).astype(np.uint8), 8)
+        ok = st[1:, cv2.CC_STAT_AREA] >= 6
+        lens.extend(np.maximum(st[1:, 2], st[1:, 3])[ok].tolist())
+    return float(np.median(lens)) if len(lens) >= 3 else None

@@ -40,7 +40,12 @@ import math
 import cv2
 import numpy as np
 
-from ppgail.video.detectors.calibrate import Calibration, fish_threshold, polarity_score
+from ppgail.video.detectors.calibrate import (
+    Calibration,
+    fish_threshold,
+    polarity_score,
+    rough_length,
+)
 from ppgail.video.detectors.gmm import _axes, gmm_split, merge_fragments, shape_of
 from ppgail.video.io import VideoError, probe, read_frames
 from ppgail.video.roi import Roi, find_tank
@@ -48,6 +53,9 @@ from ppgail.video.roi import Roi, find_tank
 
 class ThresholdError(ValueError):
     """Calibration of the threshold detector failed; the message says on what."""
+
+
+MIN_TANK_BL = 25   # detector.roi=auto looks for the tank only if the frame spans this many fish
 
 
 class ThresholdDetector:
@@ -95,7 +103,13 @@ class ThresholdDetector:
         bg_lo = part[k_lo] if pct != 50 else bg_hi
         del part
         if opts.get("roi") == "auto":   # moving walls: where the sampled frames spread widely
-            roi = find_tank(med, spread=cv2.subtract(bg_hi, bg_lo))
+            guess = max(rough_length(stack, med) or 0.0, W / 70.0)   # small frames: the fish's own size
+            if min(W, H) >= MIN_TANK_BL * guess:
+                roi = find_tank(med, body_length=guess, spread=cv2.subtract(bg_hi, bg_lo))
+            else:   # fish too large for the frame: walls and corners are no wider than a fish
+                roi = Roi.from_cfg(None, W, H)
+                roi.info = {"source": f"whole frame (auto needs >= {MIN_TANK_BL} fish lengths across, "
+                                      f"got {min(W, H) / guess:.0f})"}
         else:
             roi = Roi.from_cfg(opts.get("roi"), W, H)
         mask = roi.mask() if roi.labels is not None else None   # auto / mask PNG: mask the difference
