@@ -2,7 +2,8 @@
 # footage (ppgail.video.detectors.threshold). null sizes are calibrated from the video.
 kind: threshold
 roi: auto                   # auto = the tank floor + compartments found in the background image
-                            # (ppgail.video.roi.find_tank); null = the whole frame; [x0, y0, x1, y1]
+                            # (ppgail.video.roi.find_tank; the whole frame when it spans < 25 fish,
+                            # reported); null = the whole frame; [x0, y0, x1, y1]
                             # or [[x, y], ...] in pixels; or a mask PNG (python -m ppgail.video.roi)
 compartment_classes: [predator]   # classes kept inside a compartment (the predator's corner)
 polarity: auto              # fish darker (dark) or lighter (light) than the floor; auto = decided
