@@ -21,6 +21,9 @@ labels:                                 # YOLO-format labels for detector_train
   n_frames: 100                         # thesis: 100 annotated frames
   val_fraction: 0.2
   seed_offset: 1                        # labels come from another simulated episode (seed + offset)
+  styles: null                          # list of style seeds: n_frames shared out over one episode per
+                                        # randomised look (e.g. [1000, 1001, ...]; never held-out seeds)
+  appearance: null                      # their appearance mode; null = video.render.appearance
 render:                                 # ppgail.video.render.Style; sizes are fractions of the width
   width: 1080                           # 2160 like the thesis' cut recordings
   height: 1080
@@ -35,8 +38,12 @@ render:                                 # ppgail.video.render.Style; sizes are f
   glare: true
   wall_clearance: 0.5                   # fish centres stay >= this many prey lengths inside the walls
   noise_std: 2.5
+  style: null                           # a style seed: draw the whole look from it (floor, polarity,
+                                        # contrast, colour, shadows, glare, blur, noise, JPEG, sizes,
+                                        # bending, vignetting; ppgail.video.render_style); null = this look
+  appearance: identical                 # identical prey, or individual (size, shade, marking per prey)
 
-clean:                                  # ppgail.video.track.clean_tracks
+clean:                                  # ppgail.video.clean.clean_tracks
   max_speed: auto                       # px/frame; auto = speed_factor x the speed_quantile of all steps
   speed_quantile: 0.99
   speed_factor: 1.5

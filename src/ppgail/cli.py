@@ -28,7 +28,7 @@ USER_ERRORS = (
     "ppgail.models.checkpoint:CheckpointError",
     "ppgail.video.detections:DetectionsError",
     "ppgail.video.render:RenderError",
-    "ppgail.video.track:TrackError",
+    "ppgail.video.deepsort:TrackError",
     "ppgail.video.roi:RoiError",
     "ppgail.video.io:VideoError",
     "ppgail.video.evaluate:EvalError",

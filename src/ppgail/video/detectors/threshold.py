@@ -1,12 +1,17 @@
 """``detector=threshold``: background model + threshold + blob analysis (fast CPU default).
 
-For clean top-down footage of dark fish on a light tank (thesis §3.1):
+For top-down footage of fish on a tank floor (thesis §3.1), dark-on-light or light-on-dark:
 
-1. **Background**: per-pixel percentile (median by default) over ``n_background`` frames
-   sampled across the video; fish are darker than it, so ``d = background - frame`` (clipped
-   at 0) is the fish "ink". Static tank walls, the partition and floor texture cancel.
-2. **Threshold**: ``d > threshold`` (``auto``: Otsu's split of the pixels clearly above the
-   noise floor, which separates fish bodies from their lighter shadows).
+0. **Tank and polarity** (``ppgail.video.detectors.calibrate``, ``ppgail.video.roi``):
+   ``detector.roi: auto`` finds the arena and its compartments in the median background and
+   masks the difference image to them; ``detector.polarity: auto`` decides whether fish are
+   darker or lighter than the floor. Both are in the calibration report.
+1. **Background**: per-pixel percentile over ``n_background`` frames sampled across the
+   video (``background_percentile`` for dark fish, 100 minus it for light fish), so
+   ``d = background - frame`` (dark) or ``frame - background`` (light), clipped at 0, is the
+   fish "ink". Static tank walls, the partition and floor texture cancel.
+2. **Threshold**: ``d > threshold`` (``auto``: ``threshold_fraction`` x the typical fish blob
+   peak, kept above a group of weaker shadow blobs when the peaks form two groups).
 3. **Blobs**: connected components; tiny ones (noise) are dropped, and single-fish-sized
    blobs that are not elongated (``min_elongation``) are rejected.
 4. **Predator by size**: a blob much larger than a prey is opened with a disc wider than a
@@ -21,6 +26,9 @@ For clean top-down footage of dark fish on a light tank (thesis §3.1):
    length x width at its own orientation (``split_shape_prior``), so side-by-side,
    end-to-end and crossing pairs all separate.
 
+6. **Pieces of one fish are joined** (``merge_fragments``): two small detections along each
+   other's axis within 0.75 prey lengths (a body cut by a lighter marking) are one prey.
+
 Sizes (prey area, length and width, predator area and width) are calibrated from the
 sampled frames unless given in the config.
 """
@@ -28,122 +36,26 @@ sampled frames unless given in the config.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from ppgail.video.detectors.calibrate import (
+    Calibration,
+    fish_threshold,
+    polarity_score,
+    rough_length,
+)
+from ppgail.video.detectors.gmm import _axes, gmm_split, merge_fragments, shape_of
 from ppgail.video.io import VideoError, probe, read_frames
+from ppgail.video.roi import Roi, find_tank
 
 
 class ThresholdError(ValueError):
     """Calibration of the threshold detector failed; the message says on what."""
 
 
-@dataclass
-class Calibration:
-    threshold: float
-    prey_area: float
-    prey_length: float
-    prey_width: float
-    predator_area: float | None
-    predator_width: float | None
-    contrast: float
-
-    def to_dict(self) -> dict:
-        return {k: (None if v is None else float(v)) for k, v in self.__dict__.items()}
-
-
-def shape_of(xy: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float, float, float]:
-    """Weighted centroid, body-axis angle (mod pi), length and width (4 sd along/across)."""
-    sw = w.sum()
-    c = (xy * w[:, None]).sum(0) / sw
-    d = xy - c
-    cov = (d * w[:, None]).T @ d / sw
-    return c, *_axes(cov)
-
-
-def _axes(cov: np.ndarray) -> tuple[float, float, float]:
-    a, b, cc = cov[0, 0], cov[0, 1], cov[1, 1]
-    tr, det = a + cc, a * cc - b * b
-    disc = math.sqrt(max(tr * tr / 4 - det, 0.0))
-    l1, l2 = tr / 2 + disc, max(tr / 2 - disc, 1e-6)
-    angle = 0.5 * math.atan2(2 * b, a - cc)
-    return angle % math.pi, 4.0 * math.sqrt(max(l1, 1e-6)) + 1.0, 4.0 * math.sqrt(l2) + 1.0
-
-
-def gmm_split(xy: np.ndarray, w: np.ndarray, k: int, length: float, iters: int = 25,
-              seed: int = 0, init: np.ndarray | None = None, width: float | None = None,
-              shape_prior: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted EM fit of ``k`` 2-D Gaussians; returns means [k, 2] and covariances [k, 2, 2].
-
-    Starts: ``init`` (e.g. where the fish were in the previous frame), k-means on the pixels,
-    and k points spread along the blob's major and along its minor axis; the fit with the
-    highest weighted log-likelihood wins.
-
-    ``shape_prior`` > 0 makes it a MAP fit with a fish-shaped prior on each covariance (an
-    inverse-Wishart-like shrinkage towards ``R(θ_k) diag((L/4)², (W/4)²) R(θ_k)ᵀ`` at the
-    component's own orientation θ_k, with ``shape_prior`` times the component's pixel weight
-    as prior weight): two fish overlapping side by side then split across the blob into two
-    thin fish instead of along it into two round halves.
-    """
-    n = len(xy)
-    w = w / w.sum()
-    c = (xy * w[:, None]).sum(0)
-    d0 = xy - c
-    cov0 = (d0 * w[:, None]).T @ d0
-    evals, evecs = np.linalg.eigh(cov0)
-    starts = [np.asarray(init, dtype=np.float64)] if init is not None and len(init) == k else []
-    for axis in (evecs[:, 1], evecs[:, 0]):
-        proj = d0 @ axis
-        qs = np.quantile(proj, (np.arange(k) + 0.5) / k)
-        starts.append(c + qs[:, None] * axis[None])
-    if n >= k:
-        crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.1)
-        cv2.setRNGSeed(seed)
-        _, _, centres = cv2.kmeans(xy.astype(np.float32), k, None, crit, 2, cv2.KMEANS_PP_CENTERS)
-        starts.append(centres.astype(np.float64))
-    best = (-np.inf, None, None)
-    x, y = xy[:, 0], xy[:, 1]
-    wd = max(float(width) if width else length / 4, 1.5)
-    for mu in starts:
-        mx, my = mu[:, 0].copy(), mu[:, 1].copy()
-        sxx = np.full(k, (length / 4) ** 2)
-        syy, sxy = sxx.copy(), np.zeros(k)
-        logpi = np.full(k, -math.log(k))
-        prev = -np.inf
-        for _ in range(iters):
-            # E step (closed-form 2x2 inverses; arrays [n, k])
-            det = sxx * syy - sxy * sxy
-            dx, dy = x[:, None] - mx[None], y[:, None] - my[None]
-            m = (syy * dx * dx - 2 * sxy * dx * dy + sxx * dy * dy) / det
-            logp = logpi - 0.5 * np.log(det) - 0.5 * m
-            top = logp.max(1, keepdims=True)
-            lse = top[:, 0] + np.log(np.exp(logp - top).sum(1))
-            r = np.exp(logp - lse[:, None]) * w[:, None]
-            ll = float((w * lse).sum())
-            # M step (+0.3 px^2 regularisation keeps thin fish non-degenerate)
-            nk = r.sum(0) + 1e-12
-            mx, my = (r * x[:, None]).sum(0) / nk, (r * y[:, None]).sum(0) / nk
-            dx, dy = x[:, None] - mx[None], y[:, None] - my[None]
-            sxx = (r * dx * dx).sum(0) / nk + 0.3
-            syy = (r * dy * dy).sum(0) / nk + 0.3
-            sxy = (r * dx * dy).sum(0) / nk
-            if shape_prior > 0:
-                th = 0.5 * np.arctan2(2 * sxy, sxx - syy)          # each component's body axis
-                c2, s2 = np.cos(th) ** 2, np.sin(th) ** 2
-                la, lb = ((length - 1) / 4) ** 2, ((wd - 1) / 4) ** 2   # length = 4 sd + 1 (_axes)
-                px, py, pxy = la * c2 + lb * s2, la * s2 + lb * c2, (la - lb) * np.cos(th) * np.sin(th)
-                a = shape_prior / (1 + shape_prior)
-                sxx, syy, sxy = (1 - a) * sxx + a * px, (1 - a) * syy + a * py, (1 - a) * sxy + a * pxy
-            logpi = np.log(nk / nk.sum())
-            if ll - prev < 1e-4:
-                break
-            prev = ll
-        if ll > best[0]:
-            cov = np.stack([np.stack([sxx, sxy], -1), np.stack([sxy, syy], -1)], -2)
-            best = (ll, np.stack([mx, my], -1), cov)
-    return best[1], best[2]
+MIN_TANK_BL = 25   # detector.roi=auto looks for the tank only if the frame spans this many fish
 
 
 class ThresholdDetector:
@@ -153,6 +65,7 @@ class ThresholdDetector:
         self.bg = background
         self.cal = cal
         self.o = opts
+        self.roi, self.mask = None, None       # set by fit (detector.roi): the tank mask
         Wp = cal.prey_width
         self.min_area = float(opts.get("min_area_frac", 0.3)) * cal.prey_area
         self.kernel = None
@@ -181,35 +94,62 @@ class ThresholdDetector:
         if len(stack) < 3:
             raise VideoError(f"{video}: need >= 3 decodable frames for the background model, got {len(stack)}")
         pct = float(opts.get("background_percentile", 75))
-        bg = np.percentile(stack, pct, axis=0).astype(np.uint8) if pct != 50 else np.median(stack, 0).astype(np.uint8)
-        diffs = [cv2.subtract(bg, f) for f in stack[:: max(1, len(stack) // 12)]]
+        H, W = stack.shape[1:]
+        n = len(stack)
+        k_lo, k_mid = int(round((1 - pct / 100) * (n - 1))), (n - 1) // 2
+        part = np.partition(stack, sorted({k_lo, k_mid}), axis=0)   # nearest-rank lower percentile, median
+        med = part[k_mid]
+        bg_hi = np.percentile(stack, pct, axis=0).astype(np.uint8) if pct != 50 else np.median(stack, 0).astype(np.uint8)
+        bg_lo = part[k_lo] if pct != 50 else bg_hi
+        del part
+        if opts.get("roi") == "auto":   # moving walls: where the sampled frames spread widely
+            guess = max(rough_length(stack, med) or 0.0, W / 70.0)   # small frames: the fish's own size
+            if min(W, H) >= MIN_TANK_BL * guess:
+                roi = find_tank(med, body_length=guess, spread=cv2.subtract(bg_hi, bg_lo))
+            else:   # fish too large for the frame: walls and corners are no wider than a fish
+                roi = Roi.from_cfg(None, W, H)
+                roi.info = {"source": f"whole frame (auto needs >= {MIN_TANK_BL} fish lengths across, "
+                                      f"got {min(W, H) / guess:.0f})"}
+        else:
+            roi = Roi.from_cfg(opts.get("roi"), W, H)
+        mask = roi.mask() if roi.labels is not None else None   # auto / mask PNG: mask the difference
+        sub = stack[:: max(1, len(stack) // 12)]
+        dark = [cv2.subtract(bg_hi, f) for f in sub]     # fish darker than the floor
+        light = [cv2.subtract(f, bg_lo) for f in sub]    # fish lighter than the floor
+        if mask is not None:
+            dark = [d * mask for d in dark]
+            light = [d * mask for d in light]
+        max_blob = 0.05 * H * W
+        pol = str(opts.get("polarity", "auto"))
+        # polarity scored against the median background: a fish covers a pixel in fewer than
+        # half of the frames, while a low percentile would hold ghosts of passing dark fish
+        nz = np.abs(stack[0].astype(np.int16) - med.astype(np.int16))
+        floor_p = max(6 * (1.4826 * float(np.median(nz if mask is None else nz[mask > 0])) + 0.5), 8.0)
+        scores = {}
+        for name in ("dark", "light"):
+            ds = [cv2.subtract(med, f) if name == "dark" else cv2.subtract(f, med) for f in sub]
+            scores[name] = polarity_score([d * mask for d in ds] if mask is not None else ds, floor_p, max_blob)
+        if pol == "auto":
+            pol = "light" if scores["light"] > scores["dark"] else "dark"
+        elif pol not in ("dark", "light"):
+            raise ThresholdError(f"detector.polarity must be auto, dark or light, got {pol!r}")
+        bg, diffs = (bg_hi, dark) if pol == "dark" else (bg_lo, light)
         d_all = np.concatenate([d.ravel() for d in diffs])
-        noise = 1.4826 * float(np.median(np.abs(stack[0].astype(np.int16) - bg.astype(np.int16)))) + 0.5
+        nz = np.abs(stack[0].astype(np.int16) - bg.astype(np.int16))
+        noise = 1.4826 * float(np.median(nz if mask is None else nz[mask > 0])) + 0.5
         thr = opts.get("threshold", "auto")
+        shadow = {"shadow_level": None, "blobs_rejected_as_shadow": 0}
         if thr in (None, "auto"):
-            # half the typical fish darkness: the median over blobs (mostly prey) of their
-            # darkest pixel, from blobs clearly above the noise floor; shadows stay below it
-            from scipy import ndimage
-
-            # (area-weighted, so compression speckle and noise blobs do not count)
+            # threshold_fraction x the typical fish peak (area-weighted median of the blob
+            # peaks, so compression speckle and noise blobs do not count), above the shadows
             floor = max(6 * noise, 8.0)
-            peaks, sizes = [], []
-            for d in diffs:
-                lab, n = ndimage.label(d > floor)
-                if n:
-                    idx = np.arange(1, n + 1)
-                    size = ndimage.sum_labels(np.ones_like(d), lab, idx)
-                    mx = ndimage.maximum(d, lab, idx)
-                    peaks.extend(mx[size >= 4].tolist())
-                    sizes.extend(size[size >= 4].tolist())
-            if len(peaks) < 3:
-                raise ThresholdError(f"{video}: no blobs darker than the background by > {floor:.0f} "
-                                     "grey levels in the sampled frames: no fish to calibrate on "
-                                     "(set detector.threshold and detector.prey_area by hand)")
-            order = np.argsort(peaks)
-            cum = np.cumsum(np.asarray(sizes, float)[order])
-            typical = float(np.asarray(peaks)[order][np.searchsorted(cum, cum[-1] / 2)])
-            thr = max(floor, float(opts.get("threshold_fraction", 0.5)) * typical)
+            res = fish_threshold(diffs, floor, float(opts.get("threshold_fraction", 0.5)), max_blob)
+            if res["threshold"] is None:
+                raise ThresholdError(f"{video}: no blobs {'darker' if pol == 'dark' else 'lighter'} than the "
+                                     f"background by > {floor:.0f} grey levels in the sampled frames: no fish "
+                                     "to calibrate on (set detector.threshold and detector.prey_area by hand)")
+            thr = res["threshold"]
+            shadow = {k: res[k] for k in ("shadow_level", "blobs_rejected_as_shadow")}
         thr = float(thr)
         contrast = float(np.percentile(d_all[d_all > thr], 90)) if (d_all > thr).sum() > 10 else 2 * thr
         # blob statistics of the sampled frames
@@ -256,14 +196,20 @@ class ThresholdDetector:
                 ws.append(shape_of(np.stack([xs, ys], 1).astype(float), np.ones(len(xs)))[3])
             pw = float(np.median(ws)) if ws else 3 * prey_width
         cal = Calibration(threshold=thr, prey_area=prey_area, prey_length=prey_length, prey_width=prey_width,
-                          predator_area=None if pa is None else float(pa), predator_width=pw, contrast=contrast)
-        return cls(bg, cal, opts)
+                          predator_area=None if pa is None else float(pa), predator_width=pw, contrast=contrast,
+                          polarity=pol, polarity_scores={k: round(v, 2) for k, v in scores.items()},
+                          noise=noise, **shadow)
+        det = cls(bg, cal, opts)
+        det.roi, det.mask = roi, mask
+        return det
 
     # ------------------------------------------------------------------ per frame
     def detect(self, gray: np.ndarray) -> dict[str, np.ndarray]:
         """Detections of one grey frame as arrays (see ``ppgail.video.detections``)."""
         cal, o = self.cal, self.o
-        d = cv2.subtract(self.bg, gray)
+        d = cv2.subtract(self.bg, gray) if self.cal.polarity == "dark" else cv2.subtract(gray, self.bg)
+        if self.mask is not None:
+            d *= self.mask
         _, mask = cv2.threshold(d, cal.threshold, 1, cv2.THRESH_BINARY)
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         out = {k: [] for k in ("cls", "box", "cx", "cy", "conf", "angle", "length", "area")}
@@ -291,6 +237,8 @@ class ThresholdDetector:
             self._prey(out, sub, x, y, d[y:y + sub.shape[0], x:x + sub.shape[1]])
         if pred_cands:
             self._predator(out, pred_cands)
+        if o.get("merge_fragments", True):
+            merge_fragments(out, cal.prey_area, cal.prey_length)
         self._prev = np.stack([np.asarray(out["cx"]), np.asarray(out["cy"])], 1).reshape(-1, 2)[
             np.asarray(out["cls"], dtype=int) == 0]
         return {k: np.asarray(v, dtype=np.float64 if k != "cls" else np.int64).reshape((-1, 4) if k == "box" else (-1,))
@@ -308,6 +256,12 @@ class ThresholdDetector:
         if bst[bj, cv2.CC_STAT_AREA] < 0.3 * cal.predator_area:
             return None
         core = (blab == bj).astype(np.uint8)
+        min_el = float(self.o.get("predator_min_elongation", 2.0))
+        if min_el > 0:        # a fish body, not a lump (a shaded corner, a shifted wall edge)
+            cy_, cx_ = np.nonzero(core)
+            _, _, ln0, wd0 = shape_of(np.stack([cx_, cy_], 1).astype(float), np.ones(len(cx_)))
+            if ln0 < min_el * wd0:
+                return None
         full = cv2.dilate(core, self.kernel) & sub
         rest = sub & (1 - cv2.dilate(full, np.ones((3, 3), np.uint8)))
         nr, rlab, rst, rcen = cv2.connectedComponentsWithStats(rest, connectivity=8)
