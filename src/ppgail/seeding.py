@@ -64,3 +64,12 @@ def build_module(factory, generator: torch.Generator) -> torch.nn.Module:
     with torch.random.fork_rng(devices=[]):
         module = factory()
     return init_module_(module, generator)
+
+
+def seeded(seed: int, name: str, build):
+    """``build()`` under a forked global RNG seeded from ``(seed, name)``: deterministic
+    construction (default initialisations inside third-party constructors included) that
+    neither depends on nor changes the caller's RNG state."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(derive_seed(seed, name))
+        return build()

@@ -53,7 +53,7 @@ import torch
 from omegaconf import DictConfig
 
 from ppgail.metrics.swarm import swarm_metrics
-from ppgail.seeding import derive_seed, generator
+from ppgail.seeding import generator, seeded
 from ppgail.sim.arena import Arena
 from ppgail.sim.rollout import (
     Collected,
@@ -64,7 +64,7 @@ from ppgail.sim.rollout import (
     roles_of,
 )
 from ppgail.train import es as es_mod
-from ppgail.train import relational
+from ppgail.train import grad_update, relational
 from ppgail.train import rewards as rw
 from ppgail.train import stabilisers as stab
 from ppgail.train.stratify import sampler_from_cfg
@@ -87,14 +87,6 @@ def finite(name: str, value, generation: int) -> None:
 def valid_transitions(agent_mask: torch.Tensor) -> torch.Tensor:
     """Transitions ``[B, T-1, A]`` whose both frames have the focal agent present."""
     return agent_mask[:, 1:] & agent_mask[:, :-1]
-
-
-def seeded(seed: int, name: str, build):
-    """``build()`` under a forked global RNG seeded from ``(seed, name)``: deterministic
-    initialisation that neither depends on nor changes the caller's RNG state."""
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(derive_seed(seed, name))
-        return build()
 
 
 class GailTrainer:
@@ -247,31 +239,10 @@ class GailTrainer:
                 out[k] = (self.critics[k](x), v)
         return out
 
-    # -- per-agent rewards of the gradient trainers ----------------------------------------
+    # -- the gradient trainers (ppgail.train.grad_update) -----------------------------------
     def reward_fn(self):
-        """``fn({role: Windows}) -> {role: (reward [B, T-1, A_r], valid)}``: each agent's
-        critic score of its own transition (differentiable, for ``bptt``), plus for
-        ``reward=shaped`` the per-agent §5.4 terms: ``lambda_avoid x`` the prey's range to
-        the predator and ``-lambda_attack x`` the predator's range to its nearest prey (the
-        relational range, in the feature scaling)."""
-        base = relational.critic_reward_fn(self.encoders, self.critics, int(self.ds.n_predators),
-                                           self.critic_mode)
-        rcfg = self.cfg.reward
-        shaped = str(rcfg.get("mode", "mean")) == "shaped" and int(self.ds.n_predators) > 0
-
-        def fn(win):
-            out = base(win)
-            if not shaped:
-                return out
-            for r, (score, valid) in list(out.items()):
-                lam = float(rcfg.get("lambda_avoid" if r == "prey" else "lambda_attack", 0.0))
-                if lam:
-                    feats, fv = relational.relational_features(win[r], r, int(self.ds.n_predators))
-                    sign = 1.0 if r == "prey" else -1.0
-                    out[r] = (score + sign * lam * feats[..., 2], valid & fv)
-            return out
-
-        return fn
+        """Per-agent critic rewards of ``trainer=ppo|bptt`` (:func:`grad_update.reward_fn`)."""
+        return grad_update.reward_fn(self)
 
     def start_indices(self, n: int, split: str = "train", g: torch.Generator | None = None) -> torch.Tensor:
         """Expert windows whose frame 0 starts rollouts: stratified by ``trainer.stratify``."""
@@ -281,26 +252,7 @@ class GailTrainer:
         return self.ds.sample(split, n, generator=g)
 
     def _make_updater(self):
-        from ppgail.train.bptt import BPTTTrainer, expert_bc_fn
-
-        for p in self.policies.values():
-            p.requires_grad_(True)
-        tcfg = self.cfg.trainer
-        bc_fn = expert_bc_fn(self.ds, int(tcfg.get("bc_batch", 16))) if float(tcfg.get("bc_weight", 0) or 0) > 0 else None
-
-        def init_fn(n: int, _g):
-            return initial_state(self.ds, self.start_indices(n), self.device)
-
-        g = generator(int(self.cfg.seed), f"trainer/{self.trainer_name}", self.device)
-        if self.trainer_name == "ppo":
-            from ppgail.train.ppo import PPOTrainer
-
-            cls = PPOTrainer
-        else:
-            cls = BPTTTrainer
-        # value networks are initialised inside: under a named seed, not the global RNG
-        return seeded(int(self.cfg.seed), f"trainer/{self.trainer_name}/init",
-                      lambda: cls(self.arena, self.policies, self.reward_fn(), init_fn, tcfg, g, bc_fn))
+        return grad_update.make_updater(self)
 
     # -- Algorithm 1 line 5 ---------------------------------------------------------------
     def rollout_policies(self) -> dict:
@@ -443,22 +395,8 @@ class GailTrainer:
         return metrics
 
     def population_bc_mse(self, role: str, params: tuple, idx: torch.Tensor) -> torch.Tensor:
-        """BC mean squared error ``[P]`` of every population member's deterministic action
-        against the expert action on the first frame of expert windows ``idx``."""
-        from ppgail.train.bc import target_actions
-
-        w = self.ds.roles[role]
-        idx = idx.to(w.x.device)
-        x = w.x[idx][:, :1].to(self.device).float()                 # [B, 1, A, N, F+1]
-        m, am = w.mask[idx][:, :1].to(self.device), w.agent_mask[idx][:, :1].to(self.device)
-        target, valid = target_actions(x, m, am)                      # [B, 1, A]
-        p = params[0].shape[0]
-        xs = x[..., :-1].unsqueeze(0).expand(p, *x[..., :-1].shape)
-        ms = m.unsqueeze(0).expand(p, *m.shape)
-        with torch.no_grad():
-            pred = self.policies[role].population_forward(params[0], params[1], xs, ms, deterministic=True)
-        v = valid.unsqueeze(0).float()
-        return (((pred - target.unsqueeze(0)) ** 2) * v).flatten(1).sum(1) / v.sum().clamp_min(1.0)
+        """BC mean squared error ``[P]`` of every population member (:func:`grad_update.population_bc_mse`)."""
+        return grad_update.population_bc_mse(self.policies[role], params, self.ds.roles[role], idx, self.device)
 
     # -- one generation ------------------------------------------------------------------
     def generation_step(self, evaluator=None) -> tuple[dict, dict]:
