@@ -30,20 +30,13 @@ from ppgail.cli import user_errors
 from ppgail.config import CONF_DIR, setup_job, to_container
 from ppgail.data.fingerprint import expected
 from ppgail.data.schema import atomic_path, make_recording_meta, write_tracks
+from ppgail.metrics.labels import metric_labels
 from ppgail.metrics.swarm import swarm_metrics
 from ppgail.seeding import generator
 from ppgail.sim.arena import Arena, ArenaState, Rollout, check_positive
 from ppgail.sim.couzin import CouzinModel
 
-METRIC_LABELS = {  # name: (title, y label)
-    "polarization": ("Polarization", "polarization [0, 1]"),
-    "milling": ("Milling (normalised angular momentum)", "milling [0, 1]"),
-    "angular_momentum": ("Angular momentum", "|mean r x v̂| [arena units]"),
-    "sparsity": ("Degree of sparsity", "mean dist. to centre [arena units]"),
-    "predator_prey_distance": ("Mean predator-prey distance", "distance [arena units]"),
-    "nearest_prey_distance": ("Predator to nearest prey", "distance [arena units]"),
-    "escape_alignment": ("Escape alignment", "cos(heading, away) [-1, 1]"),
-}
+METRIC_LABELS = metric_labels("arena units")  # the one label table (ppgail.metrics.labels)
 
 
 @dataclass
