@@ -8,8 +8,8 @@ import pandas as pd
 import pytest
 from _expert_tables import meta_for, path_track, straight_track, table
 
-from ppgail.data.kinematics import (
-    derive_kinematics,
+from ppgail.data.kinematics import derive_kinematics
+from ppgail.data.kinematics_report import (
     quantile_table,
     suggestions,
     upper_whisker,

@@ -35,7 +35,7 @@ from omegaconf import DictConfig
 from ppgail.cli import user_errors
 from ppgail.config import CONF_DIR, setup_job
 from ppgail.data.fingerprint import expected, tracks_file
-from ppgail.data.kinematics import write_kinematics_report
+from ppgail.data.kinematics_report import write_kinematics_report
 from ppgail.data.schema import atomic_path, read_tracks
 from ppgail.data.tensors import BuildResult, build, save_dataset
 from ppgail.data.windows import write_window_counts
