@@ -38,9 +38,9 @@ def main() -> None:
 
     from ppgail.config import compose
     from ppgail.stages.render import demo_scene
+    from ppgail.video.deepsort import track_recording
     from ppgail.video.detect import detect_video
     from ppgail.video.render import render_video
-    from ppgail.video.deepsort import track_recording
 
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)
