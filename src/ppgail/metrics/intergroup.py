@@ -29,20 +29,11 @@ import math
 import numpy as np
 import torch
 
+from ppgail.sim.arena import check_positive
+
 QUANTILES = (0.1, 0.5, 0.9)
 SERIES = ("pursuit_alignment", "threatened_escape_alignment", "threatened_count",
           "nearest_prey_distance", "contact", "predator_turn_rate", "prey_nn_distance")
-
-
-def check_distance(name: str, value) -> float:
-    """``value`` as a positive float, else ``ValueError`` naming the config field ``name``."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    return v
 
 
 def _mask(pos, heading, present):
@@ -97,7 +88,7 @@ def pursuit_alignment(pos, heading, present=None) -> torch.Tensor:
 def threatened_escape(pos, heading, present=None, radius: float = 1.0):
     """``(alignment [...], count [...])``: mean ``cos(h_i, p_i - p_0)`` over prey within
     ``radius`` of the predator, and their number (alignment NaN where the count is 0)."""
-    radius = check_distance("evaluate.threat_radius", radius)
+    radius = check_positive("evaluate.threat_radius", radius)
     present = _mask(pos, heading, present)
     away, dist, prey = _to_prey(pos, present)
     thr = prey & (dist < radius) & (dist > 0)
@@ -111,7 +102,7 @@ def threatened_escape(pos, heading, present=None, radius: float = 1.0):
 
 def contact(pos, present=None, contact_distance: float = 1.0) -> torch.Tensor:
     """Bool ``[...]``: a prey closer than ``contact_distance`` to the predator."""
-    cd = check_distance("evaluate.contact_distance", contact_distance)
+    cd = check_positive("evaluate.contact_distance", contact_distance)
     d, _ = nearest_prey(pos, present)
     return torch.nan_to_num(d, nan=math.inf) < cd
 
@@ -234,9 +225,9 @@ def expert_radii(pos, present=None, threat_q: float = 0.5, contact_q: float = 0.
         if not d.size:
             raise ValueError("cannot derive evaluate.threat_radius / evaluate.contact_distance: "
                              "the expert has no predator-prey distances; set them explicitly")
-    r = (check_distance("evaluate.threat_radius", threat_radius) if threat_radius is not None
+    r = (check_positive("evaluate.threat_radius", threat_radius) if threat_radius is not None
          else float(np.quantile(d, threat_q)))
-    c = (check_distance("evaluate.contact_distance", contact_distance)
+    c = (check_positive("evaluate.contact_distance", contact_distance)
          if contact_distance is not None else float(np.quantile(d, contact_q)))
     return r, c
 

@@ -53,8 +53,8 @@ from ppgail.train.gradcommon import (
     clip_checked,
     decide,
     detached,
-    generator_state,
-    set_generator_state,
+    load_optim_state,
+    optim_state,
 )
 
 BCFn = Callable[[dict, torch.Generator], dict[str, torch.Tensor]]
@@ -209,14 +209,7 @@ class BPTTTrainer:
 
     def state_dict(self) -> dict:
         """Optimisers, generator state and iteration (policies are checkpointed by the caller)."""
-        return {"iteration": self.iteration,
-                "opts": {r: o.state_dict() for r, o in self.opts.items()},
-                "generator": generator_state(self.g)}
+        return optim_state(self.iteration, self.opts, self.g)
 
     def load_state_dict(self, s: dict) -> None:
-        if set(s["opts"]) != set(self.roles):
-            raise ValueError(f"BPTT state has roles {sorted(s['opts'])}, this run {list(self.roles)}")
-        self.iteration = int(s["iteration"])
-        for r in self.roles:
-            self.opts[r].load_state_dict(s["opts"][r])
-        set_generator_state(self.g, s["generator"])
+        self.iteration = load_optim_state(s, self.roles, self.opts, self.g, "BPTT")

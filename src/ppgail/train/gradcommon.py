@@ -126,3 +126,25 @@ def generator_state(g: torch.Generator) -> torch.Tensor:
 
 def set_generator_state(g: torch.Generator, state: torch.Tensor) -> None:
     g.set_state(state.to(torch.uint8).cpu())  # CPU and CUDA generators both take a CPU byte tensor
+
+
+def optim_state(iteration: int, opts: dict, g: torch.Generator, **extra) -> dict:
+    """Resume state of a gradient trainer: iteration, per-role optimisers, generator, and
+    ``extra`` ``{name: {role: module}}`` (e.g. PPO's value nets); the policies are the caller's."""
+    out = {"iteration": int(iteration), "opts": {r: o.state_dict() for r, o in opts.items()},
+           "generator": generator_state(g)}
+    out.update({k: {r: m.state_dict() for r, m in d.items()} for k, d in extra.items()})
+    return out
+
+
+def load_optim_state(s: dict, roles, opts: dict, g: torch.Generator, name: str, **extra) -> int:
+    """Restore :func:`optim_state` into ``opts``/``g``/``extra``; a state of other roles is
+    refused naming both. Returns the iteration."""
+    if set(s["opts"]) != set(roles):
+        raise ValueError(f"{name} state has roles {sorted(s['opts'])}, this run {list(roles)}")
+    for r in roles:
+        opts[r].load_state_dict(s["opts"][r])
+        for k, d in extra.items():
+            d[r].load_state_dict(s[k][r])
+    set_generator_state(g, s["generator"])
+    return int(s["iteration"])

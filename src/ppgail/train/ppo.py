@@ -44,8 +44,8 @@ from ppgail.train.gradcommon import (
     check_finite,
     clip_checked,
     decide,
-    generator_state,
-    set_generator_state,
+    load_optim_state,
+    optim_state,
 )
 
 
@@ -290,16 +290,7 @@ class PPOTrainer:
     def state_dict(self) -> dict:
         """Value nets, optimisers, generator state and iteration (the policies are the
         caller's and are checkpointed with it)."""
-        return {"iteration": self.iteration,
-                "values": {r: v.state_dict() for r, v in self.values.items()},
-                "opts": {r: o.state_dict() for r, o in self.opts.items()},
-                "generator": generator_state(self.g)}
+        return optim_state(self.iteration, self.opts, self.g, values=self.values)
 
     def load_state_dict(self, s: dict) -> None:
-        if set(s["values"]) != set(self.roles):
-            raise ValueError(f"PPO state has roles {sorted(s['values'])}, this run {list(self.roles)}")
-        self.iteration = int(s["iteration"])
-        for r in self.roles:
-            self.values[r].load_state_dict(s["values"][r])
-            self.opts[r].load_state_dict(s["opts"][r])
-        set_generator_state(self.g, s["generator"])
+        self.iteration = load_optim_state(s, self.roles, self.opts, self.g, "PPO", values=self.values)
