@@ -38,3 +38,19 @@ def test_gail_es_learns_to_swim_straight_and_not_without_its_update(make_cfg, es
         assert after < 0.3 * before, (before, after)
     else:  # the update switched off: the same policies on the same draws
         assert after == pytest.approx(before, rel=1e-9), (before, after)
+
+
+def test_a_collapsed_encoder_is_measured_and_warned_about(make_cfg, caplog):
+    """The tiny 2-epoch encoder collapses (docs/results.md "Sanity"): its spread is ~0, and the
+    job warns when a critic would read that embedding, not when it reads the features."""
+    from ppgail.stages.gail import COLLAPSED_STD, warn_collapsed_encoder
+
+    cfg = make_cfg("experiment=sanity_straight", "tracker=none", tiny=False)
+    tr = job.build(cfg, torch.device("cpu"))
+    spread = Evaluator(tr, split="train").embedding_spread()
+    assert set(spread) == {"prey"} and 0 <= spread["prey"] < COLLAPSED_STD
+    with caplog.at_level("WARNING", logger="ppgail.stages.gail"):
+        assert warn_collapsed_encoder(spread, "embedding") == ["prey"]
+        assert "prey encoder is collapsed" in caplog.text and "critic.input=features" in caplog.text
+        assert warn_collapsed_encoder(spread, "features") == []
+        assert warn_collapsed_encoder({"prey": 0.8}, "both") == []

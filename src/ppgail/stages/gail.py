@@ -14,6 +14,7 @@ of generations inside the band ("sustained"). Logged as
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
 from pathlib import Path
@@ -27,6 +28,8 @@ from ppgail.train import run_state as rs_mod
 from ppgail.train.evaluation import METRICS, Evaluator, verdicts
 from ppgail.train.gail import GailTrainer, NonFiniteError  # noqa: F401  (re-exported)
 from ppgail.train.run_state import ResumeError, RunState, Summary, run_dir
+
+log = logging.getLogger(__name__)
 
 
 def build(cfg: DictConfig, device: torch.device) -> GailTrainer:
@@ -98,6 +101,23 @@ def held_out_verdicts(trainer, ev_train, rs: RunState, rdir: Path) -> tuple[dict
     return out, bands
 
 
+COLLAPSED_STD = 0.05
+
+
+def warn_collapsed_encoder(spread: dict, critic_mode: str) -> list[str]:
+    """Warn (and return the roles) when a role's frozen-encoder embedding std is below
+    :data:`COLLAPSED_STD` while its critic reads the embedding."""
+    if critic_mode == "features":
+        return []
+    bad = [r for r, v in spread.items() if v < COLLAPSED_STD]
+    for r in bad:
+        log.warning("the %s encoder is collapsed: its expert embeddings have std %.3f (VICReg "
+                    "target 1), so a critic on them (critic.input=%s) has almost nothing to "
+                    "tell expert from policy by; train the encoder longer (train.encoder_epochs, "
+                    "encoder.epochs) or use critic.input=features", r, spread[r], critic_mode)
+    return bad
+
+
 def verdict_text(summary: Summary) -> str:
     lines = [f"  held-out verdicts ({'validation' if summary.final.get('final/split_is_val') else 'TRAINING'} "
              f"split, {int(summary.final.get('final/batch_size', 0))} windows per batch; "
@@ -159,7 +179,10 @@ def run(cfg: DictConfig, callback=None) -> Summary:
                 for k, b in d.items():
                     base[f"baseline/{r}/{k}_mean"] = b.mean
                     base[f"baseline/{r}/{k}_std"] = b.std
+            spread = ev.embedding_spread()
+            base.update({f"encoder/{r}/embedding_std": v for r, v in spread.items()})
             tracker.log_metrics(base, step=0)
+            warn_collapsed_encoder(spread, trainer.critic_mode)
             print("[gail] expert band (MC, disjoint training-split expert batches of "
                   f"{ev.n_eval} windows): " + ", ".join(f"{k}={v:.4g}" for k, v in base.items()))
         M = trainer.M

@@ -159,6 +159,23 @@ class Evaluator:
                     out[r][k].append(float(v))
         return out
 
+    # -- is the critic's input informative? -------------------------------------------------
+    def embedding_spread(self, n: int = 256) -> dict:
+        """``{role: mean over embedding dims of the std of the frozen encoder's expert
+        transition embeddings}`` on up to ``n`` windows of this split. VICReg drives each
+        dim's std towards 1 (§4.2.2); near 0 the encoder is collapsed, every window maps to
+        the same point and a critic on the embedding (``critic.input=embedding``) cannot tell
+        expert from policy (docs/results.md "Sanity": gap 0.000 on a collapsed encoder)."""
+        g = generator(int(self.t.cfg.seed), f"eval/{self.split}/spread")
+        local = torch.randperm(int(self.idx.numel()), generator=g)[:n]
+        out = {}
+        for r in self.t.roles:
+            w = self.expert(r, local)
+            z = self.t.encode(r, w)                                    # [B, T-1, A, D]
+            valid = (w.agent_mask[:, :-1] & w.agent_mask[:, 1:]).to(z.device)
+            out[r] = float(z[valid].std(0).mean()) if int(valid.sum()) > 1 else math.nan
+        return out
+
     def state_dict(self) -> dict:
         return {"mmd_bw": dict(self.mmd_bw),
                 "baseline": {r: {k: b.__dict__ for k, b in d.items()} for r, d in self.baseline.items()}}
