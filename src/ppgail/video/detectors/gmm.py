@@ -101,13 +101,20 @@ def gmm_split(xy: np.ndarray, w: np.ndarray, k: int, length: float, iters: int =
 
 
 def merge_fragments(out: dict, prey_area: float, prey_length: float, max_frac: float = 0.75,
-                    max_dist: float = 0.75, min_align: float = 0.8) -> int:
-    """Join pairs of prey detections that are two pieces of one fish, in place: a body cut
-    in two by a lighter marking, a glint or a thin waist. One piece is smaller than
-    ``max_frac`` prey areas, the other smaller than 1.2, together at most 1.8 (a large
-    individual); their centroids lie within ``max_dist`` prey lengths, and the line between
-    them runs along both pieces' axes (``|cos| >= min_align``). Closest pairs first.
-    Returns how many pairs were joined."""
+                    max_dist: float = 0.75, min_align: float = 0.8, halves_dist: float = 0.6) -> int:
+    """Join pairs of prey detections that are two pieces of one fish, in place. Both pieces
+    are smaller than 1.2 prey areas and together at most 1.8 (a large individual), and the
+    line between their centroids runs along both pieces' axes (``|cos| >= min_align``). Two
+    kinds of pair qualify:
+
+    * a small piece (under ``max_frac`` prey areas) within ``max_dist`` prey lengths of the
+      other: a body cut by a lighter marking, a glint or a thin waist;
+    * two pieces each under one prey area whose centroids are within ``halves_dist`` prey
+      lengths: the two halves of one large or dark individual that the touching-fish split
+      (area >= 1.5 prey areas) cut in two. The halves of one body lie about half a body
+      length apart; two whole fish in line lie about a body length apart.
+
+    Closest pairs first. Returns how many pairs were joined."""
     idx = [i for i, c in enumerate(out["cls"]) if c == 0 and out["area"][i] < 1.2 * prey_area]
     if len(idx) < 2:
         return 0
@@ -119,7 +126,11 @@ def merge_fragments(out: dict, prey_area: float, prey_length: float, max_frac: f
             if d[a, b] > max_dist * prey_length or d[a, b] < 1e-6:
                 continue
             aa, ab = out["area"][idx[a]], out["area"][idx[b]]
-            if min(aa, ab) >= max_frac * prey_area or aa + ab > 1.8 * prey_area:
+            if aa + ab > 1.8 * prey_area:
+                continue
+            piece = min(aa, ab) < max_frac * prey_area
+            halves = max(aa, ab) < prey_area and d[a, b] <= halves_dist * prey_length
+            if not (piece or halves):
                 continue
             u = (xy[b] - xy[a]) / d[a, b]
             al = [abs(math.cos(out["angle"][idx[k]]) * u[0] + math.sin(out["angle"][idx[k]]) * u[1]) for k in (a, b)]

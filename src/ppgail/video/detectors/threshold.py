@@ -27,7 +27,9 @@ For top-down footage of fish on a tank floor (thesis §3.1), dark-on-light or li
    end-to-end and crossing pairs all separate.
 
 6. **Pieces of one fish are joined** (``merge_fragments``): two small detections along each
-   other's axis within 0.75 prey lengths (a body cut by a lighter marking) are one prey.
+   other's axis within 0.75 prey lengths (a body cut by a lighter marking) are one prey, and
+   so are two halves under one prey area each within 0.6 prey lengths along the body (a large
+   individual that step 5 split in two).
 
 Sizes (prey area, length and width, predator area and width) are calibrated from the
 sampled frames unless given in the config.
