@@ -13,6 +13,14 @@ importable) ``ppgail.stages.identify.run`` -> ``ppgail.stages.track_eval.run``. 
 IDF1, MOTA, count MAE, ID switches, identities produced vs the true count, and frames per
 second of the chain (detect + track [+ identify]; rendering and evaluation excluded).
 
+**The number of prey.** By default (``--count known``) the identity stage, which the track
+stage runs inline, is told the true number of prey (``identity.n_prey``), as an experimenter
+who put the fish in the tank knows it: the output then holds at most N prey identities, and
+detections beyond N in a frame are left unassigned and counted per episode
+(``unassigned_rows``, ``frames_over_n``, from the identity report). ``--count estimated``
+leaves ``identity.n_prey`` unset, so N is the modal number of detections per frame (the
+setting of the runs before 2026-12-15 in benchmarks/README.md).
+
 **Split** (benchmarks/README.md): style seeds ``TUNE_SEEDS`` (1000-1005) are the only ones
 any setting may be chosen on; ``--tune-grid`` tries each config override set of ``GRID`` on
 them and keeps the best mean prey IDF1. The held-out seeds (2000-2011, ``--held-out`` of
@@ -41,8 +49,10 @@ GRID = [  # override sets tried on the tuning seeds with --tune-grid (the first 
 
 
 def episode(style_seed: int, n_prey: int, appearance: str, frames: int, size: int, work: Path,
-            overrides: list[str] = (), identify: bool = False, threads: int = 2) -> dict:
-    """One rendered episode through the chain; returns its prey metrics and timings."""
+            overrides: list[str] = (), identify: bool = False, threads: int = 2,
+            known_count: bool = True) -> dict:
+    """One rendered episode through the chain; returns its prey metrics and timings.
+    ``known_count``: the identity stage is given the true number of prey (``identity.n_prey``)."""
     import torch
 
     from ppgail.config import compose
@@ -58,7 +68,8 @@ def episode(style_seed: int, n_prey: int, appearance: str, frames: int, size: in
                    f"video.reports={work / name}_reports", f"video.demo.frames={frames}",
                    f"video.demo.n_prey={n_prey}", f"video.render.width={size}", f"video.render.height={size}",
                    f"video.render.style={style_seed}", f"video.render.appearance={appearance}",
-                   "video.labels.n_frames=0", *overrides], root=work)
+                   "video.labels.n_frames=0", *([f"identity.n_prey={n_prey}"] if known_count else []),
+                   *overrides], root=work)
     scene, style, _ = demo_scene(cfg, style_seed, name, torch.device("cpu"))
     render_video(scene, cfg.video.input, style, gt_path=cfg.video.ground_truth, progress=False)
     t0 = time.perf_counter()
@@ -84,12 +95,17 @@ def episode(style_seed: int, n_prey: int, appearance: str, frames: int, size: in
     pred = ev.metrics.get("predator", {})
     rec = next(iter(det.recordings.values()))
     cal = json.loads((Path(cfg.video.reports) / "detect.json").read_text())
+    idr = Path(cfg.identity.report)
+    idrep = next(iter(json.loads(idr.read_text())["recordings"].values())) if idr.exists() else {}
     return {"style": style_seed, "n_prey": n_prey, "appearance": appearance, "frames": scene.n_frames,
             "idf1": prey.get("idf1"), "mota": prey.get("mota"), "count_mae": prey.get("count_mae"),
             "id_switches": prey.get("num_switches"), "prey_recall": prey.get("recall"),
             "prey_precision": prey.get("precision"), "predator_mota": pred.get("mota"),
             "predator_count_mae": pred.get("count_mae"), "predator_recall": pred.get("recall"),
             "identities": int(tracks.loc[tracks["role"].astype(str) == "prey", "track_id"].nunique()),
+            "identity_n": idrep.get("n_prey"), "identity_n_source": idrep.get("n_prey_source"),
+            "unassigned_rows": (idrep.get("unassigned") or {}).get("rows"),
+            "frames_over_n": sum(b - a + 1 for a, b in idrep.get("frames_with_more_prey_than_n", [])),
             "fps": scene.n_frames / max(t3 - t0, 1e-9), "detect_s": t1 - t0, "track_s": t2 - t1,
             "identify_s": t3 - t2, "identify": ident, "prey_per_frame": rec["prey_per_frame"],
             "polarity": style.polarity, "detected_polarity": _polarity(cfg), "report": cal["detector"],
@@ -123,27 +139,33 @@ def summarise(rows: list[dict]) -> list[dict]:
                         "switches_mean": v["id_switches"].mean(), "switches_worst": v["id_switches"].max(),
                         "fps_mean": v["fps"].mean(), "fps_worst": v["fps"].min(),
                         "identities_right": int(sum(r["identities"] == n for r in g)),
+                        "frames_over_n": int(sum(r.get("frames_over_n") or 0 for r in g)),
+                        "unassigned_rows": int(sum(r.get("unassigned_rows") or 0 for r in g)),
                         "polarity_right": int(sum(r["polarity"] == r["detected_polarity"] for r in g))})
     return out
 
 
 def table(summary: list[dict]) -> str:
     head = ("| prey | appearance | episodes | IDF1 mean / worst | MOTA mean / worst | count MAE mean / worst "
-            "| ID switches mean / worst | fps mean / worst | identities = N | polarity right |\n"
-            "|---|---|---|---|---|---|---|---|---|---|\n")
+            "| ID switches mean / worst | fps mean / worst | identities = N | polarity right "
+            "| frames over N / unassigned rows (all episodes) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|\n")
     return head + "".join(
         f"| {s['n_prey']} | {s['appearance']} | {s['episodes']} | {s['idf1_mean']:.3f} / {s['idf1_worst']:.3f} "
         f"| {s['mota_mean']:.3f} / {s['mota_worst']:.3f} | {s['count_mae_mean']:.2f} / {s['count_mae_worst']:.2f} "
         f"| {s['switches_mean']:.1f} / {s['switches_worst']:.0f} | {s['fps_mean']:.1f} / {s['fps_worst']:.1f} "
-        f"| {s['identities_right']}/{s['episodes']} | {s['polarity_right']}/{s['episodes']} |\n" for s in summary)
+        f"| {s['identities_right']}/{s['episodes']} | {s['polarity_right']}/{s['episodes']} "
+        f"| {s['frames_over_n']} / {s['unassigned_rows']} |\n" for s in summary)
 
 
-def run_split(seeds, densities, appearances, frames, size, work, overrides, identify, threads, log=print):
+def run_split(seeds, densities, appearances, frames, size, work, overrides, identify, threads, log=print,
+              known_count=True):
     rows = []
     for s in seeds:
         for n in densities:
             for app in appearances:
-                r = episode(s, n, app, frames, size, work / f"{s}_{n}_{app}", overrides, identify, threads)
+                r = episode(s, n, app, frames, size, work / f"{s}_{n}_{app}", overrides, identify, threads,
+                            known_count)
                 log(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items()
                                 if k not in ("report", "tracks_report")}))
                 rows.append(r)
@@ -163,6 +185,9 @@ def main() -> None:
     ap.add_argument("--tune-grid", action="store_true", help="choose among GRID on the tuning seeds")
     ap.add_argument("--tune-seeds", type=int, nargs="+", default=TUNE_SEEDS)
     ap.add_argument("--identify", action="store_true")
+    ap.add_argument("--count", choices=["known", "estimated"], default="known",
+                    help="give the identity stage the true number of prey (identity.n_prey), or let it "
+                         "estimate N as the modal detection count")
     ap.add_argument("--set", nargs="+", default=[], help="config overrides for every episode, e.g. "
                     "detector=yolo detector.weights=best.pt (reported with the table)")
     ap.add_argument("--out", default=None, help="write all rows and the summary as JSON here")
@@ -187,17 +212,17 @@ def main() -> None:
             best = -1.0
             for ov in GRID:
                 rows = run_split(a.tune_seeds, a.densities, a.appearances, a.frames, a.size, work / "tune",
-                                 list(a.set) + ov, a.identify, a.threads)
+                                 list(a.set) + ov, a.identify, a.threads, known_count=a.count == "known")
                 score = sum(r["idf1"] for r in rows) / len(rows)
                 tuning.append({"overrides": ov, "idf1_mean": score})
                 print(f"tuning {ov}: mean prey IDF1 {score:.3f}")
                 if score > best:
                     best, chosen = score, list(a.set) + ov
         rows = run_split(held, a.densities, a.appearances, a.frames, a.size,
-                         work / "held_out", chosen, a.identify, a.threads)
+                         work / "held_out", chosen, a.identify, a.threads, known_count=a.count == "known")
     summary = summarise(rows)
     print(f"\nheld-out style seeds {held}, {a.frames} frames at {a.size}^2, "
-          f"setting {chosen or 'default'}; {platform.processor() or platform.machine()}, {a.threads} threads")
+          f"setting {chosen or 'default'}, count {a.count}; {platform.processor() or platform.machine()}, {a.threads} threads")
     print(table(summary))
     if a.out:
         Path(a.out).write_text(json.dumps({"args": vars(a), "chosen": chosen, "tuning": tuning,

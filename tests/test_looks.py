@@ -181,13 +181,17 @@ def test_bench_tracking_episode_on_a_tiny_config(tmp_path):
 
     r = bt.episode(1000, 8, "individual", 16, 320, tmp_path / "ep", threads=1)
     assert r["frames"] == 16 and r["n_prey"] == 8 and r["detected_polarity"] in ("dark", "light")
+    # the identity stage ran inline, told the true count: at most 8 prey identities, and what
+    # it could not place is counted (nothing dropped silently)
+    assert r["identity_n"] == 8 and r["identity_n_source"].startswith("given") and r["identities"] <= 8
+    assert r["unassigned_rows"] >= 0 and r["frames_over_n"] >= 0
     for k in ("idf1", "mota", "count_mae", "id_switches", "fps"):
         assert np.isfinite(r[k])
     assert 0 <= r["idf1"] <= 1 and r["fps"] > 0
     s = bt.summarise([r, {**r, "idf1": 0.5, "style": 1001}])
     assert s[0]["episodes"] == 2 and s[0]["idf1_worst"] == 0.5
     assert s[0]["idf1_mean"] == pytest.approx((r["idf1"] + 0.5) / 2)
-    assert "| 8 | individual | 2 |" in bt.table(s)
+    assert "| 8 | individual | 2 |" in bt.table(s) and s[0]["unassigned_rows"] == 2 * r["unassigned_rows"]
     assert not set(bt.TUNE_SEEDS) & set(bt.HELD_OUT_SEEDS)
 
 
@@ -212,6 +216,35 @@ def test_two_pieces_of_one_fish_are_joined_but_neighbours_are_not():
     assert merge_fragments(far, 60, 16) == 0 and len(far["cx"]) == 2
 
 
+def test_a_large_individual_split_in_halves_is_joined_but_two_fish_are_not():
+    """A big or dark individual (area >= 1.5 prey areas) is cut into two halves by the
+    touching-fish split; the halves lie about half a body length apart along the body and are
+    joined into one detection. Two whole fish in line, side by side, or overlapping by half a
+    body are still two."""
+    from ppgail.video.detectors.calibrate import Calibration
+    from ppgail.video.detectors.threshold import ThresholdDetector
+
+    L, W = 16.0, 4.0
+
+    def frame(fish):      # (x, y, angle in degrees, length and width factors), dark on light
+        img = np.full((120, 200), 200, np.uint8)
+        for x, y, ang, sl, sw in fish:
+            cv2.ellipse(img, ((x, y), (sl * L, sw * W), ang), 80, -1)
+        return img
+
+    area = float((frame([(60, 60, 0, 1, 1)]) < 140).sum())
+    cal = Calibration(threshold=40, prey_area=area, prey_length=L + 1, prey_width=W + 1, predator_area=None,
+                      predator_width=None, contrast=120)
+
+    def n_prey(fish):
+        det = ThresholdDetector(np.full((120, 200), 200, np.uint8), cal, {})
+        return len(det.detect(frame(fish))["cx"])
+
+    for big in ((60, 60, 30, 1.25, 1.25), (60, 60, 30, 1.1, 1.6), (60, 60, 77, 1.1, 1.6)):
+        assert n_prey([big]) == 1, big
+    assert n_prey([(50, 60, 0, 1, 1), (50 + L, 60, 0, 1, 1)]) == 2                       # nose to tail
+    assert n_prey([(60, 60, 0, 1, 1), (60, 60 + W, 0, 1, 1)]) == 2                       # side by side
+    assert n_prey([(60, 60, 0, 1, 1), (60 + 0.6 * L, 60 + 0.5 * W, 0, 1, 1)]) == 2       # overlapping
 def test_detect_stage_reports_what_it_decided(tmp_path, make_cfg):
     """reports/detect.json says the polarity (with both scores), threshold, shadow rejection
     and the tank ROI the threshold detector found, per recording."""
@@ -231,8 +264,6 @@ def test_detect_stage_reports_what_it_decided(tmp_path, make_cfg):
         assert k in cal
     assert rep["roi"]["source"] == "auto" and len(rep["roi"]["arena"]) >= 3
     assert rep["prey_per_frame"] == pytest.approx(4.0)
-
-
 def test_a_line_drawn_on_the_floor_is_no_compartment():
     """The renderer's partition is a line on the same floor (prey swim across it): its corner
     joins the arena, so prey there are kept; the real barrier compartment is darker."""
