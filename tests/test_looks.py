@@ -245,6 +245,45 @@ def test_a_large_individual_split_in_halves_is_joined_but_two_fish_are_not():
     assert n_prey([(50, 60, 0, 1, 1), (50 + L, 60, 0, 1, 1)]) == 2                       # nose to tail
     assert n_prey([(60, 60, 0, 1, 1), (60, 60 + W, 0, 1, 1)]) == 2                       # side by side
     assert n_prey([(60, 60, 0, 1, 1), (60 + 0.6 * L, 60 + 0.5 * W, 0, 1, 1)]) == 2       # overlapping
+def test_a_pale_individual_in_specks_is_one_fish_and_a_lone_speck_is_none():
+    """A pale individual whose body clears the threshold only in two darker patches along it:
+    each patch is smaller than the noise floor ``min_area_frac``, so alone neither is a fish.
+    If the body is above the lower (hysteresis) level, the patches grow into one faint fish;
+    if not, the two patches, aligned and half a body apart, are joined. A single speck, or one
+    beside a fish rather than along it, is still dropped."""
+    from ppgail.video.detectors.calibrate import Calibration
+    from ppgail.video.detectors.threshold import ThresholdDetector
+
+    L, W = 16.0, 4.0
+
+    def frame(pale=(), whole=(), specks=(-0.3, 0.3), body=175):
+        img = np.full((120, 200), 200, np.uint8)
+        for x, y in whole:
+            cv2.ellipse(img, ((x, y), (L, W), 0), 80, -1)
+        for x, y in pale:       # a body under the threshold (ink 200 - body), darker patches along it
+            cv2.ellipse(img, ((x, y), (L, W), 0), body, -1)
+            for dx in specks:
+                cv2.ellipse(img, ((x + dx * L, y), (0.5 * L, 0.3 * W), 0), 120, -1)
+        return img
+
+    area = float((frame(whole=[(60, 60)]) < 140).sum())
+    cal = Calibration(threshold=40, prey_area=area, prey_length=L + 1, prey_width=W + 1, predator_area=None,
+                      predator_width=None, contrast=120)     # hysteresis level: 0.5 x 40 = 20
+
+    def detect(img, **opts):
+        return ThresholdDetector(np.full((120, 200), 200, np.uint8), cal, opts).detect(img)
+
+    for body in (175, 190):              # ink 25: grown from the specks; ink 10: specks joined
+        one = detect(frame(pale=[(60, 60)], whole=[(140, 60)], body=body))
+        assert sorted(one["cx"]) == pytest.approx([60, 140], abs=1), body
+    assert detect(frame(pale=[(60, 60)], body=175))["area"][0] > 1.5 * detect(frame(pale=[(60, 60)], body=190))["area"][0]
+    assert len(detect(frame(pale=[(60, 60)], specks=(0.3,), body=190))["cx"]) == 0          # a lone speck
+    beside = detect(frame(pale=[(60, 60 + 1.5 * W)], whole=[(60, 60)], specks=(0.3,), body=190))   # across a fish
+    assert len(beside["cx"]) == 1 and beside["area"][0] == area
+    # without the joining (merge_fragments: false) the pale fish is not detected at all
+    assert len(detect(frame(pale=[(60, 60)], body=175), merge_fragments=False)["cx"]) == 0
+
+
 def test_detect_stage_reports_what_it_decided(tmp_path, make_cfg):
     """reports/detect.json says the polarity (with both scores), threshold, shadow rejection
     and the tank ROI the threshold detector found, per recording."""

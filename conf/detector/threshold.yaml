@@ -25,7 +25,10 @@ chased_min_area: 0.6        # a piece cut off beyond the head end this many prey
 predator_min_speed: 0.5     # px/frame; slower, the head is the darker end
 min_area_frac: 0.3          # blobs below this fraction of a prey area are noise
 min_elongation: 1.3         # single-fish blobs must be this elongated (length / width)
-merge_fragments: true       # join two small pieces of one fish (a body cut by a lighter marking)
+merge_fragments: true       # join two small pieces of one fish (a body cut by a lighter marking, the halves
+                            # of a large individual), and grow faint fish from specks (pieces.grow_faint)
+piece_min_frac: 0.1         # specks of at least this fraction of a prey area are kept as candidate pieces
+faint_fraction: 0.5         # hysteresis level for specks, x threshold (and >= 1.5 x the shadows' level)
 split: true                 # split touching fish (weighted Gaussian mixture)
 split_ratio: 1.5            # a blob of >= this many prey areas holds round(area ratio) fish
 split_length: 1.6           # ... or one longer than this many prey lengths

@@ -108,13 +108,16 @@ def merge_fragments(out: dict, prey_area: float, prey_length: float, max_frac: f
     kinds of pair qualify:
 
     * a small piece (under ``max_frac`` prey areas) within ``max_dist`` prey lengths of the
-      other: a body cut by a lighter marking, a glint or a thin waist;
+      other: a body cut by a lighter marking, a glint or a thin waist, or a pale individual
+      whose body only just clears the threshold and falls apart into specks;
     * two pieces each under one prey area whose centroids are within ``halves_dist`` prey
       lengths: the two halves of one large or dark individual that the touching-fish split
       (area >= 1.5 prey areas) cut in two. The halves of one body lie about half a body
       length apart; two whole fish in line lie about a body length apart.
 
-    Closest pairs first. Returns how many pairs were joined."""
+    A piece shorter than half a prey length has no reliable axis of its own; the alignment is
+    then checked on the other piece only (at least one must be longer). Closest pairs first.
+    Returns how many pairs were joined."""
     idx = [i for i, c in enumerate(out["cls"]) if c == 0 and out["area"][i] < 1.2 * prey_area]
     if len(idx) < 2:
         return 0
@@ -133,8 +136,10 @@ def merge_fragments(out: dict, prey_area: float, prey_length: float, max_frac: f
             if not (piece or halves):
                 continue
             u = (xy[b] - xy[a]) / d[a, b]
-            al = [abs(math.cos(out["angle"][idx[k]]) * u[0] + math.sin(out["angle"][idx[k]]) * u[1]) for k in (a, b)]
-            if min(al) >= min_align:
+            # a piece shorter than half a body has no reliable axis: only the other one's counts
+            al = [abs(math.cos(out["angle"][idx[k]]) * u[0] + math.sin(out["angle"][idx[k]]) * u[1]) for k in (a, b)
+                  if out["length"][idx[k]] >= 0.5 * prey_length]
+            if al and min(al) >= min_align:
                 cand.append((d[a, b], a, b))
     used, drop = set(), []
     for _, a, b in sorted(cand):

@@ -29,7 +29,9 @@ For top-down footage of fish on a tank floor (thesis §3.1), dark-on-light or li
 6. **Pieces of one fish are joined** (``merge_fragments``): two small detections along each
    other's axis within 0.75 prey lengths (a body cut by a lighter marking) are one prey, and
    so are two halves under one prey area each within 0.6 prey lengths along the body (a large
-   individual that step 5 split in two).
+   individual that step 5 split in two). Specks below the noise floor are grown by hysteresis
+   into faint fish where they can be (a pale individual, ``ppgail.video.detectors.pieces``);
+   the rest may join a neighbour along its axis and are dropped otherwise.
 
 Sizes (prey area, length and width, predator area and width) are calibrated from the
 sampled frames unless given in the config.
@@ -49,6 +51,7 @@ from ppgail.video.detectors.calibrate import (
     rough_length,
 )
 from ppgail.video.detectors.gmm import _axes, gmm_split, merge_fragments, shape_of
+from ppgail.video.detectors.pieces import grow_faint
 from ppgail.video.io import VideoError, probe, read_frames
 from ppgail.video.roi import Roi, find_tank
 
@@ -214,20 +217,23 @@ class ThresholdDetector:
             d *= self.mask
         _, mask = cv2.threshold(d, cal.threshold, 1, cv2.THRESH_BINARY)
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        out = {k: [] for k in ("cls", "box", "cx", "cy", "conf", "angle", "length", "area")}
+        out = {k: [] for k in ("cls", "box", "cx", "cy", "conf", "angle", "length", "area", "piece")}
+        floor = float(o.get("piece_min_frac", 0.1)) * cal.prey_area if o.get("merge_fragments", True) else self.min_area
         pred_min = None
         if cal.predator_area is not None and self.kernel is not None:
             pred_min = max(float(o.get("predator_min_ratio", 4.0)) * cal.prey_area, 0.45 * cal.predator_area)
-        pred_cands, blobs = [], []  # blobs: (bool crop mask, x, y)
+        pred_cands, blobs, pieces = [], [], []  # blobs, pieces: (bool crop mask, x, y)
         for c in contours:
             x, y, w, h = cv2.boundingRect(c)
-            if w * h < self.min_area:
+            if w * h < floor:
                 continue
             sub = np.zeros((h, w), np.uint8)
             cv2.drawContours(sub, [c], -1, 1, -1, offset=(-x, -y))
             sub &= mask[y:y + h, x:x + w]
             a = int(cv2.countNonZero(sub))
             if a < self.min_area:
+                if a >= floor:      # too small to be a fish alone; maybe a piece of one (step 6)
+                    pieces.append((sub, x, y))
                 continue
             if pred_min is not None and a >= pred_min:
                 found = self._split_predator(sub, x, y, d, blobs)
@@ -237,10 +243,26 @@ class ThresholdDetector:
             blobs.append((sub, x, y))
         for sub, x, y in blobs:
             self._prey(out, sub, x, y, d[y:y + sub.shape[0], x:x + sub.shape[1]])
+        if pieces:
+            low = max(float(o.get("faint_fraction", 0.5)) * cal.threshold, 1.5 * (cal.shadow_level or 0.0))
+            faint, pieces = grow_faint(d, mask, pieces, low, cal.prey_area, cal.prey_length, self.min_area,
+                                       float(o.get("min_elongation", 1.3)))
+            for c, ang, ln, a, box in faint:
+                self._add(out, 0, c, ang, ln, a, 0.5, box)
+        for sub, x, y in pieces:
+            ys, xs = np.nonzero(sub)
+            c, ang, ln, _ = shape_of(np.stack([xs + x, ys + y], 1).astype(float), d[y + ys, x + xs].astype(float))
+            self._add(out, 0, c, ang, ln, float(sub.sum()), 0.5, (x + xs.min(), y + ys.min(), x + xs.max() + 1,
+                                                                   y + ys.max() + 1), piece=True)
         if pred_cands:
             self._predator(out, pred_cands)
         if o.get("merge_fragments", True):
             merge_fragments(out, cal.prey_area, cal.prey_length)
+        lone = [i for i, (pc, a) in enumerate(zip(out.pop("piece"), out["area"], strict=True)) if pc and a < self.min_area]
+        if lone:            # pieces that joined nothing (or only each other, still too small): noise
+            keep = np.setdiff1d(np.arange(len(out["cls"])), lone)
+            for k in out:
+                out[k] = [out[k][i] for i in keep]
         self._prev = np.stack([np.asarray(out["cx"]), np.asarray(out["cy"])], 1).reshape(-1, 2)[
             np.asarray(out["cls"], dtype=int) == 0]
         return {k: np.asarray(v, dtype=np.float64 if k != "cls" else np.int64).reshape((-1, 4) if k == "box" else (-1,))
@@ -399,6 +421,7 @@ class ThresholdDetector:
         out["angle"].append((ang + (0 if sign > 0 else math.pi)) % (2 * math.pi))
         out["length"].append(ln)
         out["area"].append(float(full.sum()))
+        out["piece"].append(False)
 
     def _drop_fragments(self, out, c, axis, lo, hi) -> None:
         """Small 'prey' blobs continuing the predator's body axis beyond its ends are pieces of
@@ -420,7 +443,7 @@ class ThresholdDetector:
                 out[k] = [out[k][i] for i in keep]
 
     @staticmethod
-    def _add(out, cls, c, ang, ln, area, conf, box) -> None:
+    def _add(out, cls, c, ang, ln, area, conf, box, piece=False) -> None:
         out["cls"].append(cls)
         out["box"].append(list(box))
         out["cx"].append(float(c[0]))
@@ -429,3 +452,4 @@ class ThresholdDetector:
         out["angle"].append(ang)
         out["length"].append(ln)
         out["area"].append(area)
+        out["piece"].append(piece)
