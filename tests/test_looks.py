@@ -245,6 +245,13 @@ def test_a_large_individual_split_in_halves_is_joined_but_two_fish_are_not():
     assert n_prey([(50, 60, 0, 1, 1), (50 + L, 60, 0, 1, 1)]) == 2                       # nose to tail
     assert n_prey([(60, 60, 0, 1, 1), (60, 60 + W, 0, 1, 1)]) == 2                       # side by side
     assert n_prey([(60, 60, 0, 1, 1), (60 + 0.6 * L, 60 + 0.5 * W, 0, 1, 1)]) == 2       # overlapping
+    # two fish on top of each other look like one large individual in a single frame; when the
+    # previous frame had them apart they stay two
+    on_top = [(60, 60, 0, 1, 1), (60 + 0.4 * L, 61, 0, 1, 1)]
+    assert n_prey(on_top) == 1
+    det = ThresholdDetector(np.full((120, 200), 200, np.uint8), cal, {})
+    det.detect(frame([(60 - 0.3 * L, 60, 0, 1, 1), (60 + 0.9 * L, 61, 0, 1, 1)]))
+    assert len(det.detect(frame(on_top))["cx"]) == 2
 def test_a_pale_individual_in_specks_is_one_fish_and_a_lone_speck_is_none():
     """A pale individual whose body clears the threshold only in two darker patches along it:
     each patch is smaller than the noise floor ``min_area_frac``, so alone neither is a fish.

@@ -101,7 +101,8 @@ def gmm_split(xy: np.ndarray, w: np.ndarray, k: int, length: float, iters: int =
 
 
 def merge_fragments(out: dict, prey_area: float, prey_length: float, max_frac: float = 0.75,
-                    max_dist: float = 0.75, min_align: float = 0.8, halves_dist: float = 0.6) -> int:
+                    max_dist: float = 0.75, min_align: float = 0.8, halves_dist: float = 0.6,
+                    prev: np.ndarray | None = None) -> int:
     """Join pairs of prey detections that are two pieces of one fish, in place. Both pieces
     are smaller than 1.2 prey areas and together at most 1.8 (a large individual), and the
     line between their centroids runs along both pieces' axes (``|cos| >= min_align``). Two
@@ -113,7 +114,10 @@ def merge_fragments(out: dict, prey_area: float, prey_length: float, max_frac: f
     * two pieces each under one prey area whose centroids are within ``halves_dist`` prey
       lengths: the two halves of one large or dark individual that the touching-fish split
       (area >= 1.5 prey areas) cut in two. The halves of one body lie about half a body
-      length apart; two whole fish in line lie about a body length apart.
+      length apart; two whole fish in line lie about a body length apart. Two fish lying on
+      top of each other look the same in one frame, so halves are not joined where the
+      previous frame had two prey (``prev``, their positions) within half a body length
+      plus half the pair's spacing of the pair's midpoint: fish that were apart are still two.
 
     A piece shorter than half a prey length has no reliable axis of its own; the alignment is
     then checked on the other piece only (at least one must be longer). Closest pairs first.
@@ -133,6 +137,9 @@ def merge_fragments(out: dict, prey_area: float, prey_length: float, max_frac: f
                 continue
             piece = min(aa, ab) < max_frac * prey_area
             halves = max(aa, ab) < prey_area and d[a, b] <= halves_dist * prey_length
+            if halves and not piece and prev is not None and len(prev):
+                mid = 0.5 * (xy[a] + xy[b])
+                halves = int((np.hypot(*(prev - mid).T) <= 0.5 * (prey_length + d[a, b])).sum()) < 2
             if not (piece or halves):
                 continue
             u = (xy[b] - xy[a]) / d[a, b]

@@ -257,7 +257,7 @@ class ThresholdDetector:
         if pred_cands:
             self._predator(out, pred_cands)
         if o.get("merge_fragments", True):
-            merge_fragments(out, cal.prey_area, cal.prey_length)
+            merge_fragments(out, cal.prey_area, cal.prey_length, prev=self._prev)
         lone = [i for i, (pc, a) in enumerate(zip(out.pop("piece"), out["area"], strict=True)) if pc and a < self.min_area]
         if lone:            # pieces that joined nothing (or only each other, still too small): noise
             keep = np.setdiff1d(np.arange(len(out["cls"])), lone)
