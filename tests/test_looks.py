@@ -214,6 +214,13 @@ def test_two_pieces_of_one_fish_are_joined_but_neighbours_are_not():
     far = dets([(50, 50, 0.0, 30), (64, 50, 0.0, 30)])
     assert merge_fragments(side, 60, 16) == 0 and merge_fragments(whole, 60, 16) == 0
     assert merge_fragments(far, 60, 16) == 0 and len(far["cx"]) == 2
+    # a short speck (under half a body: no axis of its own) at the end of a fish, along its
+    # axis, is joined whatever its own angle; the same speck beside the fish is not
+    tip = dets([(50, 50, 0.0, 45), (58, 50, 1.5, 12)])
+    tip["length"][1] = 5.0
+    beside = dets([(50, 50, 0.0, 45), (52, 57, 1.5, 12)])
+    beside["length"][1] = 5.0
+    assert merge_fragments(tip, 60, 16) == 1 and merge_fragments(beside, 60, 16) == 0
 
 
 def test_a_large_individual_split_in_halves_is_joined_but_two_fish_are_not():
