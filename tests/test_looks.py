@@ -181,13 +181,17 @@ def test_bench_tracking_episode_on_a_tiny_config(tmp_path):
 
     r = bt.episode(1000, 8, "individual", 16, 320, tmp_path / "ep", threads=1)
     assert r["frames"] == 16 and r["n_prey"] == 8 and r["detected_polarity"] in ("dark", "light")
+    # the identity stage ran inline, told the true count: at most 8 prey identities, and what
+    # it could not place is counted (nothing dropped silently)
+    assert r["identity_n"] == 8 and r["identity_n_source"].startswith("given") and r["identities"] <= 8
+    assert r["unassigned_rows"] >= 0 and r["frames_over_n"] >= 0
     for k in ("idf1", "mota", "count_mae", "id_switches", "fps"):
         assert np.isfinite(r[k])
     assert 0 <= r["idf1"] <= 1 and r["fps"] > 0
     s = bt.summarise([r, {**r, "idf1": 0.5, "style": 1001}])
     assert s[0]["episodes"] == 2 and s[0]["idf1_worst"] == 0.5
     assert s[0]["idf1_mean"] == pytest.approx((r["idf1"] + 0.5) / 2)
-    assert "| 8 | individual | 2 |" in bt.table(s)
+    assert "| 8 | individual | 2 |" in bt.table(s) and s[0]["unassigned_rows"] == 2 * r["unassigned_rows"]
     assert not set(bt.TUNE_SEEDS) & set(bt.HELD_OUT_SEEDS)
 
 
@@ -210,6 +214,88 @@ def test_two_pieces_of_one_fish_are_joined_but_neighbours_are_not():
     far = dets([(50, 50, 0.0, 30), (64, 50, 0.0, 30)])
     assert merge_fragments(side, 60, 16) == 0 and merge_fragments(whole, 60, 16) == 0
     assert merge_fragments(far, 60, 16) == 0 and len(far["cx"]) == 2
+    # a short speck (under half a body: no axis of its own) at the end of a fish, along its
+    # axis, is joined whatever its own angle; the same speck beside the fish is not
+    tip = dets([(50, 50, 0.0, 45), (58, 50, 1.5, 12)])
+    tip["length"][1] = 5.0
+    beside = dets([(50, 50, 0.0, 45), (52, 57, 1.5, 12)])
+    beside["length"][1] = 5.0
+    assert merge_fragments(tip, 60, 16) == 1 and merge_fragments(beside, 60, 16) == 0
+
+
+def test_a_large_individual_split_in_halves_is_joined_but_two_fish_are_not():
+    """A big or dark individual (area >= 1.5 prey areas) is cut into two halves by the
+    touching-fish split; the halves lie about half a body length apart along the body and are
+    joined into one detection. Two whole fish in line, side by side, or overlapping by half a
+    body are still two."""
+    from ppgail.video.detectors.calibrate import Calibration
+    from ppgail.video.detectors.threshold import ThresholdDetector
+
+    L, W = 16.0, 4.0
+
+    def frame(fish):      # (x, y, angle in degrees, length and width factors), dark on light
+        img = np.full((120, 200), 200, np.uint8)
+        for x, y, ang, sl, sw in fish:
+            cv2.ellipse(img, ((x, y), (sl * L, sw * W), ang), 80, -1)
+        return img
+
+    area = float((frame([(60, 60, 0, 1, 1)]) < 140).sum())
+    cal = Calibration(threshold=40, prey_area=area, prey_length=L + 1, prey_width=W + 1, predator_area=None,
+                      predator_width=None, contrast=120)
+
+    def n_prey(fish):
+        det = ThresholdDetector(np.full((120, 200), 200, np.uint8), cal, {})
+        return len(det.detect(frame(fish))["cx"])
+
+    for big in ((60, 60, 30, 1.25, 1.25), (60, 60, 30, 1.1, 1.6), (60, 60, 77, 1.1, 1.6)):
+        assert n_prey([big]) == 1, big
+    assert n_prey([(50, 60, 0, 1, 1), (50 + L, 60, 0, 1, 1)]) == 2                       # nose to tail
+    assert n_prey([(60, 60, 0, 1, 1), (60, 60 + W, 0, 1, 1)]) == 2                       # side by side
+    assert n_prey([(60, 60, 0, 1, 1), (60 + 0.6 * L, 60 + 0.5 * W, 0, 1, 1)]) == 2       # overlapping
+    # two fish on top of each other look like one large individual in a single frame; when the
+    # previous frame had them apart they stay two
+    on_top = [(60, 60, 0, 1, 1), (60 + 0.4 * L, 61, 0, 1, 1)]
+    assert n_prey(on_top) == 1
+    det = ThresholdDetector(np.full((120, 200), 200, np.uint8), cal, {})
+    det.detect(frame([(60 - 0.3 * L, 60, 0, 1, 1), (60 + 0.9 * L, 61, 0, 1, 1)]))
+    assert len(det.detect(frame(on_top))["cx"]) == 2
+def test_a_pale_individual_in_specks_is_one_fish_and_a_lone_speck_is_none():
+    """A pale individual whose body clears the threshold only in two darker patches along it:
+    each patch is smaller than the noise floor ``min_area_frac``, so alone neither is a fish.
+    If the body is above the lower (hysteresis) level, the patches grow into one faint fish;
+    if not, the two patches, aligned and half a body apart, are joined. A single speck, or one
+    beside a fish rather than along it, is still dropped."""
+    from ppgail.video.detectors.calibrate import Calibration
+    from ppgail.video.detectors.threshold import ThresholdDetector
+
+    L, W = 16.0, 4.0
+
+    def frame(pale=(), whole=(), specks=(-0.3, 0.3), body=175):
+        img = np.full((120, 200), 200, np.uint8)
+        for x, y in whole:
+            cv2.ellipse(img, ((x, y), (L, W), 0), 80, -1)
+        for x, y in pale:       # a body under the threshold (ink 200 - body), darker patches along it
+            cv2.ellipse(img, ((x, y), (L, W), 0), body, -1)
+            for dx in specks:
+                cv2.ellipse(img, ((x + dx * L, y), (0.5 * L, 0.3 * W), 0), 120, -1)
+        return img
+
+    area = float((frame(whole=[(60, 60)]) < 140).sum())
+    cal = Calibration(threshold=40, prey_area=area, prey_length=L + 1, prey_width=W + 1, predator_area=None,
+                      predator_width=None, contrast=120)     # hysteresis level: 0.5 x 40 = 20
+
+    def detect(img, **opts):
+        return ThresholdDetector(np.full((120, 200), 200, np.uint8), cal, opts).detect(img)
+
+    for body in (175, 190):              # ink 25: grown from the specks; ink 10: specks joined
+        one = detect(frame(pale=[(60, 60)], whole=[(140, 60)], body=body))
+        assert sorted(one["cx"]) == pytest.approx([60, 140], abs=1), body
+    assert detect(frame(pale=[(60, 60)], body=175))["area"][0] > 1.5 * detect(frame(pale=[(60, 60)], body=190))["area"][0]
+    assert len(detect(frame(pale=[(60, 60)], specks=(0.3,), body=190))["cx"]) == 0          # a lone speck
+    beside = detect(frame(pale=[(60, 60 + 1.5 * W)], whole=[(60, 60)], specks=(0.3,), body=190))   # across a fish
+    assert len(beside["cx"]) == 1 and beside["area"][0] == area
+    # without the joining (merge_fragments: false) the pale fish is not detected at all
+    assert len(detect(frame(pale=[(60, 60)], body=175), merge_fragments=False)["cx"]) == 0
 
 
 def test_detect_stage_reports_what_it_decided(tmp_path, make_cfg):
@@ -231,8 +317,6 @@ def test_detect_stage_reports_what_it_decided(tmp_path, make_cfg):
         assert k in cal
     assert rep["roi"]["source"] == "auto" and len(rep["roi"]["arena"]) >= 3
     assert rep["prey_per_frame"] == pytest.approx(4.0)
-
-
 def test_a_line_drawn_on_the_floor_is_no_compartment():
     """The renderer's partition is a line on the same floor (prey swim across it): its corner
     joins the arena, so prey there are kept; the real barrier compartment is darker."""
