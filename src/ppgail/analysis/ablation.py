@@ -1,0 +1,179 @@
+"""The chase ablation's table and figure (issue "Learn the chase", item 4): every held-out
+long-horizon metric per configuration, read back from MLflow.
+
+Each GAIL job of a sweep (``python train.py -m experiment=chase_ablation``) is its own MLflow
+run; ``python -m ppgail.stages.evaluate run_id=...`` logs its long-horizon comparison into it
+as ``final/long/<source>/<metric>`` (``ppgail.analysis.long_horizon``; sources ``expert``,
+``gail_best``, ``gail_last``, ``bc``, ``random``). This module collects those metrics from one
+or more stores into one long table (one row per run x source x metric), labels each run by
+its configuration (trainer, lever, critic input) and seed, and draws one panel per metric:
+every configuration's value per seed (points) and mean (bar), the expert and BC (means over
+the seeds present) as reference lines; the table gives each seed next to its own expert. Runs without long-horizon metrics are listed and skipped, never silently dropped.
+
+    python -m ppgail.analysis.ablation --store sqlite:///outputs/mlflow.db \
+        --out docs/img/chase_ablation.png --table docs/chase_ablation.md
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pandas as pd
+
+# (key under final/long/<source>/, column title); the chase's judges (issue 12 "Goal")
+METRICS = (
+    ("pursuit_alignment_mean", "pursuit alignment"),
+    ("threatened_escape_alignment_mean", "escape (threatened)"),
+    ("contact_rate", "contact rate"),
+    ("nearest_prey_distance_mean", "predator-nearest-prey distance"),
+    ("polarization_mean", "prey polarization"),
+    ("prey/feat_sinkhorn_mean", "prey feat. Sinkhorn"),
+    ("predator/feat_sinkhorn_mean", "predator feat. Sinkhorn"),
+)
+POLICY_SOURCES = ("gail_best", "gail_last")
+REFERENCES = ("expert", "bc", "random")
+
+
+def run_label(tags: dict, params: dict) -> str:
+    """``trainer/lever[/critic=...]`` of a GAIL run (its configuration without the seed)."""
+    label = f"{tags.get('trainer', params.get('trainer.name', '?'))}/{params.get('lever_name', 'none')}"
+    ci = tags.get("critic_input", "embedding")
+    return label + (f"/critic={ci}" if ci != "embedding" else "")
+
+
+def collect(stores: list[str], sweep: str | None = None) -> tuple[pd.DataFrame, list[str]]:
+    """``(table, skipped)``: columns ``store, run, config, seed, source, metric, value`` from
+    every GAIL run of ``stores`` (MLflow tracking URIs; only runs tagged ``sweep`` when
+    given), and the names of the GAIL runs that have no long-horizon metrics."""
+    from mlflow.tracking import MlflowClient
+
+    rows, skipped = [], []
+    for uri in stores:
+        client = MlflowClient(tracking_uri=uri)
+        exps = [e.experiment_id for e in client.search_experiments()]
+        for r in client.search_runs(exps) if exps else []:
+            tags, params, m = r.data.tags, r.data.params, r.data.metrics
+            if tags.get("stage") != "gail" or (sweep and tags.get("sweep") != sweep):
+                continue
+            have = [k for k in m if k.startswith("final/long/")]
+            if not have:
+                skipped.append(r.info.run_name or r.info.run_id)
+                continue
+            for src in POLICY_SOURCES + REFERENCES:
+                for key, _ in METRICS:
+                    v = m.get(f"final/long/{src}/{key}")
+                    if v is not None:
+                        rows.append({"store": uri, "run": r.info.run_name or r.info.run_id,
+                                     "config": run_label(tags, params),
+                                     "seed": int(float(params.get("seed", -1))),
+                                     "source": src, "metric": key, "value": float(v)})
+    cols = ["store", "run", "config", "seed", "source", "metric", "value"]
+    return pd.DataFrame(rows, columns=cols), skipped
+
+
+def summary(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per (row, seed), rows ``expert``, ``random``, ``bc`` and ``<config> best|last``,
+    and for a row with several seeds also their ``mean``: values of one seed compare with that
+    seed's expert (each seed simulates its own expert data and trains its own BC)."""
+    if df.empty:
+        raise ValueError("no long-horizon metrics to summarise (run the evaluate stage on the runs first)")
+    d = df.copy()
+    ref = d["source"].isin(REFERENCES)
+    d.loc[ref, "row"] = d.loc[ref, "source"]
+    d.loc[~ref, "row"] = d.loc[~ref, "config"] + " " + d.loc[~ref, "source"].str.replace("gail_", "")
+    # a reference's value is the same for every run of one seed: count it once per seed
+    d = d.drop_duplicates(["row", "seed", "metric"])
+    d["seed"] = d["seed"].astype(str)
+    tab = d.pivot_table(index=["row", "seed"], columns="metric", values="value", aggfunc="mean")
+    means = d.groupby(["row", "metric"])["value"].mean().unstack("metric")
+    multi = d.groupby("row")["seed"].nunique()
+    means = means.loc[multi[multi > 1].index]
+    means.index = pd.MultiIndex.from_product([means.index, ["mean"]], names=["row", "seed"])
+    tab = pd.concat([tab, means]) if len(means) else tab
+    tab = tab.reindex(columns=[k for k, _ in METRICS if k in tab.columns])
+    rows = [r for r in REFERENCES if r in tab.index.get_level_values(0)]
+    rows += sorted(r for r in set(tab.index.get_level_values(0)) if r not in REFERENCES)
+    order = sorted(tab.index, key=lambda ix: (rows.index(ix[0]), ix[1] == "mean", ix[1]))
+    return tab.loc[order]
+
+
+def markdown(tab: pd.DataFrame) -> str:
+    names = dict(METRICS)
+    head = ["row", "seed"] + [names[c] for c in tab.columns]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for (row, seed), r in tab.iterrows():
+        vals = [f"{r[c]:.3f}" if pd.notna(r[c]) else "" for c in tab.columns]
+        lines.append("| " + " | ".join([str(row), str(seed)] + vals) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def figure(df: pd.DataFrame):
+    """One panel per metric: per configuration and source (best, last) the seeds' values as
+    points over their mean as a bar; expert (red) and BC (green) means as dashed lines."""
+    import matplotlib.pyplot as plt
+    import seaborn as sns
+
+    from ppgail.analysis.style import source_color, use_style
+
+    use_style()
+    pol = df[df["source"].isin(POLICY_SOURCES)].copy()
+    pol["source"] = pol["source"].str.replace("gail_", "")
+    keys = [k for k, _ in METRICS if k in set(df["metric"])]
+    ncol = min(4, len(keys))
+    nrow = -(-len(keys) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.6 * nrow), squeeze=False)
+    names = dict(METRICS)
+    order = sorted(pol["config"].unique())
+    for ax, key in zip(axes.flat, keys, strict=False):
+        sub = pol[pol["metric"] == key]
+        if len(sub):
+            sns.barplot(data=sub, x="config", y="value", hue="source", order=order, ax=ax,
+                        errorbar=None, alpha=0.45, palette={"best": "#9ecae1", "last": "#1f77b4"})
+            sns.stripplot(data=sub, x="config", y="value", hue="source", order=order, ax=ax,
+                          dodge=True, palette={"best": "#3182bd", "last": "#08306b"}, legend=False, size=5)
+        for ref in ("expert", "bc"):
+            v = df[(df["source"] == ref) & (df["metric"] == key)].drop_duplicates("seed")["value"]
+            if len(v):
+                ax.axhline(float(v.mean()), color=source_color(ref), ls="--", lw=1.5, label=ref)
+        ax.set_title(names[key])
+        ax.set_xlabel("")
+        ax.set_ylabel("")
+        ax.tick_params(axis="x", rotation=35)
+        for t in ax.get_xticklabels():
+            t.set_ha("right")
+        if ax.get_legend():
+            ax.get_legend().remove()
+    for ax in list(axes.flat)[len(keys):]:
+        ax.set_visible(False)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    seen = dict(zip(labels, handles, strict=True))
+    fig.legend(seen.values(), seen.keys(), loc="upper center", ncol=len(seen), frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    return fig
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--store", action="append", required=True, help="MLflow tracking URI (repeatable)")
+    p.add_argument("--sweep", default=None, help="only runs tagged with this sweep name")
+    p.add_argument("--out", type=Path, required=True, help="PNG of the figure")
+    p.add_argument("--table", type=Path, default=None, help="markdown table (default: printed)")
+    a = p.parse_args(argv)
+    from ppgail.analysis.style import save_figure
+
+    df, skipped = collect(a.store, a.sweep)
+    if skipped:
+        print(f"[ablation] no long-horizon metrics (evaluate not run) in: {', '.join(sorted(skipped))}")
+    if df.empty:
+        raise SystemExit(f"[ablation] no GAIL run with long-horizon metrics in {a.store}")
+    md = markdown(summary(df))
+    save_figure(figure(df), a.out)
+    if a.table:
+        a.table.write_text(md)
+    print(md)
+    print(f"[ablation] figure {a.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,65 @@
+"""The chase ablation's table and figure read back from MLflow (ppgail.analysis.ablation)."""
+
+import pytest
+
+from ppgail.analysis import ablation
+
+
+def _store(tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    c = MlflowClient(tracking_uri=uri)
+    exp = c.create_experiment("chase", artifact_location=(tmp_path / "art").as_uri())
+
+    def run(name, seed, lever, metrics):
+        r = c.create_run(exp, run_name=name, tags={"stage": "gail", "trainer": "es",
+                                                    "critic_input": "embedding", "sweep": "chase_ablation"})
+        c.log_param(r.info.run_id, "seed", seed)
+        c.log_param(r.info.run_id, "lever_name", lever)
+        for k, v in metrics.items():
+            c.log_metric(r.info.run_id, k, v)
+        c.set_terminated(r.info.run_id)
+
+    def long(src, pursuit, contact):
+        return {f"final/long/{src}/pursuit_alignment_mean": pursuit, f"final/long/{src}/contact_rate": contact}
+
+    for seed, exp_p in ((0, 0.6), (1, 0.7)):
+        m = {**long("expert", exp_p, 0.05), **long("bc", 0.3, 0.2), **long("gail_last", 0.3 + seed / 10, 0.1),
+             **long("gail_best", 0.2, 0.1)}
+        run(f"es-bc_kept-s{seed}", seed, "bc_kept", m)
+    run("es-none-s0", 0, "none", {**long("expert", 0.6, 0.05), **long("gail_last", 0.05, 0.03)})
+    run("es-none-s1-not-evaluated", 1, "none", {"perf/gen_seconds": 1.0})
+    return uri
+
+
+def test_collect_summary_table_and_figure(tmp_path):
+    uri = _store(tmp_path)
+    df, skipped = ablation.collect([uri])
+    assert skipped == ["es-none-s1-not-evaluated"]  # listed, never silently dropped
+    assert set(df["config"]) == {"es/bc_kept", "es/none"}
+    tab = ablation.summary(df)
+    # each seed sits next to its own expert; a row with two seeds also gets their mean
+    assert tab.loc[("expert", "0"), "pursuit_alignment_mean"] == pytest.approx(0.6)
+    assert tab.loc[("expert", "mean"), "pursuit_alignment_mean"] == pytest.approx(0.65)
+    assert tab.loc[("es/bc_kept last", "mean"), "pursuit_alignment_mean"] == pytest.approx(0.35)
+    assert ("es/none last", "mean") not in tab.index  # one seed: no mean row
+    assert list(tab.index.get_level_values(0))[:3] == ["expert", "expert", "expert"]
+    md = ablation.markdown(tab)
+    assert "| es/bc_kept last | 1 | 0.400 | 0.100 |" in md and md.startswith("| row | seed | pursuit alignment | contact rate |")
+    out = tmp_path / "abl.png"
+    ablation.main(["--store", uri, "--out", str(out), "--table", str(tmp_path / "t.md"), "--sweep", "chase_ablation"])
+    assert out.stat().st_size > 10_000 and (tmp_path / "t.md").read_text() == md
+
+
+def test_no_evaluated_run_is_an_error_that_says_what_to_run(tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path / 'empty.db'}"
+    MlflowClient(tracking_uri=uri).search_experiments()
+    df, skipped = ablation.collect([uri])
+    assert df.empty and skipped == []
+    with pytest.raises(ValueError, match="run the evaluate stage"):
+        ablation.summary(df)
+    with pytest.raises(SystemExit, match="no GAIL run with long-horizon metrics"):
+        ablation.main(["--store", uri, "--out", str(tmp_path / "x.png")])
