@@ -29,6 +29,7 @@ def _store(tmp_path):
              **long("gail_best", 0.2, 0.1)}
         run(f"es-bc_kept-s{seed}", seed, "bc_kept", m)
     run("es-none-s0", 0, "none", {**long("expert", 0.6, 0.05), **long("gail_last", 0.05, 0.03)})
+    run("es-none-lr-s0", 0, "none", {**long("expert", 0.6, 0.05), **long("gail_last", 0.15, 0.03)})
     run("es-none-s1-not-evaluated", 1, "none", {"perf/gen_seconds": 1.0})
     return uri
 
@@ -43,7 +44,10 @@ def test_collect_summary_table_and_figure(tmp_path):
     assert tab.loc[("expert", "0"), "pursuit_alignment_mean"] == pytest.approx(0.6)
     assert tab.loc[("expert", "mean"), "pursuit_alignment_mean"] == pytest.approx(0.65)
     assert tab.loc[("es/bc_kept last", "mean"), "pursuit_alignment_mean"] == pytest.approx(0.35)
-    assert ("es/none last", "mean") not in tab.index  # one seed: no mean row
+    # two runs of one label and seed (something else differed) are kept apart, never averaged
+    assert tab.loc[("es/none [es-none-s0] last", "0"), "pursuit_alignment_mean"] == pytest.approx(0.05)
+    assert tab.loc[("es/none [es-none-lr-s0] last", "0"), "pursuit_alignment_mean"] == pytest.approx(0.15)
+    assert not any(r.startswith("es/none last") for r, _ in tab.index)
     assert list(tab.index.get_level_values(0))[:3] == ["expert", "expert", "expert"]
     md = ablation.markdown(tab)
     assert "| es/bc_kept last | 1 | 0.400 | 0.100 |" in md and md.startswith("| row | seed | pursuit alignment | contact rate |")

@@ -72,18 +72,28 @@ def collect(stores: list[str], sweep: str | None = None) -> tuple[pd.DataFrame, 
     return pd.DataFrame(rows, columns=cols), skipped
 
 
+def disambiguate(df: pd.DataFrame) -> pd.DataFrame:
+    """Two runs with the same configuration label and seed differ in something the label does
+    not show (another learning rate, budget, ...): their rows get the run name appended, so
+    they are never averaged together."""
+    d = df.copy()
+    n = d.groupby(["config", "seed"])["run"].transform("nunique")
+    d.loc[n > 1, "config"] = d.loc[n > 1, "config"] + " [" + d.loc[n > 1, "run"] + "]"
+    return d
+
+
 def summary(df: pd.DataFrame) -> pd.DataFrame:
     """One row per (row, seed), rows ``expert``, ``random``, ``bc`` and ``<config> best|last``,
     and for a row with several seeds also their ``mean``: values of one seed compare with that
     seed's expert (each seed simulates its own expert data and trains its own BC)."""
     if df.empty:
         raise ValueError("no long-horizon metrics to summarise (run the evaluate stage on the runs first)")
-    d = df.copy()
+    d = disambiguate(df)
     ref = d["source"].isin(REFERENCES)
     d.loc[ref, "row"] = d.loc[ref, "source"]
     d.loc[~ref, "row"] = d.loc[~ref, "config"] + " " + d.loc[~ref, "source"].str.replace("gail_", "")
     # a reference's value is the same for every run of one seed: count it once per seed
-    d = d.drop_duplicates(["row", "seed", "metric"])
+    d = pd.concat([d[ref].drop_duplicates(["row", "seed", "metric"]), d[~ref]])
     d["seed"] = d["seed"].astype(str)
     tab = d.pivot_table(index=["row", "seed"], columns="metric", values="value", aggfunc="mean")
     means = d.groupby(["row", "metric"])["value"].mean().unstack("metric")
@@ -117,6 +127,7 @@ def figure(df: pd.DataFrame):
     from ppgail.analysis.style import source_color, use_style
 
     use_style()
+    df = disambiguate(df)
     pol = df[df["source"].isin(POLICY_SOURCES)].copy()
     pol["source"] = pol["source"].str.replace("gail_", "")
     keys = [k for k, _ in METRICS if k in set(df["metric"])]
