@@ -168,11 +168,13 @@ class Evaluator:
         expert from policy (docs/results.md "Sanity": gap 0.000 on a collapsed encoder)."""
         g = generator(int(self.t.cfg.seed), f"eval/{self.split}/spread")
         local = torch.randperm(int(self.idx.numel()), generator=g)[:n]
+        from ppgail.train.gail import valid_transitions
+
         out = {}
         for r in self.t.roles:
             w = self.expert(r, local)
             z = self.t.encode(r, w)                                    # [B, T-1, A, D]
-            valid = (w.agent_mask[:, :-1] & w.agent_mask[:, 1:]).to(z.device)
+            valid = valid_transitions(w.agent_mask).to(z.device)
             out[r] = float(z[valid].std(0).mean()) if int(valid.sum()) > 1 else math.nan
         return out
 
