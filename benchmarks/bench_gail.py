@@ -23,6 +23,7 @@ Weights are untrained (timing only); the expert data is a small simulated set in
 
     .venv/bin/python benchmarks/bench_gail.py [--configs thesis default] [--threads 1 2]
         [--device cpu|cuda] [--naive-members 16] [--pert-steps N (override, e.g. for a quick run)]
+        [--episodes E] [--init-steps N] [--hidden 128 64 32 (the thesis' policy widths)]
 """
 
 from __future__ import annotations
@@ -114,7 +115,7 @@ def bench(name: str, threads: int, device: str, root: str, naive_members: int, e
     tr.generation = 1
     _sync(dev)
     t0 = time.perf_counter()
-    tr.generation_step(None)  # no evaluator: no MMD/Sinkhorn inside the timed generation
+    m, _ = tr.generation_step(None)  # no evaluator: no MMD/Sinkhorn inside the timed generation
     _sync(dev)
     gen_s = time.perf_counter() - t0
     flops = rollout_flops(tr, pop, int(c.episodes), steps)
@@ -125,6 +126,11 @@ def bench(name: str, threads: int, device: str, root: str, naive_members: int, e
         "rollout_gflops": round(flops / rollout_s / 1e9, 2),
         "naive_s": round(naive_s, 2), "naive_members_timed": k,
         "speedup": round(naive_s / rollout_s, 1),
+        # the generation's phases (GailTrainer.generation_step's perf/* metrics): the ES
+        # update is the population rollout + scoring; the rest is the "remainder"
+        "score_s": round(m["perf/score_seconds"], 3), "collect_s": round(m["perf/collect_seconds"], 3),
+        "critic_s": round(m["perf/critic_seconds"], 3),
+        "remainder_s": round(gen_s - (m["perf/update_seconds"] - m["perf/score_seconds"]), 3),
     }
 
 
@@ -136,8 +142,15 @@ def main() -> None:
     ap.add_argument("--naive-members", type=int, default=16)
     ap.add_argument("--pert-steps", type=int, default=None)
     ap.add_argument("--episodes", type=int, default=None)
+    ap.add_argument("--init-steps", type=int, default=None, help="EMA rollout length override")
+    ap.add_argument("--hidden", type=int, nargs="+", default=None,
+                    help="policy.hidden override, e.g. the thesis widths 128 64 32")
     args = ap.parse_args()
     extra = []
+    if args.init_steps:
+        extra.append(f"train.init_steps={args.init_steps}")
+    if args.hidden:
+        extra.append(f"policy.hidden=[{','.join(map(str, args.hidden))}]")
     if args.pert_steps:
         extra.append(f"train.pert_steps={args.pert_steps}")
     if args.episodes:
@@ -149,12 +162,14 @@ def main() -> None:
                 row = bench(name, th, args.device, root, args.naive_members, extra)
                 rows.append(row)
                 print(json.dumps(row), flush=True)
-    print("\n| config | device | threads | agents | P | E | steps | s/generation | rollout s | rollout GFLOP/s | naive loop s | speed-up |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("\n| config | device | threads | agents | P | E | steps | s/generation | rollout s | rollout GFLOP/s | "
+          "naive loop s | speed-up | scoring s | EMA rollout s | critics s | remainder s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['config']} | {r['device']} | {r['threads']} | {r['agents']} | {r['population']} | "
               f"{r['episodes']} | {r['pert_steps']} | {r['gen_s']} | {r['rollout_s']} | "
-              f"{r['rollout_gflops']} | {r['naive_s']} | {r['speedup']}x |")
+              f"{r['rollout_gflops']} | {r['naive_s']} | {r['speedup']}x | {r['score_s']} | "
+              f"{r['collect_s']} | {r['critic_s']} | {r['remainder_s']} |")
 
 
 if __name__ == "__main__":

@@ -144,3 +144,44 @@ def test_checkpointed_chunks_give_the_same_values_and_gradients():
     torch.testing.assert_close(res[0][0], res[1][0], rtol=1e-6, atol=1e-7)
     for ga, gb in zip(res[0][1], res[1][1], strict=True):
         torch.testing.assert_close(ga, gb, rtol=1e-5, atol=1e-7)
+
+
+def test_pooling_after_the_affine_last_layer_equals_the_definition():
+    """``pool`` applies the embedding MLP's last (affine) layer after the attention sum:
+    values and gradients must equal sum_n w_n embed(x_n) of §4.2.1, and a focal without
+    neighbours still pools to exactly zero."""
+    torch.manual_seed(1)
+    enc = TransitionEncoder(5, embed_dim=6, z_dim=3, hidden=8)
+    x, mask = _windows(b=3, t=2, a=4, n=6, seed=3)
+    mask[0, 0, 1] = False  # no neighbour at all
+
+    def reference(x, mask):
+        xm = x.masked_fill(~mask[..., None], 0.0)
+        logits = enc.attn(xm)[..., 0].masked_fill(~mask, float("-inf"))
+        logits = torch.where(mask.any(-1, keepdim=True), logits, torch.zeros(()))
+        w = torch.softmax(logits, -1).masked_fill(~mask, 0.0)
+        return (w[..., None] * enc.embed(xm)).sum(-2)
+
+    out = []
+    for fn in (enc.pool, reference):
+        enc.zero_grad()
+        p = fn(x, mask)
+        (p.sin()).sum().backward()
+        pooling = [*enc.attn.parameters(), *enc.embed.parameters()]
+        out.append((p.detach(), [q.grad.clone() for q in pooling]))
+    torch.testing.assert_close(out[0][0], out[1][0], rtol=1e-5, atol=1e-6)
+    for ga, gb in zip(out[0][1], out[1][1], strict=True):
+        torch.testing.assert_close(ga, gb, rtol=1e-5, atol=1e-6)
+    assert torch.all(out[0][0][0, 0, 1] == 0)
+
+
+def test_inference_chunks_give_the_same_values():
+    torch.manual_seed(0)
+    enc = TransitionEncoder(5, embed_dim=6, z_dim=3, hidden=8).freeze()
+    x, mask = _windows(b=6, t=3, a=3, n=5)
+    with torch.no_grad():
+        enc.infer_rows = 10**9
+        whole = enc(x, mask)
+        enc.infer_rows = 7  # one focal agent (5 rows) per chunk: 54 chunks
+        chunked = enc(x, mask)
+    torch.testing.assert_close(chunked, whole, rtol=1e-6, atol=1e-7)

@@ -51,6 +51,7 @@ class TransitionEncoder(nn.Module):
         self.embed = MLP(self.in_features, (self.hidden,), self.embed_dim)
         self.agent = MLP(self.embed_dim, (self.hidden,), self.z_dim)
         self.chunk_rows = 16384  # neighbour rows per checkpointed chunk in training (pool)
+        self.infer_rows = 32768  # neighbour rows per chunk without autograd on CPU (pool)
 
     @property
     def out_dim(self) -> int:
@@ -85,17 +86,25 @@ class TransitionEncoder(nn.Module):
         processed in chunks under activation checkpointing: each chunk's wide hidden
         activations are recomputed in the backward pass instead of stored, so they stay
         in cache (same values and gradients, about 2x less time on CPU for 32 x 32 agents).
+        Without autograd (GAIL scoring, evaluation) the rows go in chunks of ``infer_rows``
+        too: the hidden activations of a chunk stay in cache instead of streaming through
+        memory (the first layer has only 4-5 inputs, so it is bound by writing its output;
+        3-4x faster on CPU, benchmarks/README.md).
         """
         self._check(x, mask)
         n, f = x.shape[-2], x.shape[-1]
-        if (torch.is_grad_enabled() and x[..., 0].numel() > self.chunk_rows
-                and any(p.requires_grad for p in self.parameters())):
-            per = max(1, self.chunk_rows // max(1, n))  # focal agents per chunk
-            xf, mf = x.reshape(-1, n, f), mask.reshape(-1, n)
-            outs = [checkpoint(self._pool, xc, mc, use_reentrant=False)
-                    for xc, mc in zip(xf.split(per), mf.split(per), strict=True)]
-            return torch.cat(outs).view(*x.shape[:-2], self.embed_dim)
-        return self._pool(x, mask)
+        grad = torch.is_grad_enabled() and any(p.requires_grad for p in self.parameters())
+        rows = self.chunk_rows if grad else self.infer_rows
+        if x[..., 0].numel() <= rows or (x.device.type != "cpu" and not grad):
+            return self._pool(x, mask)
+        per = max(1, rows // max(1, n))  # focal agents per chunk
+        xf, mf = x.reshape(-1, n, f), mask.reshape(-1, n)
+        chunks = zip(xf.split(per), mf.split(per), strict=True)
+        if grad:
+            outs = [checkpoint(self._pool, xc, mc, use_reentrant=False) for xc, mc in chunks]
+        else:
+            outs = [self._pool(xc, mc) for xc, mc in chunks]
+        return torch.cat(outs).view(*x.shape[:-2], self.embed_dim)
 
     def _pool(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         # masked rows -> zero features first (on the narrow input), so whatever they held
@@ -105,7 +114,16 @@ class TransitionEncoder(nn.Module):
         has = mask.any(dim=-1, keepdim=True)
         logits = torch.where(has, logits, torch.zeros((), dtype=logits.dtype, device=x.device))
         w = torch.softmax(logits, dim=-1).masked_fill(~mask, 0.0)
-        return torch.matmul(w.unsqueeze(-2), self.embed(x)).squeeze(-2)  # sum_n w_n e_n
+        # sum_n w_n e_n with e_n = W h_n + b (the embedding MLP's last layer is affine):
+        # = W (sum_n w_n h_n) + b sum_n w_n, so the widest layer runs once per agent instead
+        # of once per neighbour (same value up to rounding; sum_n w_n is 1, or 0 without
+        # neighbours). About 4x fewer FLOPs in GAIL scoring and VICReg (benchmarks/README.md).
+        *body, last = self.embed.linears
+        h = x
+        for lin in body:
+            h = self.embed.layer(h, lin, relu=True)
+        pooled = torch.matmul(w.unsqueeze(-2), h).squeeze(-2)
+        return self.embed.layer(pooled, last, relu=False) + (w.sum(-1, keepdim=True) - 1.0) * last.bias
 
     def states(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """Latent agent states ``z``: ``x [..., A, N, F]`` -> ``[..., A, z_dim]``."""

@@ -74,6 +74,14 @@ class MLP(nn.Sequential):
                 h = h.relu_()
         return h.view(*lead, h.shape[-1])
 
+    @staticmethod
+    def layer(x: torch.Tensor, lin: nn.Linear, relu: bool) -> torch.Tensor:
+        """One layer of :meth:`forward` on ``x [..., in]`` (``mm`` + in-place bias [+ ReLU])."""
+        h = torch.mm(x.reshape(-1, x.shape[-1]), lin.weight.t()).add_(lin.bias)
+        if relu:
+            h = h.relu_()
+        return h.view(*x.shape[:-1], h.shape[-1])
+
     @property
     def linears(self) -> list[nn.Linear]:
         return [m for m in self if isinstance(m, nn.Linear)]

@@ -229,12 +229,19 @@ class GailTrainer:
         h = {} if self.critic_mode == "features" else {r: self.encode(r, wn[r]) for r in roles}
         return h, wn
 
-    def scores(self, win: dict[str, Windows], noise: dict | None = None) -> dict:
-        """Critic scores ``{key: (score [B, T-1, A'], valid)}`` of windows of every role."""
+    def key_roles(self, key: str) -> tuple[str, ...]:
+        """The roles whose windows critic ``key`` reads (all of them for the joint critic)."""
+        return self.roles if key == "joint" else (key,)
+
+    def scores(self, win: dict[str, Windows], keys: tuple[str, ...] | None = None) -> dict:
+        """Critic scores ``{key: (score [B, T-1, A'], valid)}`` of the critics ``keys``
+        (default: all). Only the roles those critics read are encoded."""
+        keys = self.critic_keys if keys is None else tuple(keys)
+        roles = tuple(r for r in self.roles if any(r in self.key_roles(k) for k in keys))
         out = {}
-        h, wn = self.embed(self.roles, win)
+        h, wn = self.embed(roles, {r: win[r] for r in roles})
         with torch.no_grad():
-            for k in self.critic_keys:
+            for k in keys:
                 x, v = self.critic_input(k, h, wn)
                 out[k] = (self.critics[k](x), v)
         return out
@@ -307,7 +314,7 @@ class GailTrainer:
             for _ in range(int(ccfg.balance)):
                 e_idx = self.start_indices(bs)  # attack-stratified with trainer.stratify
                 p_idx = torch.randint(len(policy_win[self.roles[0]]), (bs,), generator=self.g_cpu)
-                roles = self.roles if k == "joint" else (k,)
+                roles = self.key_roles(k)
                 ew = {r: self.expert_windows(r, e_idx) for r in roles}
                 pw = {r: policy_win[r].index(p_idx.to(policy_win[r].x.device)) for r in roles}
                 he, ewn = self.embed(roles, ew, std)
@@ -349,27 +356,31 @@ class GailTrainer:
         init = initial_state(self.ds, idx, self.device)
         E = init.pos.shape[0]
 
+        score_s = [0.0]
+
         def score_fn(win: dict[str, Windows], p: int):
             # score each role only on the members that perturb that role (joint: all roles')
+            ts = time.perf_counter()
             out = {}
             for k in self.critic_keys:
                 mem = member_idx[k] if k != "joint" else torch.arange(p, device=self.device)
                 rows = (mem[:, None] * E + torch.arange(E, device=self.device)).reshape(-1)
-                sub = {r: win[r].index(rows) for r in self.roles}
-                s, v = self.scores(sub)[k]
+                sub = {r: win[r].index(rows) for r in self.key_roles(k)}
+                s, v = self.scores(sub, (k,))[k]
                 ssum = (s * v).reshape(len(mem), -1).sum(1)
                 cnt = v.reshape(len(mem), -1).sum(1).float()
                 full_s = torch.zeros(p, device=self.device)
                 full_c = torch.zeros(p, device=self.device)
                 full_s[mem], full_c[mem] = ssum, cnt
-                for r in (self.roles if k == "joint" else (k,)):
+                for r in self.key_roles(k):
                     out[r] = (full_s, full_c)
+            score_s[0] += time.perf_counter() - ts
             return out
 
         res = evaluate_population(
             self.arena, self.policies, params, init, int(c.pert_steps), self.T, score_fn, pop.size, self.g_dev,
         )
-        metrics = {}
+        metrics = {"perf/score_seconds": score_s[0]}
         clip = (lambda s, t: stab.es_clip(s, t, self.stab.clip_alpha)) if "es_clip" in self.stab else None
         bc_w = float(c.get("bc_weight", 0.0) or 0.0)
         bc_idx = self.ds.sample("train", int(c.get("bc_batch", 16)), generator=self.g_cpu) if bc_w > 0 else None
@@ -407,11 +418,17 @@ class GailTrainer:
         t0 = time.perf_counter()
         snap = {"policies": self.snapshot(), "g_cpu": self.g_cpu.get_state(), "g_dev": self.g_dev.get_state()}
         col = self.collect_policy()                                  # line 5
+        t1 = time.perf_counter()
         metrics = self.update_critics(col.windows, gen)              # lines 6-11
+        t2 = time.perf_counter()
         if self.updater is None:                                     # lines 12-13
             metrics.update(self.es_step(gen))
         else:
             metrics.update(self.updater.step())
+        t3 = time.perf_counter()
+        # where a generation's time goes (benchmarks/README.md "ES generation phases")
+        metrics.update({"perf/collect_seconds": t1 - t0, "perf/critic_seconds": t2 - t1,
+                        "perf/update_seconds": t3 - t2})
         for e in self.emas.values():                                 # line 14
             stab.ema_update(e, gen, self.stab.ema_start, self.stab.ema_every)
         if "param_decay" in self.stab and self.updater is None:      # line 15
@@ -427,7 +444,9 @@ class GailTrainer:
         if evaluator is not None and (gen % pe == 0 or gen == self.M - 1):
             # its own stream per generation, so re-scoring best.pt reproduces the value
             metrics.update(evaluator.evaluate(col, generator(int(self.cfg.seed), f"eval/gen{gen}")))
-        metrics["perf/gen_seconds"] = time.perf_counter() - t0
+        t4 = time.perf_counter()
+        metrics["perf/gen_seconds"] = t4 - t0
+        metrics["perf/metrics_seconds"] = t4 - t3
         metrics["ema/active"] = float(any(stab.ema_ready(e) for e in self.emas.values()))
         return metrics, snap
 
