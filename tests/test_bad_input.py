@@ -35,6 +35,8 @@ def _cfg(tmp_path, *ov):
     ("encoder.epochs=0", "encoder.epochs", "an integer >= 1"),
     ("train.encoder_epochs=0", "train.encoder_epochs", "an integer >= 1"),
     ("bc.batch_size=0", "bc.batch_size", "an integer >= 1"),
+    ("bc.max_epochs={predator:3,pray:2}", "bc.max_epochs", "an integer >= 1, or one per role"),
+    ("bc.max_epochs={predator:0}", "bc.max_epochs", "an integer >= 1, or one per role"),
     ("device=gpu", "device", "cpu or cuda"),
 ])
 def test_bad_values_name_the_key_and_what_was_expected(tmp_path, override, key, expected):

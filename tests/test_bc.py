@@ -76,9 +76,11 @@ def test_bc_stage_on_the_expert_dataset(make_cfg):
     from ppgail.stages import bc as bc_stage
     from ppgail.train.bc import load_bc
 
-    cfg = make_cfg("expert=couzin_predator_prey", "bc.max_epochs=2")
+    cfg = make_cfg("expert=couzin_predator_prey", "bc.max_epochs={predator:3,prey:2}")
     res = bc_stage.run(cfg)
     assert res.path.exists() and set(res.summary) == {"predator", "prey"}
+    # bc.max_epochs per role (the predator's epochs are ~30x cheaper than the prey's)
+    assert res.summary["predator"]["epochs"] == 3 and res.summary["prey"]["epochs"] == 2
     for s in res.summary.values():
         assert math.isfinite(s["best_val_mse"]) and s["baseline_mse"] > 0
     ds = load_dataset(cfg.paths.tensors, "cpu")
@@ -110,3 +112,12 @@ def test_chunked_minibatches_give_the_same_gradient():
     for pa, pb in zip(a.parameters(), b.parameters(), strict=True):  # the minibatch gradient
         assert pa.grad is not None
         torch.testing.assert_close(pa.grad, pb.grad, rtol=1e-5, atol=1e-8)
+
+
+
+def test_role_epochs():
+    from ppgail.train.bc import role_epochs
+
+    assert role_epochs(7, "prey") == 7
+    assert role_epochs({"predator": 9, "prey": 2}, "prey") == 2
+    assert role_epochs({"predator": 9}, "prey") == 500

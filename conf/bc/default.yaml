@@ -2,5 +2,6 @@
 # early stopping on the validation split, best weights restored.
 lr: 1.0e-3
 batch_size: 64            # windows per step (all their present focal agents and frames)
-max_epochs: 500
+max_epochs: 500           # or one per role, e.g. {predator: 500, prey: 30}: the lone predator's
+                          # epochs cost ~1/30 of the 32 prey's, so it can train to convergence
 patience: 10              # epochs without a better validation MSE (thesis §5.3)

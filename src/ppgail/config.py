@@ -112,7 +112,10 @@ def validate_config(cfg: DictConfig) -> None:
     _check(cfg, "encoder.batch_size", lambda v: _int(v) >= 2,
            "an integer >= 2 (VICReg needs two windows per batch)")
     _check(cfg, "bc.batch_size", lambda v: _int(v) >= 1, pos_int)
-    _check(cfg, "bc.max_epochs", lambda v: _int(v) >= 1, pos_int)
+    _check(cfg, "bc.max_epochs",
+           lambda v: all(_int(e) >= 1 for e in (v.values() if isinstance(v, DictConfig) else [v]))
+           and (not isinstance(v, DictConfig) or set(v) <= {"predator", "prey"}),
+           "an integer >= 1, or one per role ({predator: N, prey: M})")
     _check(cfg, "bc.patience", lambda v: _int(v) >= 1, pos_int)
     for key in ("encoder.lr", "bc.lr"):
         _check(cfg, key, lambda v: float(v) > 0, pos)

@@ -23,6 +23,8 @@ without any present neighbour is skipped (the policy's action is then fixed at 0
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import copy
 import math
 from dataclasses import dataclass, field
@@ -185,6 +187,15 @@ class BCPolicies(dict):
     results: dict[str, BCResult]
 
 
+def role_epochs(max_epochs, role: str) -> int:
+    """``bc.max_epochs`` of ``role``: one integer for every role, or a per-role mapping
+    (``{predator: 500, prey: 30}``; a role it does not name gets the default 500). The lone
+    predator's epochs cost about 1/30 of the 32 prey's, so it can train to convergence."""
+    if isinstance(max_epochs, Mapping):
+        return int(max_epochs.get(role, 500))
+    return int(max_epochs)
+
+
 def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
              progress: bool = True, fingerprint: dict | None = None) -> BCPolicies:
     """BC-pretrain one policy per role of ``ds`` (config groups ``policy`` and ``bc``) and
@@ -208,7 +219,7 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
         policy = policy.to(device)
         res = fit_bc(policy, t.x, t.mask, t.agent_mask, ds.split["train"], ds.split.get("val"),
                      lr=float(cfg.bc.lr), batch_size=int(cfg.bc.batch_size),
-                     max_epochs=int(cfg.bc.max_epochs), patience=int(cfg.bc.patience),
+                     max_epochs=role_epochs(cfg.bc.max_epochs, role), patience=int(cfg.bc.patience),
                      role=role, tracker=tracker, generator=gen, progress=progress)
         out[role] = policy
         out.results[role] = res
