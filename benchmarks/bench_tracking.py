@@ -191,6 +191,11 @@ def main() -> None:
     ap.add_argument("--set", nargs="+", default=[], help="config overrides for every episode, e.g. "
                     "detector=yolo detector.weights=best.pt (reported with the table)")
     ap.add_argument("--out", default=None, help="write all rows and the summary as JSON here")
+    ap.add_argument("--tune-only", action="store_true",
+                    help="run only the tuning seeds (--tune-seeds) with the default setting and report them; "
+                         "no held-out seed is run (for diagnosis and before/after figures while tuning)")
+    ap.add_argument("--work", default=None, help="keep every episode's video, detections, tracks and reports "
+                    "in this folder (default: a temporary one, removed)")
     a = ap.parse_args()
     held = a.held_out_seeds or HELD_OUT_SEEDS[: a.held_out]
     if set(held) - set(HELD_OUT_SEEDS):
@@ -205,9 +210,20 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     cv2.setNumThreads(a.threads)
     with tempfile.TemporaryDirectory() as tmp:
-        work = Path(tmp)
+        work = Path(a.work or tmp)
         chosen = list(a.set) + GRID[0]
         tuning = []
+        if a.tune_only:
+            rows = run_split(a.tune_seeds, a.densities, a.appearances, a.frames, a.size, work / "tune",
+                             chosen, a.identify, a.threads, known_count=a.count == "known")
+            summary = summarise(rows)
+            print(f"\ntuning style seeds {a.tune_seeds} only, {a.frames} frames at {a.size}^2, "
+                  f"setting {chosen or 'default'}, count {a.count}; {a.threads} threads")
+            print(table(summary))
+            if a.out:
+                Path(a.out).write_text(json.dumps({"args": vars(a), "chosen": chosen, "rows": rows,
+                                                   "summary": summary}, indent=1, default=str))
+            return
         if a.tune_grid:
             best = -1.0
             for ov in GRID:
