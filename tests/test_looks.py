@@ -104,16 +104,19 @@ def test_strong_shadows_are_rejected(tmp_path):
     assert (det.groupby("frame").size() == 4).all() and det["frame"].nunique() == 20
 
 
-def _tank_video(path: Path, n_frames: int = 12, size: int = 240, shift: bool = False):
+def _tank_video(path: Path | None, n_frames: int = 12, size: int = 240, shift: bool = False,
+                write: bool = True):
     """A real-looking tank: mid-grey floor, bright walls, a bright diagonal barrier cutting off
     a darker corner compartment; 5 dark fish swimming in the open. Returns fish positions."""
     floor = np.full((size, size), 180, np.uint8)
     floor[:12], floor[-12:], floor[:, :12], floor[:, -12:] = 250, 250, 250, 250
     comp = np.array([[size - 12, size - 100], [size - 12, size - 12], [size - 100, size - 12]], np.int32)
     cv2.fillPoly(floor, [comp], 120)
+    cv2.line(floor, (size - 110, size - 12), (size - 12, size - 110), 250, 6)
+    if not write:         # the static background only
+        return floor, None
     vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (size, size), True)
     rng = np.random.default_rng(0)
-    cv2.line(floor, (size - 110, size - 12), (size - 12, size - 110), 250, 6)
     fish = []
     for t in range(n_frames):
         f = floor.copy()
@@ -154,6 +157,26 @@ def test_tank_roi_found_and_the_barrier_edge_is_no_fish(tmp_path):
     # a frame only 17 fish lengths across: the whole frame, and the report says why
     _, small = detect_video(video, {**OPTS, "roi": "auto"}, recording="rec", progress=False)
     assert small["roi_report"]["source"].startswith("whole frame (auto needs >= 25 fish lengths")
+
+
+def test_a_fish_that_lingered_in_the_open_is_no_moving_wall():
+    """A slow predator covers the same floor in many of the sampled frames: its ghost in the
+    median background is structure, and those pixels spread as widely as a moving wall's. Cut
+    out of the arena, it hid every fish that swam there later (the tuning looks' prey lost
+    beside the predator for 8-11 frames, benchmarks/README.md). Only structure near a region's
+    edge is a wall that moves; the moving barrier is still cut out."""
+    floor, _ = _tank_video(None, shift=False, write=False)
+    bg = floor.copy()
+    cv2.ellipse(bg, (100, 110), (30, 6), 30, 0, 360, 150, -1)        # the ghost, in the open
+    spread = np.zeros_like(floor)
+    cv2.ellipse(spread, (100, 110), (32, 8), 30, 0, 360, 60, -1)
+    size = floor.shape[0]
+    cv2.line(spread, (size - 110, size - 12), (size - 12, size - 110), 60, 10)   # the barrier moves
+    roi = find_tank(bg, body_length=14, spread=spread)
+    ghost = roi.region(np.array([100.0, 90.0, 113.0]), np.array([110.0, 104.0, 118.0]))
+    assert ghost.tolist() == [1, 1, 1]
+    assert roi.region(np.array([179.0]), np.array([179.0]))[0] == 0            # the barrier
+    assert roi.region(np.array([120.0]), np.array([40.0]))[0] == 1             # open floor
 
 
 def test_mask_png_round_trip_and_helper(tmp_path, monkeypatch, capsys):

@@ -155,7 +155,7 @@ def _polygon(region: np.ndarray, eps_frac: float = 0.004) -> np.ndarray:
 
 def find_tank(background: np.ndarray, body_length: float | None = None, min_compartment: float = 0.002,
               edge_k: float = 8.0, same_floor: float = 0.06, spread: np.ndarray | None = None,
-              spread_min: float = 25.0) -> Roi:
+              spread_min: float = 25.0, wall_reach: float = 1.0) -> Roi:
     """The tank floor and its compartments in a grey background image (fish removed).
 
     Walls, barriers and partitions are sharp structures, bright (lit walls, a barrier's edge)
@@ -172,7 +172,10 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
     line on the floor, cancels in the background difference). ``spread`` (optional: the
     per-pixel spread of the sampled frames, e.g. 75th minus 25th percentile) marks walls
     and barriers that move between frames (camera shake, several recordings): near the
-    structure, pixels spreading by more than ``spread_min`` grey levels stay outside too.
+    structure and within ``wall_reach`` body lengths of a region's edge, pixels spreading by
+    more than ``spread_min`` grey levels stay outside too. Further in, such structure is the
+    ghost of a fish that stayed in place for many of the sampled frames (a slow predator),
+    not a wall: it stays inside, or the fish that swim over it later would be masked out.
     A compartment whose floor is
     as bright as the arena's (within ``same_floor`` of it: a line drawn on the floor, not a
     barrier one looks through) is joined to the arena (``joined_to_arena`` in the report).
@@ -252,8 +255,12 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
         arena_poly = hull[:, 0, :].astype(np.float64)
         arena = (labels == 1).astype(np.uint8)
     if spread is not None:
-        near = raw                      # the structure itself: walls, not fish passing beside them
-        moving = ((np.asarray(spread) > spread_min) & (near > 0)).astype(np.uint8)
+        # the structure itself (walls, not fish passing beside them), and only near the regions'
+        # edge: a fish that lingered in the open floor (a slow predator, a still clump) is
+        # structure in the median background too, and spreads as much as a moving wall, but
+        # cutting it out would hide every fish that swims there later
+        wall = cv2.distanceTransform((labels > 0).astype(np.uint8), cv2.DIST_L2, 3) <= wall_reach * L
+        moving = ((np.asarray(spread) > spread_min) & (raw > 0) & wall).astype(np.uint8)
         labels[cv2.dilate(moving, disc) > 0] = 0
         arena = (labels == 1).astype(np.uint8)
     info = {"source": "auto", "compartments": comps, "joined_to_arena": merged, "arena_area_fraction": round(float(arena.sum()) / (H * W), 4),
