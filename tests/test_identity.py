@@ -186,6 +186,27 @@ def test_more_prey_than_n_prey_warns_with_frames_and_lists_what_is_left_out(boun
     assert all(len(u["frames"]) == 2 for u in left["list"])
 
 
+def test_a_fish_detected_twice_for_two_frames_loses_only_the_extra_rows(bounce):
+    """For two frames an extra "prey" is detected 1.5 body lengths from prey 3 (5 prey in
+    4-prey frames); the tracker starts a new track on it at frame 50, ends prey 3's track at
+    frame 51 and goes on with the new one as prey 3. The two tracks overlap by two frames, so
+    they cannot share an identity; left whole, one of them lost every row (the tuning looks'
+    under-count where a large individual was cut in two for a frame or two). Only the two
+    extra rows of frames 50-51 are left out now."""
+    video, gt, bl = bounce
+    gt = gt.copy()
+    p3 = (gt["track_id"] == 3) & (gt["frame"] >= 52)
+    gt.loc[p3, "track_id"] = 7                           # the new track, from frame 52 on
+    dup = gt[(gt["track_id"] == 3) & gt["frame"].between(50, 51)].copy()
+    dup["track_id"], dup["x"] = 7, dup["x"] + 1.5 * bl   # ... and from frame 50, the extra one
+    twice = pd.concat([gt, dup], ignore_index=True)
+    out, rep = identify_recording(twice, video, {**OPTS, "n_prey": 4}, 0, bl, 80)
+    assert rep["frames_with_more_prey_than_n"] == [[50, 51]]
+    prey = out[out["role"] == "prey"]
+    assert rep["unassigned"]["rows"] == 2 and len(prey) == (gt["role"] == "prey").sum()
+    assert (prey.groupby("frame").size() == 4).all() and prey["track_id"].nunique() == 4
+
+
 def test_animals_entering_are_flagged_and_bad_input_is_named(bounce, tmp_path):
     video, gt, bl = bounce
     late = gt[~((gt["track_id"] == 4) & (gt["frame"] < 50))]       # prey 4 swims in at frame 50

@@ -48,11 +48,14 @@ def close_rows(prey: pd.DataFrame, radius: float) -> np.ndarray:
 
 
 def cut_fragments(prey: pd.DataFrame, body_length: float, split_distance: float = 1.0,
-                  vel_frames: int = 5) -> Fragments:
+                  vel_frames: int = 5, cut_at=()) -> Fragments:
     """Cut the prey rows of one recording into individual and crossing fragments.
 
     A new fragment starts where the track id changes, a frame is skipped, or the row's
-    ambiguity (close to another prey, or interpolated: ``confidence`` NaN) changes.
+    ambiguity (close to another prey, or interpolated: ``confidence`` NaN) changes, and
+    where a track enters or leaves a run of the frames ``cut_at`` (the frames with more
+    prey than N: there only some of the fragments can get an identity, and a fish's track
+    through them must not be left out whole for a few extra rows).
     """
     df = prey.sort_values(["track_id", "frame"], kind="stable").reset_index(drop=True)
     if df.empty:
@@ -60,7 +63,9 @@ def cut_fragments(prey: pd.DataFrame, body_length: float, split_distance: float 
     amb = close_rows(df, split_distance * body_length) | df["confidence"].isna().to_numpy()
     tid = df["track_id"].to_numpy()
     fr = df["frame"].to_numpy()
-    new = np.r_[True, (tid[1:] != tid[:-1]) | (fr[1:] != fr[:-1] + 1) | (amb[1:] != amb[:-1])]
+    cut = np.isin(fr, np.asarray(list(cut_at), dtype=fr.dtype))
+    new = np.r_[True, (tid[1:] != tid[:-1]) | (fr[1:] != fr[:-1] + 1) | (amb[1:] != amb[:-1])
+                | (cut[1:] != cut[:-1])]
     df["fragment"] = np.cumsum(new) - 1
     df["ambiguous"] = amb
     return Fragments(df, _summary(df, vel_frames))

@@ -22,7 +22,8 @@ its video and
    appearance term is left out (motion-only, marked in the report).
 
 Rows of fragments that get no identity (more fish visible than N) are left out and listed in
-the report with their frames, with a warning. The predator (``track_id`` 0) is kept as is.
+the report with their frames, with a warning. Fragments are cut where they enter or leave the
+frames with more than N prey, so what is left out lies in those frames only. The predator (``track_id`` 0) is kept as is.
 """
 
 from __future__ import annotations
@@ -119,7 +120,7 @@ def identify_recording(tracks: pd.DataFrame, video, opts: dict, seed: int, body_
         log.warning(msg)
         rep["warnings"].append(msg)
     rep["frames_with_more_prey_than_n"] = _ranges(over)[: o["max_listed"]]
-    frag = cut_fragments(prey, body_length, float(o["split_distance"]))
+    frag = cut_fragments(prey, body_length, float(o["split_distance"]), cut_at=over)
     T = frag.table.set_index("fragment")
     rep["fragments"] = {"total": int(len(T)), "individual": int((~T["ambiguous"]).sum()),
                         "crossing": int(T["ambiguous"].sum()), "split_distance_bl": float(o["split_distance"])}
