@@ -4,6 +4,8 @@
     PYTHONPATH=src python benchmarks/bench_tracking.py --held-out 2 --densities 8 32 \\
         --frames 60 --size 540 --tune-seeds 1000                              # a reduced run
     PYTHONPATH=src python benchmarks/bench_tracking.py --identify            # + ppgail.stages.identify
+    PYTHONPATH=src python benchmarks/bench_tracking.py --tune-only --tune-seeds 1000 1012 \
+        --densities 32 --frames 40 --work /tmp/ep                            # tuning seeds only, files kept
 
 Each episode renders a Couzin predator-prey simulation (``ppgail.stages.render.demo_scene``:
 1 predator + N prey) in the look drawn from one **style seed** (``video.render.style``) and one
@@ -23,9 +25,11 @@ setting of the runs before 2026-12-15 in benchmarks/README.md).
 
 **Split** (benchmarks/README.md): style seeds ``TUNE_SEEDS`` (1000-1005) are the only ones
 any setting may be chosen on; ``--tune-grid`` tries each config override set of ``GRID`` on
-them and keeps the best mean prey IDF1. The held-out seeds (2000-2011, ``--held-out`` of
-them) are then run once with that setting and reported: mean and worst episode per density
-and appearance mode. Episode seeds (the simulation) are the style seed, so two held-out
+them and keeps the best mean prey IDF1. Style seeds 1006-1017 are tuning seeds too (added
+for the under-count diagnosis, benchmarks/README.md; pass them with ``--tune-seeds``), and
+``--tune-only`` runs only the tuning seeds. The held-out seeds (2000-2011, ``--held-out`` of
+them) are otherwise run once with that setting and reported: mean and worst episode per
+density and appearance mode. Episode seeds (the simulation) are the style seed, so two held-out
 episodes never share a simulation either.
 """
 
