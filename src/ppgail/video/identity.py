@@ -23,7 +23,8 @@ its video and
 
 Rows of fragments that get no identity (more fish visible than N) are left out and listed in
 the report with their frames, with a warning. Fragments are cut where they enter or leave the
-frames with more than N prey, so what is left out lies in those frames only. The predator (``track_id`` 0) is kept as is.
+frames with more than N prey, so what is left out lies in those frames only. The predator
+(``track_id`` 0) is kept as is.
 """
 
 from __future__ import annotations

@@ -259,7 +259,8 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
         # edge: a fish that lingered in the open floor (a slow predator, a still clump) is
         # structure in the median background too, and spreads as much as a moving wall, but
         # cutting it out would hide every fish that swims there later
-        wall = cv2.distanceTransform((labels > 0).astype(np.uint8), cv2.DIST_L2, 3) <= wall_reach * L
+        inside = np.pad((labels > 0).astype(np.uint8), 1)       # the frame's border is an edge too
+        wall = cv2.distanceTransform(inside, cv2.DIST_L2, 3)[1:-1, 1:-1] <= wall_reach * L
         moving = ((np.asarray(spread) > spread_min) & (raw > 0) & wall).astype(np.uint8)
         labels[cv2.dilate(moving, disc) > 0] = 0
         arena = (labels == 1).astype(np.uint8)
