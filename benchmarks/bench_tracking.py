@@ -4,6 +4,8 @@
     PYTHONPATH=src python benchmarks/bench_tracking.py --held-out 2 --densities 8 32 \\
         --frames 60 --size 540 --tune-seeds 1000                              # a reduced run
     PYTHONPATH=src python benchmarks/bench_tracking.py --identify            # + ppgail.stages.identify
+    PYTHONPATH=src python benchmarks/bench_tracking.py --tune-only --tune-seeds 1000 1012 \
+        --densities 32 --frames 40 --work /tmp/ep                            # tuning seeds only, files kept
 
 Each episode renders a Couzin predator-prey simulation (``ppgail.stages.render.demo_scene``:
 1 predator + N prey) in the look drawn from one **style seed** (``video.render.style``) and one
@@ -23,9 +25,11 @@ setting of the runs before 2026-12-15 in benchmarks/README.md).
 
 **Split** (benchmarks/README.md): style seeds ``TUNE_SEEDS`` (1000-1005) are the only ones
 any setting may be chosen on; ``--tune-grid`` tries each config override set of ``GRID`` on
-them and keeps the best mean prey IDF1. The held-out seeds (2000-2011, ``--held-out`` of
-them) are then run once with that setting and reported: mean and worst episode per density
-and appearance mode. Episode seeds (the simulation) are the style seed, so two held-out
+them and keeps the best mean prey IDF1. Style seeds 1006-1017 are tuning seeds too (added
+for the under-count diagnosis, benchmarks/README.md; pass them with ``--tune-seeds``), and
+``--tune-only`` runs only the tuning seeds. The held-out seeds (2000-2011, ``--held-out`` of
+them) are otherwise run once with that setting and reported: mean and worst episode per
+density and appearance mode. Episode seeds (the simulation) are the style seed, so two held-out
 episodes never share a simulation either.
 """
 
@@ -191,6 +195,11 @@ def main() -> None:
     ap.add_argument("--set", nargs="+", default=[], help="config overrides for every episode, e.g. "
                     "detector=yolo detector.weights=best.pt (reported with the table)")
     ap.add_argument("--out", default=None, help="write all rows and the summary as JSON here")
+    ap.add_argument("--tune-only", action="store_true",
+                    help="run only the tuning seeds (--tune-seeds) with the default setting and report them; "
+                         "no held-out seed is run (for diagnosis and before/after figures while tuning)")
+    ap.add_argument("--work", default=None, help="keep every episode's video, detections, tracks and reports "
+                    "in this folder (default: a temporary one, removed)")
     a = ap.parse_args()
     held = a.held_out_seeds or HELD_OUT_SEEDS[: a.held_out]
     if set(held) - set(HELD_OUT_SEEDS):
@@ -205,9 +214,20 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     cv2.setNumThreads(a.threads)
     with tempfile.TemporaryDirectory() as tmp:
-        work = Path(tmp)
+        work = Path(a.work or tmp)
         chosen = list(a.set) + GRID[0]
         tuning = []
+        if a.tune_only:
+            rows = run_split(a.tune_seeds, a.densities, a.appearances, a.frames, a.size, work / "tune",
+                             chosen, a.identify, a.threads, known_count=a.count == "known")
+            summary = summarise(rows)
+            print(f"\ntuning style seeds {a.tune_seeds} only, {a.frames} frames at {a.size}^2, "
+                  f"setting {chosen or 'default'}, count {a.count}; {a.threads} threads")
+            print(table(summary))
+            if a.out:
+                Path(a.out).write_text(json.dumps({"args": vars(a), "chosen": chosen, "rows": rows,
+                                                   "summary": summary}, indent=1, default=str))
+            return
         if a.tune_grid:
             best = -1.0
             for ov in GRID:
