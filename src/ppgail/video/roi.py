@@ -155,7 +155,7 @@ def _polygon(region: np.ndarray, eps_frac: float = 0.004) -> np.ndarray:
 
 def find_tank(background: np.ndarray, body_length: float | None = None, min_compartment: float = 0.002,
               edge_k: float = 8.0, same_floor: float = 0.06, spread: np.ndarray | None = None,
-              spread_min: float = 25.0, wall_reach: float = 1.0) -> Roi:
+              spread_min: float = 25.0, wall_reach: float = 2.0) -> Roi:
     """The tank floor and its compartments in a grey background image (fish removed).
 
     Walls, barriers and partitions are sharp structures, bright (lit walls, a barrier's edge)
