@@ -12,11 +12,12 @@ def _store(tmp_path):
     c = MlflowClient(tracking_uri=uri)
     exp = c.create_experiment("chase", artifact_location=(tmp_path / "art").as_uri())
 
-    def run(name, seed, lever, metrics):
+    def run(name, seed, lever, metrics, pred_lr=3e-3):
         r = c.create_run(exp, run_name=name, tags={"stage": "gail", "trainer": "es",
                                                     "critic_input": "embedding", "sweep": "chase_ablation"})
         c.log_param(r.info.run_id, "seed", seed)
         c.log_param(r.info.run_id, "lever_name", lever)
+        c.log_param(r.info.run_id, "es.predator.lr", pred_lr)
         for k, v in metrics.items():
             c.log_metric(r.info.run_id, k, v)
         c.set_terminated(r.info.run_id)
@@ -31,14 +32,22 @@ def _store(tmp_path):
     run("es-none-s0", 0, "none", {**long("expert", 0.6, 0.05), **long("gail_last", 0.05, 0.03)})
     run("es-none-lr-s0", 0, "none", {**long("expert", 0.6, 0.05), **long("gail_last", 0.15, 0.03)})
     run("es-none-s1-not-evaluated", 1, "none", {"perf/gen_seconds": 1.0})
+    run("frozen-s0", 0, "bc_kept", {**long("expert", 0.6, 0.05), **long("gail_last", 0.5, 0.1)}, pred_lr=0)
     return uri
+
+
+def test_run_selection_and_the_fixed_predator_label(tmp_path):
+    uri = _store(tmp_path)
+    df, _ = ablation.collect([uri], runs=r"^frozen|bc_kept-s1")
+    assert set(df["run"]) == {"frozen-s0", "es-bc_kept-s1"}
+    assert set(df["config"]) == {"es/bc_kept/predator fixed", "es/bc_kept"}
 
 
 def test_collect_summary_table_and_figure(tmp_path):
     uri = _store(tmp_path)
     df, skipped = ablation.collect([uri])
     assert skipped == ["es-none-s1-not-evaluated"]  # listed, never silently dropped
-    assert set(df["config"]) == {"es/bc_kept", "es/none"}
+    assert set(df["config"]) == {"es/bc_kept", "es/none", "es/bc_kept/predator fixed"}
     tab = ablation.summary(df)
     # each seed sits next to its own expert; a row with two seeds also gets their mean
     assert tab.loc[("expert", "0"), "pursuit_alignment_mean"] == pytest.approx(0.6)

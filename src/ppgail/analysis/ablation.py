@@ -36,18 +36,33 @@ REFERENCES = ("expert", "bc", "random")
 
 
 def run_label(tags: dict, params: dict) -> str:
-    """``trainer/lever[/critic=...]`` of a GAIL run (its configuration without the seed)."""
-    label = f"{tags.get('trainer', params.get('trainer.name', '?'))}/{params.get('lever_name', 'none')}"
+    """``trainer/lever[/critic=...][/predator fixed]`` of a GAIL run (its configuration
+    without the seed). ``predator fixed``: ES with ``es.predator.lr=0`` (the predator keeps
+    its start, e.g. BC, and only the prey learn), however it was set."""
+    trainer = tags.get("trainer", params.get("trainer.name", "?"))
+    label = f"{trainer}/{params.get('lever_name', 'none')}"
     ci = tags.get("critic_input", "embedding")
-    return label + (f"/critic={ci}" if ci != "embedding" else "")
+    label += f"/critic={ci}" if ci != "embedding" else ""
+    try:
+        fixed = trainer == "es" and float(params.get("es.predator.lr", "nan")) == 0.0
+    except ValueError:
+        fixed = False
+    return label + ("/predator fixed" if fixed else "")
 
 
-def collect(stores: list[str], sweep: str | None = None) -> tuple[pd.DataFrame, list[str]]:
+def collect(stores: list[str], sweep: str | None = None,
+            runs: str | None = None) -> tuple[pd.DataFrame, list[str]]:
     """``(table, skipped)``: columns ``store, run, config, seed, source, metric, value`` from
     every GAIL run of ``stores`` (MLflow tracking URIs; only runs tagged ``sweep`` when
-    given), and the names of the GAIL runs that have no long-horizon metrics."""
+    given, only runs whose name matches the regular expression ``runs`` when given), and the
+    names of the GAIL runs that have no long-horizon metrics. The references (expert, BC,
+    random) are taken once per seed, so a selection should share one BC per seed: select
+    with ``runs`` when a store holds runs started from differently trained BC policies."""
+    import re
+
     from mlflow.tracking import MlflowClient
 
+    pattern = re.compile(runs) if runs else None
     rows, skipped = [], []
     for uri in stores:
         client = MlflowClient(tracking_uri=uri)
@@ -55,6 +70,8 @@ def collect(stores: list[str], sweep: str | None = None) -> tuple[pd.DataFrame, 
         for r in client.search_runs(exps) if exps else []:
             tags, params, m = r.data.tags, r.data.params, r.data.metrics
             if tags.get("stage") != "gail" or (sweep and tags.get("sweep") != sweep):
+                continue
+            if pattern and not pattern.search(r.info.run_name or ""):
                 continue
             have = [k for k in m if k.startswith("final/long/")]
             if not have:
@@ -168,12 +185,13 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--store", action="append", required=True, help="MLflow tracking URI (repeatable)")
     p.add_argument("--sweep", default=None, help="only runs tagged with this sweep name")
+    p.add_argument("--runs", default=None, help="only runs whose name matches this regular expression")
     p.add_argument("--out", type=Path, required=True, help="PNG of the figure")
     p.add_argument("--table", type=Path, default=None, help="markdown table (default: printed)")
     a = p.parse_args(argv)
     from ppgail.analysis.style import save_figure
 
-    df, skipped = collect(a.store, a.sweep)
+    df, skipped = collect(a.store, a.sweep, a.runs)
     if skipped:
         print(f"[ablation] no long-horizon metrics (evaluate not run) in: {', '.join(sorted(skipped))}")
     if df.empty:
