@@ -5,7 +5,6 @@
 defaults:
   - paths: default
   - env: couzin
-  - expert: couzin_prey
   - windows: masked
   - policy: default
   - bc: default
@@ -23,9 +22,10 @@ defaults:
   - tracker: mlflow
   - evaluate: default
   - _self_                 # before experiment/ablation/debug so their `# @package _global_` values win
+  - lever: none             # one signal lever of the chase ablation (conf/lever, docs/trainers.md)
+  - expert: couzin_prey     # after lever: an expert may pick its default lever (couzin_predator_prey)
   - experiment: null
   - ablation: null
-  - lever: none             # one signal lever of the chase ablation (conf/lever, docs/trainers.md)
   - debug: null
   - override hydra/job_logging: default
 

@@ -73,7 +73,8 @@ def test_evaluate_writes_summary_and_figures(root, trained):
     for k in ("eval_final/gail/polarization_mean", "eval_final/couzin/escape_alignment_in_band",
               "eval_final/prediction/random/prey/position_error_final"):
         assert k in res.metrics
-    assert "bc" in res.skipped  # no BC checkpoint in this run
+    # the predator-prey default starts GAIL from BC, so its BC policies are a source of their own
+    assert "bc" not in res.skipped
     # long horizon: every source, the stated horizon, metrics, figures, tracks tables
     assert "Long-horizon comparison (20 steps, held-out initial states)" in text
     assert "Couzin model" in text
@@ -81,7 +82,7 @@ def test_evaluate_writes_summary_and_figures(root, trained):
                  "long_threatened_escape_alignment.png", "tracks/gail_last.parquet"):
         assert name in links, f"summary.md does not link {name}"
     lt = pd.read_csv(res.out_dir / "long_horizon.csv")
-    assert set(lt.source) == {"expert", "gail_best", "gail_last", "random"}
+    assert set(lt.source) == {"expert", "gail_best", "gail_last", "bc", "random"}
     assert {"pursuit_alignment", "threatened_escape_alignment", "contact", "polarization",
             "predator_turn_rate", "prey_nn_distance"} <= set(lt.metric)
     feat = pd.read_csv(res.out_dir / "long_horizon_features.csv")
@@ -92,7 +93,7 @@ def test_evaluate_writes_summary_and_figures(root, trained):
               "final/long/expert/prey/feat_sinkhorn_mean",
               "final/long/gail_last/predator/feat_energy_in_band"):
         assert k in res.metrics, k
-    for src in ("expert", "gail_best", "gail_last", "random"):
+    for src in ("expert", "gail_best", "gail_last", "bc", "random"):
         df, meta = read_tracks(res.out_dir / "tracks" / f"{src}.parquet")
         assert df.recording.nunique() == 4 and df.frame.max() == 20
         assert meta["evaluate"]["source"] == src and meta["evaluate"]["horizon"] == 20

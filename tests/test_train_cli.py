@@ -81,6 +81,14 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     assert "bc_pretrain" not in active_stabilisers(t3) and t3.reward.mode == "mean"
     t4 = compose(["experiment=thesis_couzin_predator_prey"])
     assert (t4.es.prey.lr, t4.es.predator.lr, t4.es.predator.sigma) == (2e-4, 1e-4, 0.08)
+    # the expert's chase default (ES from BC, BC loss kept, per-role BC epochs) is not the thesis'
+    assert (t4.lever_name, t4.train.bc_weight, t4.bc.max_epochs) == ("none", 0.0, 500)
+    assert "bc_pretrain" not in active_stabilisers(t4)
+    chase = compose(["expert=couzin_predator_prey"])
+    assert (chase.lever_name, chase.train.bc_weight) == ("bc_kept", 10.0)
+    assert "bc_pretrain" in active_stabilisers(chase)
+    assert dict(chase.bc.max_epochs) == {"predator": 500, "prey": 30}
+    assert compose(["expert=couzin_predator_prey", "lever=none"]).train.bc_weight == 0.0
     assert dict(t4.critic.predator) == {"lr": 2e-4, "lambda_gp": 10.0, "noise": 0.005, "balance": 2}
     t5 = compose(["experiment=thesis_video"])
     assert (t5.expert.name, t5.train.num_generations, t5.env.width, t5.env.max_turn) == ("video", 4000, 2160.0, 0.314)

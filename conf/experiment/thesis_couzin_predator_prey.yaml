@@ -6,6 +6,8 @@ defaults:
   - override /reward: mean                  # prey/pred_update_mode: mean (lambda = None)
   - override /discriminator: per_role
   - override /stabiliser: [ema, es_clip, disc_noise, param_decay]   # pretrain: False
+  - override /lever: none                   # the thesis has no chase lever (the expert's default is bc_kept)
+  - override /bc: default                   # nor per-role BC epochs
 
 expert:
   max_steps: 500                            # max_steps

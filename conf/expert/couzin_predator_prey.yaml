@@ -7,6 +7,11 @@
 # fleeing prey at a roughly constant distance).
 defaults:
   - override /env@_global_.env: couzin
+  # The chase default (docs/results.md "The chase, BC trained to convergence"): BC with the
+  # predator trained to convergence, then ES-GAIL started from it with the BC loss kept.
+  # `lever=none` gives ES from random policies (the thesis' setting, random-level chase).
+  - override /lever@_global_.lever: bc_kept
+  - override /bc@_global_.bc: per_role
 name: couzin_predator_prey
 source: couzin
 n_prey: 32
