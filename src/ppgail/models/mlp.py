@@ -65,14 +65,11 @@ class MLP(nn.Sequential):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``x [..., in] -> [..., out]``: per layer one ``mm`` on the rows flattened to 2-D,
         the bias added in place (no broadcast copy as in ``addmm``), ReLU in place."""
-        lead = x.shape[:-1]
-        h = x.reshape(-1, x.shape[-1])
         lins = self.linears
+        h = x
         for k, lin in enumerate(lins):
-            h = torch.mm(h, lin.weight.t()).add_(lin.bias)
-            if k < len(lins) - 1:
-                h = h.relu_()
-        return h.view(*lead, h.shape[-1])
+            h = self.layer(h, lin, relu=k < len(lins) - 1)
+        return h
 
     @staticmethod
     def layer(x: torch.Tensor, lin: nn.Linear, relu: bool) -> torch.Tensor:

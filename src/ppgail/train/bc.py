@@ -23,10 +23,9 @@ without any present neighbour is skipped (the policy's action is then fixed at 0
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-
 import copy
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import torch
