@@ -5,7 +5,7 @@
         --frames 60 --size 540 --tune-seeds 1000                              # a reduced run
     PYTHONPATH=src python benchmarks/bench_tracking.py --identify            # + ppgail.stages.identify
     PYTHONPATH=src python benchmarks/bench_tracking.py --tune-only --tune-seeds 1000 1012 \
-        --densities 32 --frames 40 --work /tmp/ep                            # tuning seeds only, files kept
+        --densities 32 --frames 40 --work <dir>                             # tuning seeds only, files kept
 
 Each episode renders a Couzin predator-prey simulation (``ppgail.stages.render.demo_scene``:
 1 predator + N prey) in the look drawn from one **style seed** (``video.render.style``) and one
