@@ -213,41 +213,39 @@ def main() -> None:
 
     torch.set_num_threads(a.threads)
     cv2.setNumThreads(a.threads)
+    def report(kind: str, seeds, rows: list, **extra) -> None:
+        summary = summarise(rows)
+        print(f"\n{kind} style seeds {seeds}, {a.frames} frames at {a.size}^2, "
+              f"setting {chosen or 'default'}, count {a.count}; "
+              f"{platform.processor() or platform.machine()}, {a.threads} threads")
+        print(table(summary))
+        if a.out:
+            Path(a.out).write_text(json.dumps({"args": vars(a), "chosen": chosen, **extra, "rows": rows,
+                                               "summary": summary}, indent=1, default=str))
+
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(a.work or tmp)
+
+        def run(seeds, sub: str, setting: list) -> list:
+            return run_split(seeds, a.densities, a.appearances, a.frames, a.size, work / sub,
+                             setting, a.identify, a.threads, known_count=a.count == "known")
+
         chosen = list(a.set) + GRID[0]
-        tuning = []
         if a.tune_only:
-            rows = run_split(a.tune_seeds, a.densities, a.appearances, a.frames, a.size, work / "tune",
-                             chosen, a.identify, a.threads, known_count=a.count == "known")
-            summary = summarise(rows)
-            print(f"\ntuning style seeds {a.tune_seeds} only, {a.frames} frames at {a.size}^2, "
-                  f"setting {chosen or 'default'}, count {a.count}; {a.threads} threads")
-            print(table(summary))
-            if a.out:
-                Path(a.out).write_text(json.dumps({"args": vars(a), "chosen": chosen, "rows": rows,
-                                                   "summary": summary}, indent=1, default=str))
+            report("tuning (only)", a.tune_seeds, run(a.tune_seeds, "tune", chosen))
             return
+        tuning = []
         if a.tune_grid:
             best = -1.0
             for ov in GRID:
-                rows = run_split(a.tune_seeds, a.densities, a.appearances, a.frames, a.size, work / "tune",
-                                 list(a.set) + ov, a.identify, a.threads, known_count=a.count == "known")
+                rows = run(a.tune_seeds, "tune", list(a.set) + ov)
                 score = sum(r["idf1"] for r in rows) / len(rows)
                 tuning.append({"overrides": ov, "idf1_mean": score})
                 print(f"tuning {ov}: mean prey IDF1 {score:.3f}")
                 if score > best:
                     best, chosen = score, list(a.set) + ov
-        rows = run_split(held, a.densities, a.appearances, a.frames, a.size,
-                         work / "held_out", chosen, a.identify, a.threads, known_count=a.count == "known")
-    summary = summarise(rows)
-    print(f"\nheld-out style seeds {held}, {a.frames} frames at {a.size}^2, "
-          f"setting {chosen or 'default'}, count {a.count}; {platform.processor() or platform.machine()}, {a.threads} threads")
-    print(table(summary))
-    if a.out:
-        Path(a.out).write_text(json.dumps({"args": vars(a), "chosen": chosen, "tuning": tuning,
-                                           "rows": rows, "summary": summary}, indent=1, default=str))
-
+        rows = run(held, "held_out", chosen)
+    report("held-out", held, rows, tuning=tuning)
 
 if __name__ == "__main__":
     main()
