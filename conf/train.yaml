@@ -58,7 +58,7 @@ train:
   score_chunk: 256           # windows per encoder/critic call (memory bound of the ES rollout)
   time_budget_s: null        # stop after this many seconds of training (equal wall-clock ablations); null = no limit
   run_dir: null              # checkpoints; null = ${paths.gail}/<run_name or expert-confighash>
-  bc_weight: 0.0            # >0: ES fitness minus bc_weight x BC MSE of each candidate (BC loss kept during training)
+  bc_weight: 0.0            # >0: ES fitness minus bc_weight x BC MSE of each candidate (BC loss kept); or per role {predator: a, prey: b}
   bc_batch: 16               # expert windows of that BC term per generation
   encoder_epochs: 3          # VICReg epochs of the encoder a GAIL job trains when missing (fingerprinted);
                              # null = encoder.epochs, i.e. the encoder stage's encoder

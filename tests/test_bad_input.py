@@ -37,6 +37,8 @@ def _cfg(tmp_path, *ov):
     ("bc.batch_size=0", "bc.batch_size", "an integer >= 1"),
     ("bc.max_epochs={predator:3,pray:2}", "bc.max_epochs", "an integer >= 1, or one per role"),
     ("bc.max_epochs={predator:0}", "bc.max_epochs", "an integer >= 1, or one per role"),
+    ("train.bc_weight=-1", "train.bc_weight", "a number >= 0, or one per role"),
+    ("train.bc_weight={predator:10,pray:1}", "train.bc_weight", "a number >= 0, or one per role"),
     ("device=gpu", "device", "cpu or cuda"),
 ])
 def test_bad_values_name_the_key_and_what_was_expected(tmp_path, override, key, expected):

@@ -200,6 +200,16 @@ def test_critic_balance_skips_steps_while_the_gap_is_above_max_gap(make_cfg):
     assert any(not torch.equal(a, b) for a, b in zip(before, tr2.critics["prey"].parameters(), strict=True))
 
 
+def test_a_per_role_bc_weight_keeps_the_bc_loss_of_that_role_only(make_cfg):
+    # train.bc_weight={prey: w}: the prey's fitness has the BC term, the predator's not
+    cfg = make_cfg("expert=couzin_predator_prey", "lever=none", "bc=default",
+                   "train.bc_weight={prey:1000}", "stabiliser=[]", "es.num_perturbations=2")
+    tr = job.build(cfg, torch.device("cpu"))
+    m, _ = tr.generation_step(None)
+    assert "es/prey/bc_mse" in m and "es/predator/bc_mse" not in m
+    assert m["es/prey/reward_mean"] < -1000 * 0.9 * m["es/prey/bc_mse"]
+
+
 def _bc_mse(tr):
     idx = tr.ds.split["train"]
     params = (tr.policies["prey"].get_flat("pin")[None], tr.policies["prey"].get_flat("an")[None])

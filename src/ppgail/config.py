@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import random
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +66,21 @@ def _int(v) -> int:
     return int(v)
 
 
+def per_role(value, role: str, default):
+    """A setting given once for every role, or per role as ``{predator: a, prey: b}`` (a role
+    the mapping does not name gets ``default``): ``bc.max_epochs``, ``train.bc_weight``."""
+    if isinstance(value, Mapping):
+        return value.get(role, default)
+    return value
+
+
+def _per_role_ok(v, ok) -> bool:
+    """``ok`` holds for ``v``, or for every value of a per-role mapping naming only roles."""
+    if isinstance(v, Mapping):
+        return set(v) <= {"predator", "prey"} and all(ok(e) for e in v.values())
+    return ok(v)
+
+
 def _check(cfg: DictConfig, key: str, ok, expected: str, allow_null: bool = True) -> None:
     value = OmegaConf.select(cfg, key, throw_on_missing=False)
     if value is None and allow_null:
@@ -112,10 +127,10 @@ def validate_config(cfg: DictConfig) -> None:
     _check(cfg, "encoder.batch_size", lambda v: _int(v) >= 2,
            "an integer >= 2 (VICReg needs two windows per batch)")
     _check(cfg, "bc.batch_size", lambda v: _int(v) >= 1, pos_int)
-    _check(cfg, "bc.max_epochs",
-           lambda v: all(_int(e) >= 1 for e in (v.values() if isinstance(v, DictConfig) else [v]))
-           and (not isinstance(v, DictConfig) or set(v) <= {"predator", "prey"}),
+    _check(cfg, "bc.max_epochs", lambda v: _per_role_ok(v, lambda e: _int(e) >= 1),
            "an integer >= 1, or one per role ({predator: N, prey: M})")
+    _check(cfg, "train.bc_weight", lambda v: _per_role_ok(v, lambda e: float(e) >= 0),
+           "a number >= 0, or one per role ({predator: a, prey: b})")
     _check(cfg, "bc.patience", lambda v: _int(v) >= 1, pos_int)
     for key in ("encoder.lr", "bc.lr"):
         _check(cfg, key, lambda v: float(v) > 0, pos)

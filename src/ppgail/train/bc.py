@@ -25,12 +25,12 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import torch
 from tqdm.auto import tqdm
 
+from ppgail.config import per_role
 from ppgail.models.policy import ModularPolicy
 from ppgail.seeding import build_module
 from ppgail.seeding import generator as named_generator
@@ -190,9 +190,7 @@ def role_epochs(max_epochs, role: str) -> int:
     """``bc.max_epochs`` of ``role``: one integer for every role, or a per-role mapping
     (``{predator: 500, prey: 30}``; a role it does not name gets the default 500). The lone
     predator's epochs cost about 1/30 of the 32 prey's, so it can train to convergence."""
-    if isinstance(max_epochs, Mapping):
-        return int(max_epochs.get(role, 500))
-    return int(max_epochs)
+    return int(per_role(max_epochs, role, 500))
 
 
 def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,

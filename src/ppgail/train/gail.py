@@ -52,6 +52,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
+from ppgail.config import per_role
 from ppgail.metrics.swarm import swarm_metrics
 from ppgail.seeding import generator, seeded
 from ppgail.sim.arena import Arena
@@ -382,17 +383,18 @@ class GailTrainer:
         )
         metrics = {"perf/score_seconds": score_s[0]}
         clip = (lambda s, t: stab.es_clip(s, t, self.stab.clip_alpha)) if "es_clip" in self.stab else None
-        bc_w = float(c.get("bc_weight", 0.0) or 0.0)
-        bc_idx = self.ds.sample("train", int(c.get("bc_batch", 16)), generator=self.g_cpu) if bc_w > 0 else None
+        bc_w = {r: float(per_role(c.get("bc_weight"), r, 0.0) or 0.0) for r in self.roles}
+        bc_idx = (self.ds.sample("train", int(c.get("bc_batch", 16)), generator=self.g_cpu)
+                  if any(w > 0 for w in bc_w.values()) else None)
         for r in self.roles:  # predator first, then prey (Algorithm 1 lines 12-13)
             fit = rw.role_reward(
                 self.cfg.reward, r, res.mean(r)[:, None], None, res.pos, res.present,
                 int(self.ds.n_predators), self.arena.dist_scale,
             )
-            if bc_w > 0:  # the BC loss kept during training (issue "Learn the chase", lever 5)
+            if bc_w[r] > 0:  # the BC loss kept during training (issue "Learn the chase", lever 5)
                 mse = self.population_bc_mse(r, params[r], bc_idx)
                 metrics[f"es/{r}/bc_mse"] = float(mse[member_idx[r]].mean())
-                fit = fit - bc_w * mse
+                fit = fit - bc_w[r] * mse
             finite(f"{r} ES reward", fit[member_idx[r]], gen)
             self.es, infos = es_mod.tell_population(self.es, pop, {r: fit}, clip=clip, roles=(r,))
             for key, info in infos.items():
