@@ -120,9 +120,29 @@ def test_bptt_bc_loss_pulls_towards_expert_actions():
         BPTTTrainer(arena, pols, zero, init_fn(arena), {"bc_weight": 1.0}, g)
 
 
+def test_bptt_bc_weight_per_role_keeps_the_loss_of_the_named_role_only():
+    arena = tiny_arena()
+    ds = constant_expert(arena, 0.9)
+
+    def zero(win):
+        return {r: (w.x[:, 1:, :, 0, 0] * 0.0, w.agent_mask[:, 1:]) for r, w in win.items()}
+
+    pols = tiny_policies()
+    before = [p.detach().clone() for p in pols["predator"].parameters()]
+    tr = BPTTTrainer(arena, pols, zero, init_fn(arena),
+                     {**CFG, "bc_weight": {"prey": 1.0}, "horizon": 4, "worlds": 4},
+                     torch.Generator().manual_seed(0), bc_fn=expert_bc_fn(ds, 16))
+    m = tr.step()
+    assert "bptt/prey/bc" in m and "bptt/predator/bc" not in m
+    # zero reward and no BC term: the predator does not move
+    assert all(torch.equal(a, b) for a, b in zip(before, pols["predator"].parameters(), strict=True))
+
+
 def test_bptt_config_errors():
     with pytest.raises(ValueError, match="trainer.bptt_steps"):
         BPTTConfig.from_cfg({"bptt_steps": 0})
+    with pytest.raises(ValueError, match="trainer.bc_weight"):
+        BPTTConfig.from_cfg({"bc_weight": {"pray": 1.0}})
 
 
 @pytest.mark.parametrize("mode", ["embedding", "features", "both"])

@@ -74,6 +74,16 @@ def per_role(value, role: str, default):
     return value
 
 
+def role_weights(value, roles, key: str) -> dict[str, float]:
+    """``{role: weight}`` of a loss weight given once or per role (``train.bc_weight``,
+    ``trainer.bc_weight``); a role the mapping does not name gets 0. Raises ValueError naming
+    ``key`` on a negative weight or an unknown role."""
+    if not _per_role_ok(value if value is not None else 0.0, lambda e: float(e) >= 0):
+        raise ValueError(f"{key} = {value!r}: expected a number >= 0, or one per role "
+                         "({predator: a, prey: b})")
+    return {r: float(per_role(value, r, 0.0) or 0.0) for r in roles}
+
+
 def _per_role_ok(v, ok) -> bool:
     """``ok`` holds for ``v``, or for every value of a per-role mapping naming only roles."""
     if isinstance(v, Mapping):
@@ -129,8 +139,9 @@ def validate_config(cfg: DictConfig) -> None:
     _check(cfg, "bc.batch_size", lambda v: _int(v) >= 1, pos_int)
     _check(cfg, "bc.max_epochs", lambda v: _per_role_ok(v, lambda e: _int(e) >= 1),
            "an integer >= 1, or one per role ({predator: N, prey: M})")
-    _check(cfg, "train.bc_weight", lambda v: _per_role_ok(v, lambda e: float(e) >= 0),
-           "a number >= 0, or one per role ({predator: a, prey: b})")
+    for key in ("train.bc_weight", "trainer.bc_weight"):
+        _check(cfg, key, lambda v: _per_role_ok(v, lambda e: float(e) >= 0),
+               "a number >= 0, or one per role ({predator: a, prey: b})")
     _check(cfg, "bc.patience", lambda v: _int(v) >= 1, pos_int)
     for key in ("encoder.lr", "bc.lr"):
         _check(cfg, key, lambda v: float(v) > 0, pos)

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import torch
 
+from ppgail.config import role_weights
 from ppgail.sim.arena import Arena, ArenaState
 from ppgail.sim.rollout import roles_of
 from ppgail.train.gradcommon import (
@@ -69,7 +70,7 @@ class BPTTConfig:
     bptt_steps: int = 10
     lr: float = 1e-3
     max_grad_norm: float = 1.0
-    bc_weight: float = 0.0
+    bc_weight: float | dict = 0.0   # one weight, or {predator: a, prey: b}
 
     @classmethod
     def from_cfg(cls, node) -> BPTTConfig:
@@ -78,8 +79,9 @@ class BPTTConfig:
         for k in ("worlds", "horizon", "bptt_steps"):
             if int(getattr(c, k)) < 1:
                 raise ValueError(f"trainer.{k} must be >= 1, got {getattr(c, k)}")
-        if not float(c.lr) >= 0 or not float(c.bc_weight) >= 0:
-            raise ValueError(f"trainer.lr and trainer.bc_weight must be >= 0, got {c.lr}, {c.bc_weight}")
+        if not float(c.lr) >= 0:
+            raise ValueError(f"trainer.lr must be >= 0, got {c.lr}")
+        role_weights(c.bc_weight, ("predator", "prey"), "trainer.bc_weight")
         return c
 
 
@@ -133,10 +135,11 @@ class BPTTTrainer:
         self.arena, self.policies = arena, policies
         self.reward_fn, self.init_fn, self.g, self.bc_fn = reward_fn, init_fn, generator, bc_fn
         self.cfg = cfg if isinstance(cfg, BPTTConfig) else BPTTConfig.from_cfg(cfg)
-        if float(self.cfg.bc_weight) > 0 and bc_fn is None:
+        self.roles = roles_of(arena.n_predators)
+        self.bc_w = role_weights(self.cfg.bc_weight, self.roles, "trainer.bc_weight")
+        if any(w > 0 for w in self.bc_w.values()) and bc_fn is None:
             raise ValueError("trainer.bc_weight > 0 needs expert windows: pass bc_fn "
                              "(ppgail.train.bptt.expert_bc_fn)")
-        self.roles = roles_of(arena.n_predators)
         missing = [r for r in self.roles if r not in policies]
         if missing:
             raise ValueError(f"BPTTTrainer needs a policy for every role {self.roles}, missing {missing}")
@@ -149,17 +152,17 @@ class BPTTTrainer:
         it, c = self.iteration, self.cfg
         rewards = self.reward_fn(win)
         losses = {}
-        bc = self.bc_fn(self.policies, self.g) if float(c.bc_weight) > 0 else {}
+        bc = self.bc_fn(self.policies, self.g) if any(w > 0 for w in self.bc_w.values()) else {}
         for r in self.roles:
             reward, valid = rewards[r]
             v = valid.to(reward.dtype)
             check_finite(f"{r} reward", reward.detach()[valid.bool()], it)
             j = (reward * v).sum() / v.sum().clamp_min(1.0)
-            loss = -j + (float(c.bc_weight) * bc[r] if r in bc else 0.0)
+            loss = -j + (self.bc_w[r] * bc[r] if self.bc_w[r] > 0 else 0.0)
             check_finite(f"{r} BPTT loss", loss.detach(), it)
             losses[r] = loss
             stats[f"bptt/{r}/reward"] = stats.get(f"bptt/{r}/reward", 0.0) + float(j.detach())
-            if r in bc:
+            if self.bc_w[r] > 0:
                 stats[f"bptt/{r}/bc"] = stats.get(f"bptt/{r}/bc", 0.0) + float(bc[r].detach())
         grads = {}  # every role's gradient before any step: each graph holds both policies
         for k, r in enumerate(self.roles):

@@ -52,7 +52,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from ppgail.config import per_role
+from ppgail.config import role_weights
 from ppgail.metrics.swarm import swarm_metrics
 from ppgail.seeding import generator, seeded
 from ppgail.sim.arena import Arena
@@ -383,7 +383,7 @@ class GailTrainer:
         )
         metrics = {"perf/score_seconds": score_s[0]}
         clip = (lambda s, t: stab.es_clip(s, t, self.stab.clip_alpha)) if "es_clip" in self.stab else None
-        bc_w = {r: float(per_role(c.get("bc_weight"), r, 0.0) or 0.0) for r in self.roles}
+        bc_w = role_weights(c.get("bc_weight"), self.roles, "train.bc_weight")
         bc_idx = (self.ds.sample("train", int(c.get("bc_batch", 16)), generator=self.g_cpu)
                   if any(w > 0 for w in bc_w.values()) else None)
         for r in self.roles:  # predator first, then prey (Algorithm 1 lines 12-13)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import torch
 
+from ppgail.config import role_weights
 from ppgail.seeding import generator, seeded
 from ppgail.sim.rollout import initial_state
 from ppgail.train import relational
@@ -43,7 +44,8 @@ def make_updater(tr):
     for p in tr.policies.values():
         p.requires_grad_(True)
     tcfg = tr.cfg.trainer
-    bc_fn = expert_bc_fn(tr.ds, int(tcfg.get("bc_batch", 16))) if float(tcfg.get("bc_weight", 0) or 0) > 0 else None
+    bc_w = role_weights(tcfg.get("bc_weight"), tr.roles, "trainer.bc_weight")
+    bc_fn = expert_bc_fn(tr.ds, int(tcfg.get("bc_batch", 16))) if any(w > 0 for w in bc_w.values()) else None
 
     def init_fn(n: int, _g):
         return initial_state(tr.ds, tr.start_indices(n), tr.device)

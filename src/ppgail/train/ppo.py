@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from ppgail.config import role_weights
 from ppgail.models.mlp import MLP
 from ppgail.models.policy import attention
 from ppgail.sim.arena import Arena
@@ -66,7 +67,7 @@ class PPOConfig:
     value_hidden: tuple[int, ...] = (32, 32)
     max_grad_norm: float = 0.5
     normalize_advantage: bool = True
-    bc_weight: float = 0.0
+    bc_weight: float | dict = 0.0   # one weight, or {predator: a, prey: b}
 
     @classmethod
     def from_cfg(cls, node) -> PPOConfig:
@@ -145,10 +146,11 @@ class PPOTrainer:
         self.reward_fn, self.init_fn, self.g = reward_fn, init_fn, generator
         self.cfg = cfg if isinstance(cfg, PPOConfig) else PPOConfig.from_cfg(cfg)
         self.bc_fn = bc_fn
-        if float(self.cfg.bc_weight) > 0 and bc_fn is None:
+        self.roles = roles_of(arena.n_predators)
+        self.bc_w = role_weights(self.cfg.bc_weight, self.roles, "trainer.bc_weight")
+        if any(w > 0 for w in self.bc_w.values()) and bc_fn is None:
             raise ValueError("trainer.bc_weight > 0 needs expert windows: pass bc_fn "
                              "(ppgail.train.bptt.expert_bc_fn)")
-        self.roles = roles_of(arena.n_predators)
         missing = [r for r in self.roles if r not in policies]
         if missing:
             raise ValueError(f"PPOTrainer needs a policy for every role {self.roles}, missing {missing}")
@@ -244,9 +246,9 @@ class PPOTrainer:
                 for s in range(0, n - mb + 1, mb):
                     out = self.losses[r](flat[perm[s:s + mb]])
                     loss = sum(out[k] for k in sums if k in out.keys())
-                    if float(c.bc_weight) > 0:
+                    if self.bc_w[r] > 0:
                         bc = self.bc_fn({r: self.policies[r]}, self.g)[r]
-                        loss = loss + float(c.bc_weight) * bc
+                        loss = loss + self.bc_w[r] * bc
                         sums["bc"] = sums.get("bc", 0.0) + float(bc.detach())
                     check_finite(f"{r} PPO loss", loss, it)
                     self.opts[r].zero_grad(set_to_none=True)
