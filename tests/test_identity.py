@@ -207,6 +207,29 @@ def test_a_fish_detected_twice_for_two_frames_loses_only_the_extra_rows(bounce):
     assert (prey.groupby("frame").size() == 4).all() and prey["track_id"].nunique() == 4
 
 
+def test_a_fish_hidden_for_ten_frames_is_interpolated_inside_its_identity(bounce):
+    """Prey 3 is not seen in frames 30-39 (under the predator, say) and comes back under a new
+    track id: the identity joins the two fragments, and ``fill_gap`` puts the fish back where
+    it was (on its straight line), marked as not detected; a gap longer than ``fill_gap``
+    stays a gap."""
+    video, gt, bl = bounce
+    hidden = gt[~((gt["track_id"] == 3) & gt["frame"].between(30, 39))].copy()
+    hidden.loc[(hidden["track_id"] == 3) & (hidden["frame"] >= 40), "track_id"] = 9
+    out, rep = identify_recording(hidden, video, {**OPTS, "n_prey": 4}, 0, bl, 80)
+    prey = out[out["role"] == "prey"]
+    assert (prey.groupby("frame").size() == 4).all() and prey["track_id"].nunique() == 4
+    assert rep["gap_filling"] == {"max_gap": 15, "gaps_filled": 1, "rows_added": 10}
+    filled = prey[prey["confidence"].isna()].sort_values("frame")
+    truth = gt[(gt["track_id"] == 3) & gt["frame"].between(30, 39)].sort_values("frame")
+    assert filled["frame"].tolist() == list(range(30, 40))
+    err = np.hypot(filled["x"].to_numpy() - truth["x"].to_numpy(), filled["y"].to_numpy() - truth["y"].to_numpy())
+    assert err.max() < 0.1 * bl
+    assert evaluate_tracks(out, gt, threshold=bl)["mean"]["prey"]["count_mae"] == 0.0
+    short, rep_s = identify_recording(hidden, video, {**OPTS, "n_prey": 4, "fill_gap": 5}, 0, bl, 80)
+    assert rep_s["gap_filling"]["rows_added"] == 0
+    assert (short[short["role"] == "prey"].groupby("frame").size().loc[30:39] == 3).all()
+
+
 def test_animals_entering_are_flagged_and_bad_input_is_named(bounce, tmp_path):
     video, gt, bl = bounce
     late = gt[~((gt["track_id"] == 4) & (gt["frame"] < 50))]       # prey 4 swims in at frame 50

@@ -30,3 +30,4 @@ same_track_bonus: 2.0        # nats: a fragment continuing the same raw track ri
 min_confidence: 0.6           # assignments below this posterior are listed (and drawn grey "?")
 edge_frames: 30               # identities starting/ending further than this from the ends are flagged
 max_listed: 200               # entries per list in the report
+fill_gap: 15                  # interpolate gaps of up to this many frames inside an identity (occlusions, crossings); 0 = off

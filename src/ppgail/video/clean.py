@@ -158,6 +158,29 @@ def _steps(df: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     return step, gaps
 
 
+def fill_gaps(df: pd.DataFrame, max_gap: int) -> tuple[pd.DataFrame, dict[str, int]]:
+    """Interpolate linearly every gap of up to ``max_gap`` missing frames inside a track
+    (``confidence`` NaN: not detected). ``df`` must be sorted by recording, track and frame;
+    the new rows are appended at the end. Returns the table and ``{max_gap, gaps_filled,
+    rows_added}``."""
+    _, gaps = _steps(df)
+    fill = np.flatnonzero((gaps > 1) & (gaps <= max_gap + 1))
+    x, y, frame = df["x"].to_numpy(float), df["y"].to_numpy(float), df["frame"].to_numpy()
+    new = []
+    for i in fill:
+        g = int(gaps[i])
+        s = np.arange(1, g)[:, None] / g
+        p = np.array([x[i - 1], y[i - 1]]) + s * np.array([x[i] - x[i - 1], y[i] - y[i - 1]])
+        r = df.iloc[i]
+        new.append(pd.DataFrame({"recording": r["recording"], "frame": int(frame[i - 1]) + np.arange(1, g),
+                                 "track_id": r["track_id"], "role": r["role"], "x": p[:, 0], "y": p[:, 1],
+                                 "confidence": np.nan}))
+    if new:
+        df = pd.concat([df, *new], ignore_index=True)
+    return df, {"max_gap": int(max_gap), "gaps_filled": int(len(fill)),
+                "rows_added": int(sum(int(gaps[i]) - 1 for i in fill))}
+
+
 def clean_tracks(df: pd.DataFrame, opts: dict, corrections: pd.DataFrame | None = None,
                  body_length: float | None = None) -> tuple[pd.DataFrame, dict[str, Any], pd.DataFrame]:
     """Clean a tracks table; returns ``(tracks, report, attack_intervals)``.
@@ -237,23 +260,7 @@ def clean_tracks(df: pd.DataFrame, opts: dict, corrections: pd.DataFrame | None 
     report["speed_clipping"] = {"max_speed_px_per_frame": ms, "rows_clipped": clipped}
     # 4. gap filling
     max_gap = int(opts.get("max_gap", 5))
-    step, gaps = _steps(df)
-    fill = np.flatnonzero((gaps > 1) & (gaps <= max_gap + 1))
-    if len(fill):
-        new = []
-        for i in fill:
-            g = int(gaps[i])
-            s = np.arange(1, g)[:, None] / g
-            p0 = np.array([x[i - 1], y[i - 1]])
-            p1 = np.array([x[i], y[i]])
-            p = p0 + s * (p1 - p0)
-            r = df.iloc[i]
-            new.append(pd.DataFrame({"recording": r["recording"], "frame": int(df["frame"].iloc[i - 1]) + np.arange(1, g),
-                                     "track_id": r["track_id"], "role": r["role"], "x": p[:, 0], "y": p[:, 1],
-                                     "confidence": np.nan}))
-        df = pd.concat([df, *new], ignore_index=True)
-    report["gap_filling"] = {"max_gap": max_gap, "gaps_filled": int(len(fill)),
-                             "rows_added": int(sum(int(gaps[i]) - 1 for i in fill))}
+    df, report["gap_filling"] = fill_gaps(df, max_gap)
     # 5. short fragments
     min_len = int(opts.get("min_length", 10))
     n = df.groupby(["recording", "track_id"])["frame"].transform("size")

@@ -21,6 +21,11 @@ its video and
    overlapping in time never share an identity. Without enough global fragments the
    appearance term is left out (motion-only, marked in the report).
 
+5. fills the gaps inside each identity of up to ``fill_gap`` frames by linear interpolation
+   (``confidence`` NaN: not detected), as idtracker.ai interpolates its crossings: a prey
+   swimming under the predator or in a tight crossing is not seen, but the identity knows
+   where it went in and where it came out.
+
 Rows of fragments that get no identity (more fish visible than N) are left out and listed in
 the report with their frames, with a warning. Fragments are cut where they enter or leave the
 frames with more than N prey, so what is left out lies in those frames only. The predator
@@ -48,6 +53,7 @@ from ppgail.video.appearance import (
     predict_logits,
     train_idnet,
 )
+from ppgail.video.clean import fill_gaps
 from ppgail.video.fragments import cut_fragments, estimate_count, global_fragments
 from ppgail.video.io import probe
 
@@ -61,7 +67,7 @@ DEFAULTS: dict[str, Any] = {
     "accumulate_certainty": 0.8, "evidence_crops": 8, "appearance_weight": 1.0,
     "motion_sigma_bl": 0.5, "motion_sigma_growth": 0.3, "max_extrapolation": 10,
     "new_identity_cost": 12.0, "same_track_bonus": 2.0, "group_window": 3, "min_confidence": 0.6, "edge_frames": 30,
-    "max_listed": 200,
+    "max_listed": 200, "fill_gap": 15,
 }
 
 
@@ -79,6 +85,8 @@ def options(node: dict | None) -> dict[str, Any]:
             raise IdentityError(f"identity.{k} must be > 0, got {o[k]!r}")
     if not 0 <= float(o["holdout"]) < 1:
         raise IdentityError(f"identity.holdout must be in [0, 1), got {o['holdout']!r}")
+    if int(o["fill_gap"]) < 0:
+        raise IdentityError(f"identity.fill_gap must be >= 0 (frames), got {o['fill_gap']!r}")
     if o["n_prey"] is not None and int(o["n_prey"]) < 1:
         raise IdentityError(f"identity.n_prey must be >= 1 or null, got {o['n_prey']!r}")
     return o
@@ -137,6 +145,7 @@ def identify_recording(tracks: pd.DataFrame, video, opts: dict, seed: int, body_
     ident, conf = assign_fragments(T, anchor, app, o, body_length, n)
     out, listing = _output(frag, T, ident, conf, pred, o)
     rep.update(listing)
+    out, rep["gap_filling"] = _fill_identity_gaps(out, int(o["fill_gap"]))
     rep["identities"] = _coverage(out, n, tracks, o, rep)
     rep["seconds"] = round(time.perf_counter() - t0, 3)
     return out, rep
@@ -338,6 +347,15 @@ def _output(frag, T, ident, conf, pred, o):
         "unassigned": {"fragments": len(un), "rows": int(sum(u["rows"] for u in un)), "list": un[:mx]},
         "low_confidence": {"threshold": float(o["min_confidence"]), "fragments": len(low),
                            "rows": int(sum(u["rows"] for u in low)), "list": low[:mx]}}
+
+
+def _fill_identity_gaps(out: pd.DataFrame, max_gap: int) -> tuple[pd.DataFrame, dict]:
+    """Step 5: interpolate the prey identities' gaps of up to ``max_gap`` frames."""
+    is_prey = out["role"].astype(str) == "prey"
+    prey = out[is_prey].sort_values(["recording", "track_id", "frame"], kind="stable").reset_index(drop=True)
+    prey, rep = fill_gaps(prey, max_gap)
+    out = pd.concat([out[~is_prey], prey], ignore_index=True).sort_values(["frame", "track_id"], kind="stable")
+    return out.reset_index(drop=True), rep
 
 
 def _coverage(out, n, tracks, o, rep):
