@@ -275,6 +275,7 @@ def test_identify_stage_writes_tracks_and_report(make_cfg, bounce, tmp_path):
     assert rep["n_prey"] == 4 and rep["model"]["heldout_accuracy"] is not None
     md = res.summary.read_text()
     assert "prey identities: **4**" in md and "held-out accuracy" in md
+    assert "gaps inside identities interpolated (up to 15 frames): 0 (0 rows" in md
     # the stage takes the body length from the detections (a little off the render's): ~1 row off
     assert evaluate_tracks(tracks, gt, threshold=bl)["mean"]["prey"]["idf1"] > 0.99
     o = overlay.run(cfg)
@@ -308,3 +309,27 @@ def test_overlay_greys_out_low_confidence_rows(tmp_path):
     flagged = saturated_near(7, 1)
     assert flagged < 0.3 * saturated_near(7, 2)
     assert flagged < 0.3 * saturated_near(13, 1) and flagged < 0.5 * saturated_near(3, 1)
+
+
+def test_overlay_rings_interpolated_rows(tmp_path):
+    """Rows with confidence NaN (interpolated, not detected) get a ring around the fish."""
+    import cv2
+    from video_helpers import lines
+
+    from ppgail.video.io import read_frames
+    from ppgail.video.overlay import overlay_video
+
+    video, gtp, st, _ = render(tmp_path, lines(2, 16, speed=2.5, gap=40))
+    gt = pd.read_parquet(gtp)
+    gt.loc[(gt["track_id"] == 1) & gt["frame"].between(5, 9), "confidence"] = np.nan
+    out = overlay_video(video, tmp_path / "ov.mp4", gt, start=0, stop=16, progress=False)
+    frames = read_frames(out, [3, 7])
+
+    def saturated_below(t, tid):   # the trail runs along the fish's line: look 4-6 px below it
+        r = gt[(gt["frame"] == t) & (gt["track_id"] == tid)].iloc[0]
+        x, y = int(r["x"]), int(r["y"])
+        hsv = cv2.cvtColor(frames[t][y + 3:y + 7, x - 3:x + 4], cv2.COLOR_BGR2HSV)
+        return int((hsv[..., 1] > 120).sum())
+
+    assert saturated_below(7, 1) >= 3
+    assert saturated_below(3, 1) == 0 and saturated_below(7, 2) == 0

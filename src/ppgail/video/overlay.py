@@ -1,6 +1,7 @@
 """The QA overlay video (thesis §3.2.1 "visual validation"): detections, ids and short trails
 drawn over any stretch of the source video, to check ID switches by eye. Each identity keeps
-one colour; rows the identity stage could not assign confidently are drawn grey with "?".
+one colour; rows the identity stage could not assign confidently are drawn grey with "?", and
+interpolated rows (``confidence`` NaN: the fish was not detected there) get a ring.
 """
 
 from __future__ import annotations
@@ -44,7 +45,8 @@ def overlay_video(video: str | Path, out_path: str | Path, tracks: pd.DataFrame,
 
     Every id keeps one colour over the whole video. ``uncertain``: the identity report's
     low-confidence fragments (``{"identity", "frames": [first, last]}``): those rows are
-    drawn grey with ``id?``. A prey detection with no track row within its box gets a grey
+    drawn grey with ``id?``. Interpolated rows (``confidence`` NaN) get a ring in their
+    identity's colour. A prey detection with no track row within its box gets a grey
     ``?`` (a fragment left without identity, or a fish the tracker dropped)."""
     from ppgail.video.io import VideoReader
 
@@ -77,6 +79,9 @@ def overlay_video(video: str | Path, out_path: str | Path, tracks: pd.DataFrame,
                     for r, d in zip(cur.itertuples(), doubt[cur.index], strict=True):
                         q = trails.setdefault(int(r.track_id), deque(maxlen=trail))
                         q.append((int(r.x * scale), int(r.y * scale), t, bool(d)))
+                        if not np.isfinite(r.confidence):   # interpolated, not detected: a ring
+                            col = GREY if d else (0, 0, 255) if r.track_id == PREDATOR_ID else _colour(int(r.track_id))
+                            cv2.circle(img, q[-1][:2], 5 * th, col, th, cv2.LINE_AA)
                 for tid, q in list(trails.items()):
                     if not q or t - q[-1][2] > trail:
                         trails.pop(tid)
