@@ -125,6 +125,15 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
     assert set(lt.source) == {"expert", "gail_best", "gail_last", "bc", "random"}
     assert "final/long/bc/pursuit_alignment_mean" in out.metrics
     assert out.metrics["final/long/horizon"] == 8
+    # evaluate.role_swap: last.pt's prey with the BC predator, and the other way round
+    swap = at(root, EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.role_swap=true")
+    _, sw, _, sk = evaluate.policy_sets(swap, ds, ckpt, torch.device("cpu"))
+    assert list(sw)[-2:] == ["bc_predator_gail_prey", "gail_predator_bc_prey"] and not sk
+    assert sw["bc_predator_gail_prey"]["predator"] is sw["bc"]["predator"]
+    assert sw["bc_predator_gail_prey"]["prey"] is sw["gail_last"]["prey"]
+    assert sw["gail_predator_bc_prey"]["predator"] is sw["gail_last"]["predator"]
+    long_horizon.report(Context(swap, ds, arena, named, "arena units", torch.device("cpu"), sw), out)
+    assert "final/long/gail_predator_bc_prey/contact_rate" in out.metrics
     bad = at(root, EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.threat_radius=0")
     with pytest.raises(ValueError, match="evaluate.threat_radius"):
         long_horizon.report(Context(bad, ds, arena, named, "arena units", torch.device("cpu"),

@@ -166,3 +166,12 @@ def test_one_label_table_covers_every_plotted_metric():
     assert px["sparsity"][1] == "mean dist. to centre [px]"
     assert all("{u}" not in y for _, y in px.values())
     assert labels.label("unknown") == ("unknown", "unknown")
+
+
+def test_role_swaps_take_one_role_from_each_source():
+    src = {"gail_last": {"predator": "gP", "prey": "gY"}, "bc": {"predator": "bP", "prey": "bY"}}
+    sw = lh.role_swaps(src)
+    assert sw == {"bc_predator_gail_prey": {"predator": "bP", "prey": "gY"},
+                  "gail_predator_bc_prey": {"predator": "gP", "prey": "bY"}}
+    assert lh.role_swaps({"gail_last": {"prey": "gY"}, "bc": {"prey": "bY"}}) == {}   # prey only
+    assert lh.role_swaps({"gail_last": src["gail_last"]}) == {}                        # no BC

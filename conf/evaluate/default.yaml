@@ -48,3 +48,5 @@ evaluate:
   feature_k: 3              # same-role neighbours in the encoder-free transition features
   feature_points: 2000      # points per side of each feature Sinkhorn / energy evaluation
   feature_repeats: 10       # half splits of the initial states (mean ± sd; the band)
+  role_swap: false          # also roll out last.pt's prey with the BC predator and last.pt's predator
+                            # with the BC prey (sources bc_predator_gail_prey, gail_predator_bc_prey)

@@ -9,7 +9,9 @@ states of ``evaluate.horizon_episodes`` distinct VALIDATION windows:
   when the tracks do not provide ``horizon`` frames after enough initial windows the horizon
   is truncated to what they provide and the section says so (fewer than 2 steps: an error);
 * ``gail_best`` / ``gail_last``: the run's ``best.pt`` / ``last.pt``; ``bc``: ``paths.bc`` when
-  it exists; ``random``: freshly initialised policies of the same architecture.
+  it exists; ``random``: freshly initialised policies of the same architecture;
+* with ``evaluate.role_swap``, ``bc_predator_gail_prey`` and ``gail_predator_bc_prey``: one
+  role from ``last.pt``, the other from BC (:func:`role_swaps`).
 
 Metrics: the swarm metrics of §6.1 and the inter-group series of
 :mod:`ppgail.metrics.intergroup` (threat radius / contact distance from ``evaluate.*`` or
@@ -42,6 +44,18 @@ PLOT_SERIES = ("pursuit_alignment", "threatened_escape_alignment", "threatened_c
 
 class HorizonError(ValueError):
     """The expert reference cannot provide the requested horizon."""
+
+
+def role_swaps(sources: dict, gail: str = "gail_last") -> dict:
+    """The two mixed sources of ``evaluate.role_swap``: ``bc_predator_gail_prey`` (the GAIL
+    prey against the BC predator) and ``gail_predator_bc_prey``, from ``sources[gail]`` and
+    ``sources["bc"]``. They say which role's training moves a chase metric away from BC
+    (an empty dict without a BC source, a GAIL source or a predator)."""
+    g, b = sources.get(gail), sources.get("bc")
+    if g is None or b is None or "predator" not in g or "predator" not in b:
+        return {}
+    return {"bc_predator_gail_prey": {**g, "predator": b["predator"]},
+            "gail_predator_bc_prey": {**b, "predator": g["predator"]}}
 
 
 def video_reference(ds, idx: torch.Tensor, horizon: int, n: int):

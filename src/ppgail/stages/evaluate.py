@@ -115,6 +115,13 @@ def policy_sets(cfg, ds, ckpt: Path, device) -> tuple[dict, dict, dict, dict]:
     else:
         skipped["bc"] = f"no BC checkpoint at {bc_path}"
     sources["random"] = random_policies(gail, generator(int(cfg.seed), "evaluate/random"), device)
+    if cfg.evaluate.get("role_swap", False):
+        from ppgail.analysis.long_horizon import role_swaps
+
+        swaps = role_swaps(sources)
+        if not swaps:
+            skipped["role_swap"] = "evaluate.role_swap needs a predator, last.pt and a BC checkpoint"
+        sources.update(swaps)
     return named, sources, meta, skipped
 
 
