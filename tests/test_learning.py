@@ -54,3 +54,5 @@ def test_a_collapsed_encoder_is_measured_and_warned_about(make_cfg, caplog):
         assert "prey encoder is collapsed" in caplog.text and "critic.input=features" in caplog.text
         assert warn_collapsed_encoder(spread, "features") == []
         assert warn_collapsed_encoder({"prey": 0.8}, "both") == []
+        # per role: only the roles whose critic reads the embedding
+        assert warn_collapsed_encoder({"prey": 0.0, "predator": 0.0}, {"predator": "features", "prey": "both"}) == ["prey"]

@@ -1,6 +1,8 @@
 """The ``trainer`` group through the GAIL job: every trainer shares critics, metrics,
 checkpoints, resume and the NaN guard; options that do not combine are refused by name."""
 
+import math
+
 import pytest
 import torch
 
@@ -75,6 +77,26 @@ def test_shaped_reward_adds_the_per_agent_range_terms(make_cfg):
 def test_critic_on_relational_features(make_cfg):
     s = job.run(make_cfg("expert=couzin_predator_prey", "critic.input=features", "train.num_generations=2"))
     assert s.generations == 2
+
+
+@pytest.mark.parametrize("extra", [[], ["trainer=bptt", *GRAD]])
+def test_critic_input_per_role(make_cfg, extra):
+    """critic.input={predator: features, prey: embedding}: each critic reads its own input;
+    one ES generation and one BPTT iteration run on it."""
+    from ppgail.models.critic import N_RELATIONAL
+
+    tr = job.build(make_cfg("expert=couzin_predator_prey", "critic.input={predator:features,prey:embedding}",
+                            *extra), torch.device("cpu"))
+    assert tr.critic_modes == {"predator": "features", "prey": "embedding"}
+    assert tr.critic_mode == {"predator": "features", "prey": "embedding"}
+    assert tr._critic_in_dim("predator") == N_RELATIONAL
+    assert tr._critic_in_dim("prey") == int(tr.encoders["prey"].out_dim)
+    h, _ = tr.embed(("predator", "prey"), tr.collect_policy().windows)
+    assert set(h) == {"prey"}                      # the predator is not encoded for its critic
+    m, _ = tr.generation_step(None)
+    assert all(math.isfinite(v) for k, v in m.items() if k.startswith("critic/"))
+    with pytest.raises(ValueError, match="critic.input for predator must be one of"):
+        job.build(make_cfg("expert=couzin_predator_prey", "critic.input={predator:feature}"), torch.device("cpu"))
 
 
 @pytest.mark.parametrize("bad, match", [

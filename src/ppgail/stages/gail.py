@@ -104,17 +104,17 @@ def held_out_verdicts(trainer, ev_train, rs: RunState, rdir: Path) -> tuple[dict
 COLLAPSED_STD = 0.05
 
 
-def warn_collapsed_encoder(spread: dict, critic_mode: str) -> list[str]:
+def warn_collapsed_encoder(spread: dict, critic_mode: str | dict) -> list[str]:
     """Warn (and return the roles) when a role's frozen-encoder embedding std is below
-    :data:`COLLAPSED_STD` while its critic reads the embedding."""
-    if critic_mode == "features":
-        return []
-    bad = [r for r, v in spread.items() if v < COLLAPSED_STD]
+    :data:`COLLAPSED_STD` while its critic reads the embedding (``critic_mode``: one mode,
+    or one per role)."""
+    mode = {r: critic_mode.get(r, "embedding") if isinstance(critic_mode, dict) else critic_mode for r in spread}
+    bad = [r for r, v in spread.items() if v < COLLAPSED_STD and mode[r] != "features"]
     for r in bad:
         log.warning("the %s encoder is collapsed: its expert embeddings have std %.3f (VICReg "
                     "target 1), so a critic on them (critic.input=%s) has almost nothing to "
                     "tell expert from policy by; train the encoder longer (train.encoder_epochs, "
-                    "encoder.epochs) or use critic.input=features", r, spread[r], critic_mode)
+                    "encoder.epochs) or use critic.input=features", r, spread[r], mode[r])
     return bad
 
 

@@ -52,7 +52,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from ppgail.config import role_weights
+from ppgail.config import per_role, role_weights
 from ppgail.metrics.swarm import swarm_metrics
 from ppgail.seeding import generator, seeded
 from ppgail.sim.arena import Arena
@@ -115,7 +115,14 @@ class GailTrainer:
         self.trainer_name = str((cfg.get("trainer") or {}).get("name", "es"))
         if self.trainer_name not in TRAINERS:
             raise ValueError(f"trainer.name must be one of {list(TRAINERS)}, got {self.trainer_name!r}")
-        self.critic_mode = str(cfg.critic.get("input", "embedding"))
+        # critic.input: one mode for every role, or per role ({predator: both, prey: embedding})
+        raw_mode = cfg.critic.get("input", "embedding")
+        self.critic_modes = {r: str(per_role(raw_mode, r, "embedding")) for r in self.roles}
+        for r, m in self.critic_modes.items():
+            if m not in relational.CRITIC_INPUTS:
+                raise ValueError(f"critic.input for {r} must be one of {list(relational.CRITIC_INPUTS)}, got {m!r}")
+        modes = set(self.critic_modes.values())
+        self.critic_mode = modes.pop() if len(modes) == 1 else dict(self.critic_modes)   # what runs log
         if self.mode == "joint" and self.critic_mode != "embedding":
             raise ValueError(f"critic.input={self.critic_mode} does not combine with discriminator=joint "
                              "(the joint critic reads pooled embeddings); use discriminator=per_role")
@@ -190,7 +197,7 @@ class GailTrainer:
 
         if key == "joint":
             return sum(int(self.encoders[r].out_dim) for r in self.roles)
-        return critic_in_dim(self.critic_mode, int(self.encoders[key].out_dim))
+        return critic_in_dim(self.critic_modes[key], int(self.encoders[key].out_dim))
 
     # -- encoder / critic evaluation ----------------------------------------------------
     def encode(self, role: str, w: Windows, noise_std: float = 0.0, chunk: int | None = None) -> torch.Tensor:
@@ -216,7 +223,7 @@ class GailTrainer:
         for ``critic.input=features``) and windows ``win``: per role ``[B, T-1, A_r, d]``
         (``critic.input``, ``ppgail.train.relational``); joint ``[B, T-1, 1, 2z_pred + 2z_prey]``."""
         if key != "joint":
-            return relational.critic_input(self.critic_mode, h.get(key), win[key], key,
+            return relational.critic_input(self.critic_modes[key], h.get(key), win[key], key,
                                            int(self.ds.n_predators))
         am = {r: win[r].agent_mask for r in self.roles}
         vy = valid_transitions(am["prey"]).float()[..., None]
@@ -227,7 +234,7 @@ class GailTrainer:
     def embed(self, roles, win: dict, std: float = 0.0) -> tuple[dict, dict]:
         """Noisy windows and their embeddings (skipped for ``critic.input=features``)."""
         wn = {r: self.noisy(r, win[r], std) for r in roles}
-        h = {} if self.critic_mode == "features" else {r: self.encode(r, wn[r]) for r in roles}
+        h = {r: self.encode(r, wn[r]) for r in roles if self.critic_modes[r] != "features"}
         return h, wn
 
     def key_roles(self, key: str) -> tuple[str, ...]:

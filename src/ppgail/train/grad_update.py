@@ -19,7 +19,7 @@ def reward_fn(tr):
     the predator and ``-lambda_attack x`` the predator's range to its nearest prey (the
     relational range, in the feature scaling)."""
     base = relational.critic_reward_fn(tr.encoders, tr.critics, int(tr.ds.n_predators),
-                                       tr.critic_mode)
+                                       tr.critic_modes)
     rcfg = tr.cfg.reward
     shaped = str(rcfg.get("mode", "mean")) == "shaped" and int(tr.ds.n_predators) > 0
 

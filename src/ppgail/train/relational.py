@@ -99,21 +99,24 @@ def critic_input(mode: str, embedding: torch.Tensor | None, w: Windows, role: st
     return torch.cat([embedding, feats.to(embedding.dtype)], dim=-1), valid & tvalid
 
 
-def critic_reward_fn(encoders: dict, critics: dict, n_predators: int, mode: str = "embedding",
+def critic_reward_fn(encoders: dict, critics: dict, n_predators: int, mode: str | dict = "embedding",
                      rate_scale: float = 20.0):
     """The per-agent GAIL reward for :mod:`ppgail.train.ppo` / :mod:`ppgail.train.bptt`
     (per-role critics, ``discriminator=per_role``): ``fn(windows) -> {role: (score
     [B, T-1, A_r], valid)}``, the critic score of each agent's own transition (higher =
-    more expert-like, :mod:`ppgail.models.critic`) on ``critic.input=mode``. It keeps the
+    more expert-like, :mod:`ppgail.models.critic`) on ``critic.input=mode`` (one mode, or
+    ``{role: mode}``). It keeps the
     autograd graph (frozen encoder and critic pass gradients to the windows), so BPTT can
     use it; PPO calls it under ``no_grad``."""
-    check_critic_input(mode)
+    modes = dict(mode) if isinstance(mode, dict) else {r: mode for r in critics}
+    for m in modes.values():
+        check_critic_input(m)
 
     def fn(win: dict[str, Windows]) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
         out = {}
         for r, w in win.items():
-            emb = None if mode == "features" else encoders[r](w.x, w.mask, w.agent_mask)
-            h, valid = critic_input(mode, emb, w, r, n_predators, rate_scale)
+            emb = None if modes[r] == "features" else encoders[r](w.x, w.mask, w.agent_mask)
+            h, valid = critic_input(modes[r], emb, w, r, n_predators, rate_scale)
             out[r] = (critics[r](h), valid)
         return out
 
