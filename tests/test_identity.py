@@ -215,7 +215,8 @@ def test_a_fish_hidden_for_ten_frames_is_interpolated_inside_its_identity(bounce
     video, gt, bl = bounce
     hidden = gt[~((gt["track_id"] == 3) & gt["frame"].between(30, 39))].copy()
     hidden.loc[(hidden["track_id"] == 3) & (hidden["frame"] >= 40), "track_id"] = 9
-    out, rep = identify_recording(hidden, video, {**OPTS, "n_prey": 4}, 0, bl, 80)
+    motion = {"n_prey": 4, "min_crops_per_identity": 10**6}   # motion-only: no CNN to train here
+    out, rep = identify_recording(hidden, video, motion, 0, bl, 80)
     prey = out[out["role"] == "prey"]
     assert (prey.groupby("frame").size() == 4).all() and prey["track_id"].nunique() == 4
     assert rep["gap_filling"] == {"max_gap": 15, "gaps_filled": 1, "rows_added": 10}
@@ -225,7 +226,7 @@ def test_a_fish_hidden_for_ten_frames_is_interpolated_inside_its_identity(bounce
     err = np.hypot(filled["x"].to_numpy() - truth["x"].to_numpy(), filled["y"].to_numpy() - truth["y"].to_numpy())
     assert err.max() < 0.1 * bl
     assert evaluate_tracks(out, gt, threshold=bl)["mean"]["prey"]["count_mae"] == 0.0
-    short, rep_s = identify_recording(hidden, video, {**OPTS, "n_prey": 4, "fill_gap": 5}, 0, bl, 80)
+    short, rep_s = identify_recording(hidden, video, {**motion, "fill_gap": 5}, 0, bl, 80)
     assert rep_s["gap_filling"]["rows_added"] == 0
     assert (short[short["role"] == "prey"].groupby("frame").size().loc[30:39] == 3).all()
 
