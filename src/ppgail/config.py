@@ -68,7 +68,8 @@ def _int(v) -> int:
 
 def per_role(value, role: str, default):
     """A setting given once for every role, or per role as ``{predator: a, prey: b}`` (a role
-    the mapping does not name gets ``default``): ``bc.max_epochs``, ``train.bc_weight``."""
+    the mapping does not name gets ``default``): ``bc.max_epochs``, ``train.bc_weight``,
+    ``trainer.bc_weight``, ``critic.input``."""
     if isinstance(value, Mapping):
         return value.get(role, default)
     return value
