@@ -17,6 +17,7 @@ the seeds present) as reference lines; the table gives each seed next to its own
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 import pandas as pd
@@ -58,8 +59,6 @@ def collect(stores: list[str], sweep: str | None = None,
     names of the GAIL runs that have no long-horizon metrics. The references (expert, BC,
     random) are taken once per seed, so a selection should share one BC per seed: select
     with ``runs`` when a store holds runs started from differently trained BC policies."""
-    import re
-
     from mlflow.tracking import MlflowClient
 
     pattern = re.compile(runs) if runs else None

@@ -23,7 +23,7 @@ import hydra
 import torch
 from omegaconf import DictConfig
 
-from ppgail.config import CONF_DIR, active_stabilisers, setup_job
+from ppgail.config import CONF_DIR, active_stabilisers, per_role, setup_job
 from ppgail.train import run_state as rs_mod
 from ppgail.train.evaluation import METRICS, Evaluator, verdicts
 from ppgail.train.gail import GailTrainer, NonFiniteError  # noqa: F401  (re-exported)
@@ -108,7 +108,7 @@ def warn_collapsed_encoder(spread: dict, critic_mode: str | dict) -> list[str]:
     """Warn (and return the roles) when a role's frozen-encoder embedding std is below
     :data:`COLLAPSED_STD` while its critic reads the embedding (``critic_mode``: one mode,
     or one per role)."""
-    mode = {r: critic_mode.get(r, "embedding") if isinstance(critic_mode, dict) else critic_mode for r in spread}
+    mode = {r: per_role(critic_mode, r, "embedding") for r in spread}
     bad = [r for r, v in spread.items() if v < COLLAPSED_STD and mode[r] != "features"]
     for r in bad:
         log.warning("the %s encoder is collapsed: its expert embeddings have std %.3f (VICReg "
@@ -182,7 +182,7 @@ def run(cfg: DictConfig, callback=None) -> Summary:
             spread = ev.embedding_spread()
             base.update({f"encoder/{r}/embedding_std": v for r, v in spread.items()})
             tracker.log_metrics(base, step=0)
-            warn_collapsed_encoder(spread, trainer.critic_mode)
+            warn_collapsed_encoder(spread, trainer.critic_modes)
             print("[gail] expert band (MC, disjoint training-split expert batches of "
                   f"{ev.n_eval} windows): " + ", ".join(f"{k}={v:.4g}" for k, v in base.items()))
         M = trainer.M

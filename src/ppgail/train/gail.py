@@ -118,6 +118,8 @@ class GailTrainer:
         # critic.input: one mode for every role, or per role ({predator: both, prey: embedding})
         raw_mode = cfg.critic.get("input", "embedding")
         self.critic_modes = {r: str(per_role(raw_mode, r, "embedding")) for r in self.roles}
+        # train.bc_weight per role: ES fitness minus this x the member's BC MSE (lever bc_kept)
+        self.bc_w = role_weights(cfg.train.get("bc_weight"), self.roles, "train.bc_weight")
         for r, m in self.critic_modes.items():
             if m not in relational.CRITIC_INPUTS:
                 raise ValueError(f"critic.input for {r} must be one of {list(relational.CRITIC_INPUTS)}, got {m!r}")
@@ -390,7 +392,7 @@ class GailTrainer:
         )
         metrics = {"perf/score_seconds": score_s[0]}
         clip = (lambda s, t: stab.es_clip(s, t, self.stab.clip_alpha)) if "es_clip" in self.stab else None
-        bc_w = role_weights(c.get("bc_weight"), self.roles, "train.bc_weight")
+        bc_w = self.bc_w
         bc_idx = (self.ds.sample("train", int(c.get("bc_batch", 16)), generator=self.g_cpu)
                   if any(w > 0 for w in bc_w.values()) else None)
         for r in self.roles:  # predator first, then prey (Algorithm 1 lines 12-13)

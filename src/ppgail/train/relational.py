@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import torch
 
+from ppgail.config import per_role
 from ppgail.models.critic import CRITIC_INPUTS, N_RELATIONAL, check_critic_input, critic_in_dim
 from ppgail.sim.rollout import Windows
 
@@ -108,7 +109,7 @@ def critic_reward_fn(encoders: dict, critics: dict, n_predators: int, mode: str 
     ``{role: mode}``). It keeps the
     autograd graph (frozen encoder and critic pass gradients to the windows), so BPTT can
     use it; PPO calls it under ``no_grad``."""
-    modes = dict(mode) if isinstance(mode, dict) else {r: mode for r in critics}
+    modes = {r: per_role(mode, r, "embedding") for r in critics}
     for m in modes.values():
         check_critic_input(m)
 

@@ -29,6 +29,11 @@ def uncertain_mask(tracks: pd.DataFrame, uncertain: list[dict] | None) -> pd.Ser
     return m
 
 
+def _track_colour(tid: int, unsure: bool) -> tuple[int, int, int]:
+    """Grey for a flagged row, red for the predator, else the identity's own colour."""
+    return GREY if unsure else (0, 0, 255) if tid == PREDATOR_ID else _colour(tid)
+
+
 def _colour(i: int) -> tuple[int, int, int]:
     h = (i * 0.61803398875) % 1.0
     hsv = np.uint8([[[int(h * 179), 220, 230]]])
@@ -80,14 +85,14 @@ def overlay_video(video: str | Path, out_path: str | Path, tracks: pd.DataFrame,
                         q = trails.setdefault(int(r.track_id), deque(maxlen=trail))
                         q.append((int(r.x * scale), int(r.y * scale), t, bool(d)))
                         if not np.isfinite(r.confidence):   # interpolated, not detected: a ring
-                            col = GREY if d else (0, 0, 255) if r.track_id == PREDATOR_ID else _colour(int(r.track_id))
-                            cv2.circle(img, q[-1][:2], 5 * th, col, th, cv2.LINE_AA)
+                            cv2.circle(img, q[-1][:2], 5 * th, _track_colour(int(r.track_id), bool(d)), th,
+                                       cv2.LINE_AA)
                 for tid, q in list(trails.items()):
                     if not q or t - q[-1][2] > trail:
                         trails.pop(tid)
                         continue
                     unsure = q[-1][3]
-                    col = GREY if unsure else (0, 0, 255) if tid == PREDATOR_ID else _colour(tid)
+                    col = _track_colour(tid, unsure)
                     pts = np.array([(a, b) for a, b, _, _ in q], np.int32)
                     cv2.polylines(img, [pts[:, None, :]], False, col, th, cv2.LINE_AA)
                     if q[-1][2] == t:
