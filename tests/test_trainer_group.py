@@ -18,17 +18,18 @@ def _ov(trainer):
     return [f"trainer={trainer}", *(extra if trainer != "es" else [])]
 
 
-@pytest.mark.parametrize("trainer", ["ppo", "bptt"])
-def test_gradient_trainers_run_the_shared_loop_and_resume_exactly(tmp_path, trainer):
+@pytest.mark.parametrize("trainer, extra", [("ppo", []), ("bptt", []), ("ppo", ["trainer.roles=[predator]"])])
+def test_gradient_trainers_run_the_shared_loop_and_resume_exactly(tmp_path, trainer, extra):
     ov = ["debug=tiny", "tracker=none", "expert=couzin_predator_prey", "train.num_generations=4",
-          "train.checkpoint_every=2", *_ov(trainer)]
+          "train.checkpoint_every=2", *_ov(trainer), *extra]
+    grad_role = "predator" if extra else "prey"
     ref = job.run(compose([*ov, "run_name=ref"], root=tmp_path))
     assert ref.generations == 4 and set(ref.in_band) == {"predator", "prey"}
     a = run_state.load(tmp_path / "data/gail/couzin_predator_prey/ref/last.pt")["state"]
     assert a["updater"]["iteration"] == 4  # one policy iteration per generation, none lost
 
     def kill(tr, m):
-        assert f"{trainer}/prey/grad_norm" in m and "critic/prey/gap" in m
+        assert f"{trainer}/{grad_role}/grad_norm" in m and "critic/prey/gap" in m
         if tr.generation == 2:
             raise KeyboardInterrupt
 
@@ -40,6 +41,47 @@ def test_gradient_trainers_run_the_shared_loop_and_resume_exactly(tmp_path, trai
     for r in ("predator", "prey"):
         for k in a["policies"][r]:
             assert torch.allclose(a["policies"][r][k], b["policies"][r][k], atol=1e-6), (r, k)
+    for k in a["es"]:  # the ES roles of a per-role run resume their search distributions too
+        assert torch.allclose(a["es"][k]["theta"], b["es"][k]["theta"], atol=1e-6), k
+
+
+@pytest.mark.parametrize("trainer", ["ppo", "bptt"])
+def test_per_role_trainers_gradient_predator_es_prey(make_cfg, trainer):
+    """trainer.roles=[predator]: the gradient trainer updates only the predator, ES only the
+    prey; switching off either update (its learning rate 0) freezes exactly that role."""
+    def run(*extra):
+        tr = job.build(make_cfg("expert=couzin_predator_prey", *_ov(trainer), "trainer.roles=[predator]",
+                                *extra), torch.device("cpu"))
+        start = {r: p.get_flat("an").clone() for r, p in tr.policies.items()}
+        es0 = {k: s.theta.clone() for k, s in tr.es.items()}
+        ms = [tr.generation_step(None)[0] for _ in range(2)]
+        moved = {r: float((p.get_flat("an") - start[r]).norm()) for r, p in tr.policies.items()}
+        return tr, ms[-1], moved, es0
+
+    tr, m, moved, es0 = run()
+    assert tr.grad_roles == ("predator",) and tr.es_roles == ("prey",)
+    assert tr.trainer_label == f"{trainer}(predator)+es(prey)"
+    assert set(tr.updater.opts) == {"predator"}
+    assert f"{trainer}/predator/grad_norm" in m and f"{trainer}/prey/grad_norm" not in m
+    assert "es/prey/an/step_norm" in m and not any(k.startswith("es/predator/") for k in m)
+    assert moved["predator"] > 0 and moved["prey"] > 0
+    assert all(torch.equal(tr.es[k].theta, es0[k]) for k in es0 if k.startswith("predator/"))
+    assert not any(p.requires_grad for p in tr.policies["prey"].parameters())
+    _, _, moved, _ = run("trainer.lr=0")
+    assert moved["predator"] == 0 and moved["prey"] > 0
+    _, _, moved, _ = run("es.prey.lr=0")
+    assert moved["predator"] > 0 and moved["prey"] == 0
+
+
+@pytest.mark.parametrize("ov, match", [
+    (["trainer=es", "+trainer.roles=[predator]"], "trainer.roles=.*does not combine with trainer=es"),
+    (["trainer=ppo", "trainer.roles=[shark]"], r"trainer.roles=\['shark'\].*unknown: \['shark'\]"),
+    (["trainer=ppo", "trainer.roles=[]"], "must not be empty"),
+])
+def test_bad_trainer_roles_are_named(make_cfg, ov, match):
+    with pytest.raises(ValueError, match=match):
+        job.build(make_cfg("expert=couzin_predator_prey", *ov, *(GRAD if "trainer=ppo" in ov else [])),
+                  torch.device("cpu"))
 
 
 def test_resume_with_another_trainer_is_refused(tmp_path):

@@ -163,7 +163,7 @@ def run(cfg: DictConfig, callback=None) -> Summary:
         print(f"[gail] resuming {rdir} at generation {trainer.generation} (MLflow run {rs.run_id})")
     tracker = make_tracker(cfg)
     tags = {"run_dir": str(rdir), "stabilisers": ",".join(active_stabilisers(cfg)) or "none",
-            "trainer": trainer.trainer_name, "critic_input": trainer.critic_mode}
+            "trainer": trainer.trainer_label, "critic_input": trainer.critic_mode}
     sweep = _sweep_name(cfg)
     if sweep:
         tags["sweep"] = sweep

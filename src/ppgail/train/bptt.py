@@ -56,6 +56,7 @@ from ppgail.train.gradcommon import (
     detached,
     load_optim_state,
     optim_state,
+    trained_roles,
 )
 
 BCFn = Callable[[dict, torch.Generator], dict[str, torch.Tensor]]
@@ -71,10 +72,13 @@ class BPTTConfig:
     lr: float = 1e-3
     max_grad_norm: float = 1.0
     bc_weight: float | dict = 0.0   # one weight, or {predator: a, prey: b}
+    roles: tuple[str, ...] | None = None   # roles this trainer updates (None: every role)
 
     @classmethod
     def from_cfg(cls, node) -> BPTTConfig:
         kw = {k: node[k] for k in cls.__dataclass_fields__ if node is not None and k in node}
+        if kw.get("roles") is not None:
+            kw["roles"] = tuple(str(r) for r in kw["roles"])
         c = cls(**kw)
         for k in ("worlds", "horizon", "bptt_steps"):
             if int(getattr(c, k)) < 1:
@@ -127,6 +131,10 @@ class BPTTTrainer:
         generator: draws the action noise and start states.
         bc_fn: optional ``fn(policies, generator) -> {role: loss}`` (:func:`expert_bc_fn`),
             weighted by ``trainer.bc_weight``.
+
+    ``trainer.roles`` (default: every role) names the roles BPTT updates; the others act
+    with their current policies (their reactions stay in the graph, their weights get no
+    step) and are updated by the caller (the GAIL core's ES step).
     """
 
     def __init__(self, arena: Arena, policies: dict, reward_fn: RewardFn, init_fn: InitFn,
@@ -136,24 +144,27 @@ class BPTTTrainer:
         self.reward_fn, self.init_fn, self.g, self.bc_fn = reward_fn, init_fn, generator, bc_fn
         self.cfg = cfg if isinstance(cfg, BPTTConfig) else BPTTConfig.from_cfg(cfg)
         self.roles = roles_of(arena.n_predators)
+        self.train_roles = trained_roles(self.cfg.roles, self.roles)
         self.bc_w = role_weights(self.cfg.bc_weight, self.roles, "trainer.bc_weight")
-        if any(w > 0 for w in self.bc_w.values()) and bc_fn is None:
+        if any(self.bc_w[r] > 0 for r in self.train_roles) and bc_fn is None:
             raise ValueError("trainer.bc_weight > 0 needs expert windows: pass bc_fn "
                              "(ppgail.train.bptt.expert_bc_fn)")
         missing = [r for r in self.roles if r not in policies]
         if missing:
             raise ValueError(f"BPTTTrainer needs a policy for every role {self.roles}, missing {missing}")
-        self.params = {r: [p for p in policies[r].parameters() if p.requires_grad] for r in self.roles}
-        self.opts = {r: torch.optim.Adam(self.params[r], lr=float(self.cfg.lr)) for r in self.roles}
+        self.params = {r: [p for p in policies[r].parameters() if p.requires_grad] for r in self.train_roles}
+        self.opts = {r: torch.optim.Adam(self.params[r], lr=float(self.cfg.lr)) for r in self.train_roles}
         self.iteration = 0
         self.last_windows: list = []  # detached {role: Windows [W, K+1, ...]} per chunk of the last step
 
     def _update(self, win: dict, stats: dict) -> None:
         it, c = self.iteration, self.cfg
-        rewards = self.reward_fn(win)
+        trained = self.train_roles
+        rewards = self.reward_fn({r: win[r] for r in trained})
         losses = {}
-        bc = self.bc_fn(self.policies, self.g) if any(w > 0 for w in self.bc_w.values()) else {}
-        for r in self.roles:
+        bc = (self.bc_fn({r: self.policies[r] for r in trained}, self.g)
+              if any(self.bc_w[r] > 0 for r in trained) else {})
+        for r in trained:
             reward, valid = rewards[r]
             v = valid.to(reward.dtype)
             check_finite(f"{r} reward", reward.detach()[valid.bool()], it)
@@ -165,13 +176,13 @@ class BPTTTrainer:
             if self.bc_w[r] > 0:
                 stats[f"bptt/{r}/bc"] = stats.get(f"bptt/{r}/bc", 0.0) + float(bc[r].detach())
         grads = {}  # every role's gradient before any step: each graph holds both policies
-        for k, r in enumerate(self.roles):
+        for k, r in enumerate(trained):
             if not losses[r].requires_grad:  # e.g. a reward that does not depend on the actions
                 grads[r] = [None] * len(self.params[r])
             else:
                 grads[r] = torch.autograd.grad(losses[r], self.params[r], allow_unused=True,
-                                               retain_graph=k < len(self.roles) - 1)
-        for r in self.roles:
+                                               retain_graph=k < len(trained) - 1)
+        for r in trained:
             for p, gr in zip(self.params[r], grads[r], strict=True):
                 p.grad = None if gr is None else gr.detach()
             n = clip_checked(self.params[r], float(c.max_grad_norm), f"{r} BPTT", it)
@@ -215,4 +226,4 @@ class BPTTTrainer:
         return optim_state(self.iteration, self.opts, self.g)
 
     def load_state_dict(self, s: dict) -> None:
-        self.iteration = load_optim_state(s, self.roles, self.opts, self.g, "BPTT")
+        self.iteration = load_optim_state(s, self.train_roles, self.opts, self.g, "BPTT")

@@ -69,6 +69,7 @@ from ppgail.train import grad_update, relational
 from ppgail.train import rewards as rw
 from ppgail.train import stabilisers as stab
 from ppgail.train.stratify import sampler_from_cfg
+from ppgail.train.gradcommon import trained_roles
 
 TRAINERS = ("es", "ppo", "bptt")
 
@@ -175,7 +176,20 @@ class GailTrainer:
         self.g_cpu = generator(seed, "gail/sampling")
         self.g_dev = generator(seed, "gail/noise", device)
         self.sampler = sampler_from_cfg(ds, (cfg.get("trainer") or {}).get("stratify"))
-        self.updater = self._make_updater() if self.trainer_name != "es" else None
+        # trainer.roles (ppo/bptt): the roles the gradient trainer updates; ES updates the rest
+        tnode = cfg.get("trainer") or {}
+        if self.trainer_name == "es":
+            if tnode.get("roles") is not None:
+                raise ValueError(f"trainer.roles={list(tnode.roles)} does not combine with trainer=es "
+                                 "(ES updates every role); use trainer=ppo or trainer=bptt with trainer.roles")
+            self.grad_roles: tuple[str, ...] = ()
+        else:
+            self.grad_roles = trained_roles(tnode.get("roles"), self.roles)
+        self.es_roles = tuple(r for r in self.roles if r not in self.grad_roles)
+        # what runs are tagged with: "ppo", or "ppo(predator)+es(prey)" for per-role trainers
+        self.trainer_label = (self.trainer_name if not (self.grad_roles and self.es_roles) else
+                              f"{self.trainer_name}({'+'.join(self.grad_roles)})+es({'+'.join(self.es_roles)})")
+        self.updater = self._make_updater() if self.grad_roles else None
         self.generation = 0
         # evaluation batch size: as large as train.eval_batch allows with disjoint expert halves
         self.n_expert = int(ds.split["train"].numel())
@@ -360,8 +374,10 @@ class GailTrainer:
     # -- Algorithm 1 lines 12-13 ---------------------------------------------------------
     def es_step(self, gen: int) -> dict:
         c = self.cfg.train
-        self.es, params, pop = es_mod.ask_population(self.es, self.roles, SUBMODULES, self.g_dev)
-        member_idx = {r: pop.members(r, self.device) for r in self.roles}
+        roles = self.es_roles
+        self.es, params, pop = es_mod.ask_population(self.es, roles, SUBMODULES, self.g_dev)
+        member_idx = {r: pop.members(r, self.device) for r in roles}
+        keys = tuple(k for k in self.critic_keys if k == "joint" or k in roles)
         idx = self.start_indices(int(c.episodes))
         init = initial_state(self.ds, idx, self.device)
         E = init.pos.shape[0]
@@ -372,7 +388,7 @@ class GailTrainer:
             # score each role only on the members that perturb that role (joint: all roles')
             ts = time.perf_counter()
             out = {}
-            for k in self.critic_keys:
+            for k in keys:
                 mem = member_idx[k] if k != "joint" else torch.arange(p, device=self.device)
                 rows = (mem[:, None] * E + torch.arange(E, device=self.device)).reshape(-1)
                 sub = {r: win[r].index(rows) for r in self.key_roles(k)}
@@ -394,8 +410,8 @@ class GailTrainer:
         clip = (lambda s, t: stab.es_clip(s, t, self.stab.clip_alpha)) if "es_clip" in self.stab else None
         bc_w = self.bc_w
         bc_idx = (self.ds.sample("train", int(c.get("bc_batch", 16)), generator=self.g_cpu)
-                  if any(w > 0 for w in bc_w.values()) else None)
-        for r in self.roles:  # predator first, then prey (Algorithm 1 lines 12-13)
+                  if any(bc_w[r] > 0 for r in roles) else None)
+        for r in roles:  # predator first, then prey (Algorithm 1 lines 12-13)
             fit = rw.role_reward(
                 self.cfg.reward, r, res.mean(r)[:, None], None, res.pos, res.present,
                 int(self.ds.n_predators), self.arena.dist_scale,
@@ -432,17 +448,17 @@ class GailTrainer:
         t1 = time.perf_counter()
         metrics = self.update_critics(col.windows, gen)              # lines 6-11
         t2 = time.perf_counter()
-        if self.updater is None:                                     # lines 12-13
-            metrics.update(self.es_step(gen))
-        else:
-            metrics.update(self.updater.step())
+        if self.updater is not None:                                 # lines 12-13
+            metrics.update(self.updater.step())                      # trainer.roles (ppo/bptt)
+        if self.es_roles:
+            metrics.update(self.es_step(gen))                        # the other roles: ES
         t3 = time.perf_counter()
         # where a generation's time goes (benchmarks/README.md "ES generation phases")
         metrics.update({"perf/collect_seconds": t1 - t0, "perf/critic_seconds": t2 - t1,
                         "perf/update_seconds": t3 - t2})
         for e in self.emas.values():                                 # line 14
             stab.ema_update(e, gen, self.stab.ema_start, self.stab.ema_every)
-        if "param_decay" in self.stab and self.updater is None:      # line 15
+        if "param_decay" in self.stab and self.es_roles:             # line 15
             self.es = stab.param_decay(self.es, float(self.cfg.train.gamma))
         sw = swarm_metrics(col.pos[:, 1:], col.heading[:, 1:], col.present[:, 1:], int(self.ds.n_predators))
         for k, v in sw.items():

@@ -41,11 +41,12 @@ def reward_fn(tr):
 def make_updater(tr):
     from ppgail.train.bptt import BPTTTrainer, expert_bc_fn
 
-    for p in tr.policies.values():
-        p.requires_grad_(True)
+    for r in tr.grad_roles:  # the ES roles (trainer.roles) keep their weights out of autograd
+        tr.policies[r].requires_grad_(True)
     tcfg = tr.cfg.trainer
     bc_w = role_weights(tcfg.get("bc_weight"), tr.roles, "trainer.bc_weight")
-    bc_fn = expert_bc_fn(tr.ds, int(tcfg.get("bc_batch", 16))) if any(w > 0 for w in bc_w.values()) else None
+    bc_fn = (expert_bc_fn(tr.ds, int(tcfg.get("bc_batch", 16)))
+             if any(bc_w[r] > 0 for r in tr.grad_roles) else None)
 
     def init_fn(n: int, _g):
         return initial_state(tr.ds, tr.start_indices(n), tr.device)

@@ -128,6 +128,20 @@ def set_generator_state(g: torch.Generator, state: torch.Tensor) -> None:
     g.set_state(state.to(torch.uint8).cpu())  # CPU and CUDA generators both take a CPU byte tensor
 
 
+def trained_roles(names, roles: tuple[str, ...]) -> tuple[str, ...]:
+    """``trainer.roles`` resolved against the expert's ``roles``: every role when ``names`` is
+    None, else those names in role order. An unknown or empty list is refused naming
+    ``trainer.roles`` and the roles there are."""
+    if names is None:
+        return tuple(roles)
+    names = [str(n) for n in names]
+    bad = [n for n in names if n not in roles]
+    if bad or not names:
+        raise ValueError(f"trainer.roles={names}: each must be one of this expert's roles {list(roles)}"
+                         + (f" (unknown: {bad})" if bad else " and the list must not be empty"))
+    return tuple(r for r in roles if r in names)
+
+
 def optim_state(iteration: int, opts: dict, g: torch.Generator, **extra) -> dict:
     """Resume state of a gradient trainer: iteration, per-role optimisers, generator, and
     ``extra`` ``{name: {role: module}}`` (e.g. PPO's value nets); the policies are the caller's."""

@@ -47,6 +47,7 @@ from ppgail.train.gradcommon import (
     decide,
     load_optim_state,
     optim_state,
+    trained_roles,
 )
 
 
@@ -68,6 +69,7 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     normalize_advantage: bool = True
     bc_weight: float | dict = 0.0   # one weight, or {predator: a, prey: b}
+    roles: tuple[str, ...] | None = None   # roles this trainer updates (None: every role)
 
     @classmethod
     def from_cfg(cls, node) -> PPOConfig:
@@ -75,7 +77,11 @@ class PPOConfig:
         for k in cls.__dataclass_fields__:
             if node is not None and k in node:
                 v = node[k]
-                kw[k] = tuple(int(h) for h in v) if k == "value_hidden" else v
+                if k == "value_hidden":
+                    v = tuple(int(h) for h in v)
+                elif k == "roles" and v is not None:
+                    v = tuple(str(r) for r in v)
+                kw[k] = v
         c = cls(**kw)
         for k in ("worlds", "horizon", "epochs", "minibatch"):
             if int(getattr(c, k)) < 1:
@@ -133,6 +139,10 @@ class PPOTrainer:
         cfg: the ``trainer`` config node (:class:`PPOConfig`).
         generator: draws actions, start states and minibatch orders (on the arena's device).
         bc_fn: optional ``fn(policies, generator) -> {role: loss}`` for ``trainer.bc_weight``.
+
+    ``trainer.roles`` (default: every role) names the roles PPO updates; the other roles
+    still act in the rollouts with their current policies (sampled actions) and are updated
+    by the caller (the GAIL core's ES step, ``ppgail.train.gail``).
     """
 
     def __init__(self, arena: Arena, policies: dict, reward_fn: RewardFn, init_fn: InitFn,
@@ -147,8 +157,9 @@ class PPOTrainer:
         self.cfg = cfg if isinstance(cfg, PPOConfig) else PPOConfig.from_cfg(cfg)
         self.bc_fn = bc_fn
         self.roles = roles_of(arena.n_predators)
+        self.train_roles = trained_roles(self.cfg.roles, self.roles)
         self.bc_w = role_weights(self.cfg.bc_weight, self.roles, "trainer.bc_weight")
-        if any(w > 0 for w in self.bc_w.values()) and bc_fn is None:
+        if any(self.bc_w[r] > 0 for r in self.train_roles) and bc_fn is None:
             raise ValueError("trainer.bc_weight > 0 needs expert windows: pass bc_fn "
                              "(ppgail.train.bptt.expert_bc_fn)")
         missing = [r for r in self.roles if r not in policies]
@@ -158,7 +169,7 @@ class PPOTrainer:
         self.iteration = 0
         self.last_windows: list = []  # {role: Windows [W, H+1, ...]} of the last step
         self.values, self.losses, self.gae, self.opts = {}, {}, {}, {}
-        for r in self.roles:
+        for r in self.train_roles:
             pol = policies[r]
             value = ValueNet(pol.in_features, c.value_hidden).to(arena.device)
             actor = ProbabilisticActor(
@@ -270,9 +281,9 @@ class PPOTrainer:
         win, acts = self.collect()
         self.last_windows = [win]  # for the GAIL core's critic update (cut_windows)
         with torch.no_grad():
-            rewards = self.reward_fn(win)
+            rewards = self.reward_fn({r: win[r] for r in self.train_roles})
         batches, stats = {}, {}
-        for r in self.roles:
+        for r in self.train_roles:
             reward, valid = rewards[r]
             a, logp = acts[r]
             if reward.shape != a.shape or valid.shape != a.shape:
@@ -295,4 +306,4 @@ class PPOTrainer:
         return optim_state(self.iteration, self.opts, self.g, values=self.values)
 
     def load_state_dict(self, s: dict) -> None:
-        self.iteration = load_optim_state(s, self.roles, self.opts, self.g, "PPO", values=self.values)
+        self.iteration = load_optim_state(s, self.train_roles, self.opts, self.g, "PPO", values=self.values)
