@@ -60,6 +60,7 @@ train:
   run_dir: null              # checkpoints; null = ${paths.gail}/<run_name or expert-confighash>
   bc_weight: 0.0            # >0: ES fitness minus bc_weight x BC MSE of each candidate (BC loss kept); or per role {predator: a, prey: b}
   bc_batch: 16               # expert windows of that BC term per generation
+  null_fitness: []           # null control: roles whose ES critic fitness is replaced by N(0,1) noise (BC term kept)
   encoder_epochs: 3          # VICReg epochs of the encoder a GAIL job trains when missing (fingerprinted);
                              # null = encoder.epochs, i.e. the encoder stage's encoder
 

@@ -197,3 +197,33 @@ def test_chase_ablation_sweep_runs_on_joblib_with_one_mlflow_run_per_job(tmp_pat
 def test_time_budget_stops_the_run_and_still_reports(make_cfg):
     s = job.run(make_cfg("train.num_generations=50", "train.time_budget_s=0"))
     assert s.generations == 0 and "final/last/prey/feat_sinkhorn_mean" in s.final
+
+
+def test_null_fitness_steps_without_the_critic(make_cfg):
+    """train.null_fitness=[predator]: the predator's ES step no longer depends on its critic
+    (a random walk, the null control); without it, the same change of critic changes the step.
+    (critic.input=features: the tiny encoder's embeddings are collapsed, the features are not.)"""
+    import copy
+
+    def steps(*extra):
+        tr = job.build(make_cfg("expert=couzin_predator_prey", "critic.input=features", *extra),
+                       torch.device("cpu"))
+        saved = (copy.deepcopy(tr.es), tr.g_cpu.get_state(), tr.g_dev.get_state())
+        out = []
+        for flip in (False, True):
+            tr.es = copy.deepcopy(saved[0])
+            tr.g_cpu.set_state(saved[1]), tr.g_dev.set_state(saved[2])
+            if flip:
+                with torch.no_grad():
+                    last = list(tr.critics["predator"].parameters())
+                    last[-2].mul_(-1.0), last[-1].mul_(-1.0)   # the score's sign: ranks reversed
+            tr.es_step(0)
+            out.append({k: s.theta.clone() for k, s in tr.es.items() if k.startswith("predator/")})
+        return out, saved[0]
+
+    (a, b), start = steps("train.null_fitness=[predator]")
+    assert all(torch.equal(a[k], b[k]) and not torch.equal(a[k], start[k].theta) for k in a)
+    (a, b), _ = steps()
+    assert any(not torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(ValueError, match="train.null_fitness"):
+        job.build(make_cfg("expert=couzin_predator_prey", "train.null_fitness=[shark]"), torch.device("cpu"))

@@ -186,6 +186,12 @@ class GailTrainer:
         else:
             self.grad_roles = trained_roles(tnode.get("roles"), self.roles)
         self.es_roles = tuple(r for r in self.roles if r not in self.grad_roles)
+        # train.null_fitness: the null control, ES of these roles on noise instead of the critic
+        self.null_fitness = tuple(str(r) for r in (cfg.train.get("null_fitness") or ()))
+        bad = [r for r in self.null_fitness if r not in self.es_roles]
+        if bad:
+            raise ValueError(f"train.null_fitness={list(self.null_fitness)}: {bad} not among the roles ES "
+                             f"updates in this run {list(self.es_roles)}")
         # what runs are tagged with: "ppo", or "ppo(predator)+es(prey)" for per-role trainers
         self.trainer_label = (self.trainer_name if not (self.grad_roles and self.es_roles) else
                               f"{self.trainer_name}({'+'.join(self.grad_roles)})+es({'+'.join(self.es_roles)})")
@@ -416,6 +422,8 @@ class GailTrainer:
                 self.cfg.reward, r, res.mean(r)[:, None], None, res.pos, res.present,
                 int(self.ds.n_predators), self.arena.dist_scale,
             )
+            if r in self.null_fitness:  # null control: what ES does with no signal (a random walk)
+                fit = torch.randn(fit.shape, generator=self.g_cpu).to(fit)
             if bc_w[r] > 0:  # the BC loss kept during training (issue "Learn the chase", lever 5)
                 mse = self.population_bc_mse(r, params[r], bc_idx)
                 metrics[f"es/{r}/bc_mse"] = float(mse[member_idx[r]].mean())
