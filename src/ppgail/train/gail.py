@@ -68,8 +68,8 @@ from ppgail.train import es as es_mod
 from ppgail.train import grad_update, relational
 from ppgail.train import rewards as rw
 from ppgail.train import stabilisers as stab
-from ppgail.train.stratify import sampler_from_cfg
 from ppgail.train.gradcommon import trained_roles
+from ppgail.train.stratify import sampler_from_cfg
 
 TRAINERS = ("es", "ppo", "bptt")
 
