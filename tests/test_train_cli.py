@@ -88,6 +88,9 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     assert (chase.lever_name, chase.train.bc_weight) == ("bc_kept", 10.0)
     assert "bc_pretrain" in active_stabilisers(chase)
     assert dict(chase.bc.max_epochs) == {"predator": 500, "prey": 30}
+    # PPO for the predator beside ES for the prey; the thesis experiment keeps ES for both
+    assert (chase.trainer.name, list(chase.trainer.roles), chase.trainer.bc_weight) == ("ppo", ["predator"], 1.0)
+    assert t4.trainer.name == "es" and t4.trainer.get("roles") is None
     assert compose(["expert=couzin_predator_prey", "lever=none"]).train.bc_weight == 0.0
     assert dict(t4.critic.predator) == {"lr": 2e-4, "lambda_gp": 10.0, "noise": 0.005, "balance": 2}
     t5 = compose(["experiment=thesis_video"])

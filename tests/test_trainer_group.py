@@ -121,7 +121,7 @@ def test_critic_on_relational_features(make_cfg):
     assert s.generations == 2
 
 
-@pytest.mark.parametrize("extra", [[], ["trainer=bptt", *GRAD]])
+@pytest.mark.parametrize("extra", [["trainer=es"], ["trainer=bptt", *GRAD]])
 def test_critic_input_per_role(make_cfg, extra):
     """critic.input={predator: features, prey: embedding}: each critic reads its own input;
     one ES generation and one BPTT iteration run on it."""
@@ -206,7 +206,7 @@ def test_null_fitness_steps_without_the_critic(make_cfg):
     import copy
 
     def steps(*extra):
-        tr = job.build(make_cfg("expert=couzin_predator_prey", "critic.input=features", *extra),
+        tr = job.build(make_cfg("expert=couzin_predator_prey", "trainer=es", "critic.input=features", *extra),
                        torch.device("cpu"))
         saved = (copy.deepcopy(tr.es), tr.g_cpu.get_state(), tr.g_dev.get_state())
         out = []
@@ -227,3 +227,6 @@ def test_null_fitness_steps_without_the_critic(make_cfg):
     assert any(not torch.equal(a[k], b[k]) for k in a)
     with pytest.raises(ValueError, match="train.null_fitness"):
         job.build(make_cfg("expert=couzin_predator_prey", "train.null_fitness=[shark]"), torch.device("cpu"))
+    with pytest.raises(ValueError, match=r"train.null_fitness=\['predator'\]: \['predator'\] not among the roles ES"):
+        job.build(make_cfg("expert=couzin_predator_prey", "trainer=ppo_predator", "train.null_fitness=[predator]",
+                           *GRAD), torch.device("cpu"))

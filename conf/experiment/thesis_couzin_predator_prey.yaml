@@ -8,6 +8,7 @@ defaults:
   - override /stabiliser: [ema, es_clip, disc_noise, param_decay]   # pretrain: False
   - override /lever: none                   # the thesis has no chase lever (the expert's default is bc_kept)
   - override /bc: default                   # nor per-role BC epochs
+  - override /trainer: es                   # Algorithm 1 for both roles (the expert's default is ppo_predator)
 
 expert:
   max_steps: 500                            # max_steps

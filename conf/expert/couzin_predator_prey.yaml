@@ -12,6 +12,10 @@ defaults:
   # `lever=none` gives ES from random policies (the thesis' setting, random-level chase).
   - override /lever@_global_.lever: bc_kept
   - override /bc@_global_.bc: per_role
+  # PPO for the predator, ES for the prey (docs/results.md "The predator's drift is a random
+  # walk"): ES moves the predator like its null control and closes in on the prey; PPO keeps
+  # contact at the expert's level. `trainer=es` gives ES for both roles (the thesis).
+  - override /trainer@_global_.trainer: ppo_predator
 name: couzin_predator_prey
 source: couzin
 n_prey: 32

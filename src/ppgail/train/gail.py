@@ -131,7 +131,8 @@ class GailTrainer:
                              "(the joint critic reads pooled embeddings); use discriminator=per_role")
         if self.mode == "joint" and self.trainer_name != "es":
             raise ValueError(f"trainer={self.trainer_name} does not combine with discriminator=joint: "
-                             "its per-agent rewards come from each role's own critic; use discriminator=per_role")
+                             "its per-agent rewards come from each role's own critic; use discriminator=per_role, "
+                             "or trainer=es")
         self.T = int(ds.roles[self.roles[0]].x.shape[1])
         self.M = int(cfg.train.num_generations)
         self.arena = Arena.from_cfg(cfg.env, int(ds.n_prey), int(ds.n_predators), device)
