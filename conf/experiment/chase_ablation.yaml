@@ -8,13 +8,13 @@
 defaults:
   - override /expert: couzin_predator_prey
 sweep: chase_ablation
-run_name: chase-${trainer.name}-${lever_name}-s${seed}
+run_name: chase-${trainer.label}-${lever_name}-s${seed}
 train:
   num_generations: 200
   time_budget_s: 600
 hydra:
   sweeper:
     params:
-      trainer: es,ppo,bptt
+      trainer: es,ppo,bptt,ppo_predator
       lever: none,protect_aug,critic_features,stratified,bc_start,bc_kept,pooled_noise
       seed: 0,1,2

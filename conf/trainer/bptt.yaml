@@ -1,6 +1,7 @@
 # Differentiable rollouts through the arena (MGAIL-style, ppgail.train.bptt): reparameterised
 # Gaussian turns, truncated BPTT, frozen critic score as reward. Refuses env.boundary=periodic.
 name: bptt
+label: bptt                # what run names call this option
 worlds: 64
 horizon: 30              # steps per world per iteration
 bptt_steps: 10           # truncation length (10-30); one Adam step per chunk

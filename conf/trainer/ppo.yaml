@@ -1,6 +1,7 @@
 # GAIL with per-agent rewards and clipped PPO (ppgail.train.ppo, TorchRL ClipPPOLoss + GAE).
 # Every agent's reward is the critic score of its own transition. docs/trainers.md
 name: ppo
+label: ppo                # what run names call this option
 worlds: 64               # parallel arena worlds per iteration
 horizon: 32              # steps per world per iteration (truncated, bootstrapped by GAE)
 epochs: 4                # PPO epochs over each batch

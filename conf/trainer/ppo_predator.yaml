@@ -4,3 +4,4 @@ defaults:
   - ppo
   - _self_
 roles: [predator]
+label: ppo_predator
