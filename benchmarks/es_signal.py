@@ -10,7 +10,7 @@ differences ``R+ - R-``: the differences that set the ES step (eq. 9). 1 means t
 the same whichever start states are drawn; 0 means it is noise.
 
     .venv/bin/python benchmarks/es_signal.py paths.root=<root> seed=0 \\
-        expert=couzin_predator_prey --checkpoint <run dir>/last.pt --episodes 2 8 [--asks 6]
+        expert=couzin_predator_prey trainer=es --checkpoint <run dir>/last.pt --episodes 2 8 [--asks 6]
 
 Any other argument is a Hydra override of the run's configuration (the one it was trained
 with). docs/results.md "The predator's drift is a random walk" has the figures.
