@@ -26,7 +26,9 @@ Algorithm 1, line by line, as implemented here:
      of ``train.pert_steps`` steps from ``train.episodes`` shared expert initial states
      (``ppgail.sim.rollout``), the fitness is the role's critic score (``reward=mean``) or the
      shaped reward (``reward=shaped``); the predator's step is applied first, then the prey's
-     (``es_clip`` bounds each step);
+     (``es_clip`` bounds each step). With ``trainer.roles`` (ppo/bptt) the gradient trainer
+     updates only those roles and this ES step the others (``trainer=ppo_predator``; a role
+     in ``train.null_fitness`` gets noise as its fitness, the null control);
 14.  EMA update;
 15.  ``param_decay``: ES lr and sigma times ``train.gamma``.
 
