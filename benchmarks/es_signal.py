@@ -26,34 +26,18 @@ import numpy as np
 import torch
 
 from ppgail.config import compose
-from ppgail.sim.rollout import evaluate_population, initial_state
+from ppgail.sim.rollout import initial_state
 from ppgail.stages import gail as job
 from ppgail.train import es as es_mod
 from ppgail.train import run_state
 from ppgail.train.gail import SUBMODULES
 
 
-def member_fitness(tr, params, pop, episodes: int, steps: int, g: torch.Generator) -> dict:
+def member_fitness(tr, params, pop, episodes: int, g: torch.Generator) -> dict:
     """Critic-score fitness ``{role: [P]}`` of the population ``params`` from ``episodes``
-    start states drawn with ``g`` (the scoring of ``GailTrainer.es_step``, without BC)."""
-    idx = tr.ds.sample("train", episodes, generator=g)
-    init = initial_state(tr.ds, idx, tr.device)
-    members = {r: pop.members(r, tr.device) for r in tr.roles}
-
-    def score_fn(win, p):
-        out = {}
-        for k in tr.critic_keys:
-            mem = members[k] if k != "joint" else torch.arange(p, device=tr.device)
-            rows = (mem[:, None] * episodes + torch.arange(episodes, device=tr.device)).reshape(-1)
-            s, v = tr.scores({r: win[r].index(rows) for r in tr.key_roles(k)}, (k,))[k]
-            total, count = torch.zeros(p, device=tr.device), torch.zeros(p, device=tr.device)
-            total[mem] = (s * v).reshape(len(mem), -1).sum(1)
-            count[mem] = v.reshape(len(mem), -1).sum(1).float()
-            for r in tr.key_roles(k):
-                out[r] = (total, count)
-        return out
-
-    res = evaluate_population(tr.arena, tr.policies, params, init, steps, tr.T, score_fn, pop.size, g)
+    start states drawn with ``g`` (``GailTrainer.score_population``, as ``es_step``; no BC)."""
+    init = initial_state(tr.ds, tr.ds.sample("train", episodes, generator=g), tr.device)
+    res, _ = tr.score_population(params, pop, init, g)
     return {r: res.mean(r) for r in tr.roles}
 
 
@@ -79,8 +63,8 @@ def main() -> None:
         for a in range(args.asks):
             _, params, pop = es_mod.ask_population(tr.es, tr.roles, SUBMODULES,
                                                    torch.Generator().manual_seed(100 + a))
-            fa = member_fitness(tr, params, pop, episodes, steps, torch.Generator().manual_seed(1000 + a))
-            fb = member_fitness(tr, params, pop, episodes, steps, torch.Generator().manual_seed(2000 + a))
+            fa = member_fitness(tr, params, pop, episodes, torch.Generator().manual_seed(1000 + a))
+            fb = member_fitness(tr, params, pop, episodes, torch.Generator().manual_seed(2000 + a))
             for b, (r, _m) in enumerate(pop.blocks):
                 rows, n = pop.rows(b), pop.n
                 da = (fa[r][rows][:n] - fa[r][rows][n:]).cpu().numpy()

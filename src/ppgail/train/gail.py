@@ -381,20 +381,18 @@ class GailTrainer:
         return metrics
 
     # -- Algorithm 1 lines 12-13 ---------------------------------------------------------
-    def es_step(self, gen: int) -> dict:
-        c = self.cfg.train
-        roles = self.es_roles
-        self.es, params, pop = es_mod.ask_population(self.es, roles, SUBMODULES, self.g_dev)
+    def score_population(self, params: dict, pop, init, generator: torch.Generator | None = None):
+        """Roll the population ``params`` (layout ``pop``, :func:`es_mod.ask_population`) from
+        the shared initial states ``init [E, A]`` for ``train.pert_steps`` steps and score each
+        role's critic only on the members that perturb that role (``joint``: every member).
+        Returns the :class:`~ppgail.sim.rollout.PopulationResult` and the seconds spent scoring."""
+        roles = tuple(dict.fromkeys(r for r, _ in pop.blocks))
         member_idx = {r: pop.members(r, self.device) for r in roles}
         keys = tuple(k for k in self.critic_keys if k == "joint" or k in roles)
-        idx = self.start_indices(int(c.episodes))
-        init = initial_state(self.ds, idx, self.device)
         E = init.pos.shape[0]
-
         score_s = [0.0]
 
         def score_fn(win: dict[str, Windows], p: int):
-            # score each role only on the members that perturb that role (joint: all roles')
             ts = time.perf_counter()
             out = {}
             for k in keys:
@@ -412,10 +410,18 @@ class GailTrainer:
             score_s[0] += time.perf_counter() - ts
             return out
 
-        res = evaluate_population(
-            self.arena, self.policies, params, init, int(c.pert_steps), self.T, score_fn, pop.size, self.g_dev,
-        )
-        metrics = {"perf/score_seconds": score_s[0]}
+        res = evaluate_population(self.arena, self.policies, params, init, int(self.cfg.train.pert_steps),
+                                  self.T, score_fn, pop.size, generator)
+        return res, score_s[0]
+
+    def es_step(self, gen: int) -> dict:
+        c = self.cfg.train
+        roles = self.es_roles
+        self.es, params, pop = es_mod.ask_population(self.es, roles, SUBMODULES, self.g_dev)
+        member_idx = {r: pop.members(r, self.device) for r in roles}
+        init = initial_state(self.ds, self.start_indices(int(c.episodes)), self.device)
+        res, score_s = self.score_population(params, pop, init, self.g_dev)
+        metrics = {"perf/score_seconds": score_s}
         clip = (lambda s, t: stab.es_clip(s, t, self.stab.clip_alpha)) if "es_clip" in self.stab else None
         bc_w = self.bc_w
         bc_idx = (self.ds.sample("train", int(c.get("bc_batch", 16)), generator=self.g_cpu)
