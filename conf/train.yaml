@@ -51,7 +51,14 @@ train:
   episodes: 2                # expert initial states per perturbation (shared by all members)
   eval_batch: 128            # windows per distribution-metric evaluation (capped, see docs)
   baseline_mc: 20            # Monte-Carlo repeats of the expert-vs-expert baseline (§4.6)
-  select_on: feat_sinkhorn   # best.pt: lowest worst-role <metric>/band ratio (feat_sinkhorn | feat_energy | sinkhorn | mmd)
+  select_on: feat_sinkhorn   # best.pt: lowest worst-role <metric>/band ratio (feat_sinkhorn | feat_energy | sinkhorn | mmd
+                             # | long/feat_sinkhorn, which needs long_eval.every > 0)
+  long_eval:                 # in-run long-horizon evaluation on TRAINING states (ppgail.train.long_eval)
+    every: 0                 # every k generations (and the last); 0 = off
+    horizon: 200             # steps, as the evaluate stage's judge (evaluate.horizon)
+    episodes: 16             # training-split initial states (fixed per run)
+    repeats: 3               # half-split repeats of the feature Sinkhorn and its band
+    points: 1000             # transitions per half (subsampled; the evaluate stage uses 2000)
   final_batches: 10          # held-out verdicts: fresh validation batches per checkpoint (mean +/- sd)
   mmd_bandwidth: null        # RBF bandwidth; null = median heuristic
   sinkhorn_blur: 0.05        # geomloss blur (entropic regularisation scale)

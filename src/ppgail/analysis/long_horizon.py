@@ -75,24 +75,37 @@ def video_reference(ds, idx: torch.Tensor, horizon: int, n: int):
     return torch.tensor(order), st, frames - 1
 
 
-def reference(ctx, horizon: int, n: int):
-    """``(init windows, expert states, steps, note)`` per the module docstring."""
+def reference_from(cfg, ds, pool: torch.Tensor, horizon: int, n: int, device,
+                   generator: torch.Generator):
+    """``(init windows, expert states, steps, note)`` from the shuffled window ``pool``: the
+    Couzin model of the expert config from the first ``n`` windows' states, or the chained
+    expert tracks of up to ``4 n`` of them (:func:`video_reference`). Shared by the evaluate
+    stage (validation windows) and the in-run ``ppgail.train.long_eval`` (training windows)."""
     from ppgail.analysis.runs import couzin_model
     from ppgail.sim.rollout import initial_state
 
-    cfg, ds = ctx.cfg, ctx.ds
     if str(cfg.expert.get("source", "")) == "couzin" and cfg.expert.get("couzin"):
-        idx = ctx.windows(n, "long_horizon")
-        ro = couzin_rollout(couzin_model(cfg, ds, ctx.device), initial_state(ds, idx, ctx.device),
-                            horizon, ctx.generator("long_horizon/couzin"))
+        idx = pool[:n]
+        ro = couzin_rollout(couzin_model(cfg, ds, device), initial_state(ds, idx, device),
+                            horizon, generator)
         st = {"pos": ro.pos, "heading": ro.heading, "present": ro.present}
         return idx, st, horizon, "the Couzin model of the expert config from the same states"
-    idx = ctx.windows(max(4 * n, n), "long_horizon")
-    idx, st, steps = video_reference(ds, idx, horizon, n)
+    idx, st, steps = video_reference(ds, pool[:max(4 * n, n)], horizon, n)
     note = "the expert tracks chained from each initial window"
     if steps < horizon:
-        note += (f"; TRUNCATED to {steps} steps (evaluate.horizon={horizon}: the tracks provide "
-                 f"no longer consecutive clips from {len(idx)} validation windows)")
+        note += (f"; TRUNCATED to {steps} steps (the tracks provide no longer consecutive "
+                 f"clips from {len(idx)} windows)")
+    return idx, st, steps, note
+
+
+def reference(ctx, horizon: int, n: int):
+    """``(init windows, expert states, steps, note)`` per the module docstring, from
+    validation windows (:func:`reference_from`)."""
+    idx, st, steps, note = reference_from(ctx.cfg, ctx.ds, ctx.windows(4 * n, "long_horizon"),
+                                          horizon, n, ctx.device,
+                                          ctx.generator("long_horizon/couzin"))
+    if steps < horizon:
+        note = note.replace("windows)", f"validation windows; evaluate.horizon={horizon})")
     return idx, st, steps, note
 
 
@@ -133,8 +146,10 @@ def metric_table(series: dict, ref_key: str = "expert") -> pd.DataFrame:
 
 
 def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points: int,
-                  generator: torch.Generator) -> pd.DataFrame:
-    """Rows (source, role, distance): mean/sd over ``repeats`` half splits (module docstring)."""
+                  generator: torch.Generator, band: dict | None = None) -> pd.DataFrame:
+    """Rows (source, role, distance): mean/sd over ``repeats`` half splits (module docstring).
+    ``band`` (``{(role, distance): upper}``, from an earlier table of the same reference)
+    skips the reference-against-itself rows and judges against those edges instead."""
     e = states[ref_key]["pos"].shape[0]
     if e < 4:
         raise ValueError(f"the feature band needs >= 4 initial states, got {e} "
@@ -150,6 +165,8 @@ def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points
         for role in standardiser.mean:
             xa = torch.cat([feats[ref_key][i][role] for i in a])
             for src in states:
+                if band is not None and src == ref_key:
+                    continue
                 yb = torch.cat([feats[src][i][role] for i in b])
                 if xa.shape[0] < 2 or yb.shape[0] < 2:
                     continue
@@ -162,8 +179,11 @@ def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points
                      else math.nan, "repeats": len(v)})
     tab = pd.DataFrame(rows)
     if not tab.empty:
-        ref = tab[tab.source == ref_key].set_index(["role", "distance"])
-        upper = ref["mean"] + 2 * ref["std"]
+        if band is None:
+            ref = tab[tab.source == ref_key].set_index(["role", "distance"])
+            upper = ref["mean"] + 2 * ref["std"]
+        else:
+            upper = band
         tab["band_upper"] = [float(upper.get((r, d), math.nan))
                              for r, d in zip(tab.role, tab.distance, strict=True)]
         tab["in_band"] = (tab["mean"] <= tab["band_upper"]).astype(float)

@@ -27,6 +27,7 @@ from ppgail.config import CONF_DIR, active_stabilisers, per_role, setup_job
 from ppgail.train import run_state as rs_mod
 from ppgail.train.evaluation import METRICS, Evaluator, verdicts
 from ppgail.train.gail import GailTrainer, NonFiniteError  # noqa: F401  (re-exported)
+from ppgail.train.long_eval import long_sustained
 from ppgail.train.run_state import ResumeError, RunState, Summary, run_dir
 
 log = logging.getLogger(__name__)
@@ -95,6 +96,8 @@ def held_out_verdicts(trainer, ev_train, rs: RunState, rdir: Path) -> tuple[dict
     for name, pols in sources.items():
         held = ev.held_out(pols, K, name)
         out.update(verdicts(held, band, rs.history, ev_train.baseline, trainer.M, name))
+    if ev_train.long.enabled:
+        out.update(long_sustained(rs.history, trainer.roles, trainer.M))
     bands = {s: {r: {k: {"mean": b.mean, "std": b.std, "upper": b.upper} for k, b in d.items()}
                  for r, d in bd.items()}
              for s, bd in (("train", ev_train.baseline), (split if split == "val" else "heldout", band))}
@@ -133,6 +136,11 @@ def verdict_text(summary: Summary) -> str:
             lines.append(f"  {src:4s} {role:8s} {metric:14s} {f[key]:.4g} +/- {f[f'{base}_std']:.3g}  "
                          f"band <= {f[f'{base}_band_upper']:.4g}: {ok}; sustained "
                          f"{'n/a' if math.isnan(sus) else f'{sus:.0%}'}")
+    for key in sorted(k for k in summary.final if k.startswith("final/long_sustained/")):
+        v = summary.final[key]
+        lines.append(f"  long-horizon (training states, train.long_eval) {key.split('/')[2]} "
+                     f"feat_sinkhorn inside its band in the last 20 %: "
+                     f"{'n/a' if math.isnan(v) else f'{v:.0%}'}")
     if summary.best_generation is not None:
         lines.append(f"  best.pt = generation {summary.best_generation}, selected as the minimum of the "
                      "in-run training-split evaluations (its values above are held-out, not the selected minimum)")
@@ -179,6 +187,8 @@ def run(cfg: DictConfig, callback=None) -> Summary:
                 for k, b in d.items():
                     base[f"baseline/{r}/{k}_mean"] = b.mean
                     base[f"baseline/{r}/{k}_std"] = b.std
+            if ev.long.enabled:  # the reference of the long-horizon curves (training states)
+                base.update(ev.long.expert_metrics())
             spread = ev.embedding_spread()
             base.update({f"encoder/{r}/embedding_std": v for r, v in spread.items()})
             tracker.log_metrics(base, step=0)
@@ -212,7 +222,7 @@ def run(cfg: DictConfig, callback=None) -> Summary:
                 m["perf/elapsed_s"] = time.perf_counter() - t_start
                 rs.pending.append((gen, m))
                 rs.last.update(m)
-                evals = {k: v for k, v in m.items() if k.startswith("eval/")}
+                evals = {k: v for k, v in m.items() if k.startswith(("eval/", "long/"))}
                 if evals:
                     rs.history.append((gen, evals))
                 score = trainer.best_key(m)

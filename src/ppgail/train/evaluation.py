@@ -19,10 +19,14 @@
 * **Sustained** (:func:`sustained`): the fraction of in-run evaluations in the last 20 % of
   generations that sit inside the band.
 
+* **Long horizon** (``train.long_eval``, :mod:`ppgail.train.long_eval`): every
+  ``train.long_eval.every`` generations, the feature Sinkhorn of ``horizon``-step rollouts from
+  training-split states against the expert from the same states, ``long/*``.
+
 The best checkpoint is *selected* on the in-run training-split evaluations
 (``train.select_on``, default the encoder-free ``feat_sinkhorn``: the worst role's value over
-its band's upper edge); its reported values are the held-out ones, measured on batches that
-played no part in the selection.
+its band's upper edge; ``long/feat_sinkhorn`` selects on the long-horizon one); its reported
+values are the held-out ones, measured on batches that played no part in the selection.
 """
 
 from __future__ import annotations
@@ -55,6 +59,10 @@ class Evaluator:
         self.points = int(ecfg.get("feature_points", 2000))
         self.std = tf.fit_standardiser(trainer.ds, self.k)
         self.radius, self.contact = intergroup.configured_radii(trainer.cfg, trainer.ds)
+        from ppgail.train.long_eval import LongHorizon
+
+        self.long = LongHorizon(trainer, trainer.cfg.train.get("long_eval") or {}, self.std,
+                                self.radius, self.contact)
 
     # -- one comparison ------------------------------------------------------------------
     def metric_pair(self, role: str, ew: Windows, pw: Windows, g: torch.Generator,

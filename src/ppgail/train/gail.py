@@ -459,11 +459,18 @@ class GailTrainer:
         at its start: the weights that collected (and so were scored on) this generation's
         windows — the weights ``best.pt`` must hold (issue "scored = saved")."""
         gen = self.generation
-        t0 = time.perf_counter()
+        t0 = t_gen = time.perf_counter()
         snap = {"policies": self.snapshot(), "g_cpu": self.g_cpu.get_state(), "g_dev": self.g_dev.get_state()}
+        metrics = {}
+        long = getattr(evaluator, "long", None)
+        if long is not None and long.due(gen, self.M - 1):
+            # the snapshot's weights, own random streams: training is the same with it on or off
+            metrics.update(long.evaluate(self.rollout_policies(), gen))
+            t0 = time.perf_counter()
+            metrics["perf/long_eval_seconds"] = t0 - t_gen
         col = self.collect_policy()                                  # line 5
         t1 = time.perf_counter()
-        metrics = self.update_critics(col.windows, gen)              # lines 6-11
+        metrics.update(self.update_critics(col.windows, gen))        # lines 6-11
         t2 = time.perf_counter()
         if self.updater is not None:                                 # lines 12-13
             metrics.update(self.updater.step())                      # trainer.roles (ppo/bptt)
@@ -489,13 +496,16 @@ class GailTrainer:
             # its own stream per generation, so re-scoring best.pt reproduces the value
             metrics.update(evaluator.evaluate(col, generator(int(self.cfg.seed), f"eval/gen{gen}")))
         t4 = time.perf_counter()
-        metrics["perf/gen_seconds"] = t4 - t0
+        metrics["perf/gen_seconds"] = t4 - t_gen
         metrics["perf/metrics_seconds"] = t4 - t3
         metrics["ema/active"] = float(any(stab.ema_ready(e) for e in self.emas.values()))
         return metrics, snap
 
     def best_key(self, metrics: dict) -> float:
         """Selection score of a generation (lower is better): the worst role's
-        ``train.select_on`` metric relative to its band, ``inf`` when not evaluated."""
+        ``train.select_on`` metric relative to its band, ``inf`` when not evaluated. A bare
+        name (``feat_sinkhorn``) is the in-run ``eval/`` curve; ``long/feat_sinkhorn`` the
+        long-horizon one (:mod:`ppgail.train.long_eval`)."""
         key = str(self.cfg.train.get("select_on", "feat_sinkhorn"))
-        return float(metrics.get(f"eval/{key}_band_ratio", math.inf))
+        name = key if "/" in key else f"eval/{key}"
+        return float(metrics.get(f"{name}_band_ratio", math.inf))

@@ -1,0 +1,151 @@
+"""In-run long-horizon evaluation on TRAINING-split initial states (issue "Learn the chase").
+
+The in-run curves of :class:`ppgail.train.evaluation.Evaluator` compare windows cut from the
+generation's ``train.init_steps``-step rollouts (50 by default) with expert windows. The judge of
+the chase is 200 steps long (``ppgail.analysis.long_horizon``), and a policy can match the
+expert for 50 steps and still lose its school by step 200 (docs/results.md, session 8). This
+module measures the judge's quantity during training, so that ``best.pt`` can be selected on it
+(``train.select_on=long/feat_sinkhorn``) without ever touching the validation split:
+
+* ``train.long_eval.episodes`` distinct TRAINING windows (drawn once per run from the seed) give
+  the initial states; the reference is the expert from the same states for
+  ``train.long_eval.horizon`` steps (:func:`ppgail.analysis.long_horizon.reference_from`: the
+  Couzin model of the expert config, or the chained expert tracks of a video expert);
+* every ``train.long_eval.every`` generations the rollout policies run from those states with
+  their own noise stream (``long/gen<g>``, so re-running a generation reproduces the value);
+* the encoder-free feature Sinkhorn of each role, half of the reference episodes against the
+  complementary half of the policy's, ``train.long_eval.repeats`` times, over the band of the
+  reference against itself (:func:`ppgail.analysis.long_horizon.feature_table`, the evaluate
+  stage's computation): ``long/<role>/feat_sinkhorn``, ``long/<role>/feat_sinkhorn_band_ratio``
+  and the worst role's ``long/feat_sinkhorn_band_ratio``;
+* the inter-group summary and polarization of the same rollouts, ``long/<metric>``, beside the
+  reference's values logged once as ``long/expert/<metric>``.
+
+The evaluate stage's long-horizon section is the report on held-out (validation) states; this
+is its training-split twin, used for selection and curves only.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from ppgail.metrics import intergroup
+from ppgail.metrics.swarm import swarm_metrics
+from ppgail.seeding import generator
+from ppgail.sim.rollout import initial_state, policy_rollout
+
+DISTANCE = "feat_sinkhorn"
+
+
+def summary(st: dict, npred: int, radius: float, contact: float) -> dict[str, float]:
+    """Polarization and the inter-group summary of states ``pos [E, S, A, 2]`` etc."""
+    out = {k: v for k, v in intergroup.intergroup_summary(
+        st["pos"][:, 1:], st["heading"][:, 1:], st["present"][:, 1:], npred, radius,
+        contact).items() if not math.isnan(v)}
+    sw = swarm_metrics(st["pos"][:, 1:], st["heading"][:, 1:], st["present"][:, 1:], npred)
+    if "polarization" in sw:
+        v = float(torch.nanmean(sw["polarization"].double()))
+        if math.isfinite(v):
+            out["polarization"] = v
+    return out
+
+
+class LongHorizon:
+    """Long rollouts of a trainer's policies against the expert from the same training states."""
+
+    def __init__(self, trainer, node, standardiser, radius: float, contact: float):
+        self.t = trainer
+        self.every = int(node.get("every", 0))
+        self.horizon = int(node.get("horizon", 200))
+        self.episodes = int(node.get("episodes", 16))
+        self.repeats = int(node.get("repeats", 3))
+        self.points = int(node.get("points", 1000))
+        if self.every < 0 or self.horizon < 1 or self.episodes < 4 or self.repeats < 2:
+            raise ValueError(
+                "train.long_eval needs every >= 0 (0 = off), horizon >= 1, episodes >= 4 (two "
+                "halves of >= 2 for the band) and repeats >= 2 (the band's sd); got "
+                f"every={self.every}, horizon={self.horizon}, episodes={self.episodes}, "
+                f"repeats={self.repeats}")
+        sel = str(trainer.cfg.train.get("select_on", ""))
+        if sel.startswith("long/") and (self.every == 0 or sel != f"long/{DISTANCE}"):
+            raise ValueError(
+                f"train.select_on={sel} selects on the in-run long-horizon evaluation: it needs "
+                f"train.long_eval.every > 0 (got {self.every}) and the metric long/{DISTANCE}")
+        self.std, self.radius, self.contact = standardiser, radius, contact
+        self._ref = None
+
+    @property
+    def enabled(self) -> bool:
+        return self.every > 0
+
+    def due(self, gen: int, last: int) -> bool:
+        return self.enabled and (gen % self.every == 0 or gen == last)
+
+    def reference(self):
+        """``(initial states, expert states, steps, note, band)``, built once; ``band`` is
+        ``{(role, distance): upper edge}`` of the reference against itself (mean + 2 sd over
+        the half splits)."""
+        if self._ref is None:
+            from ppgail.analysis.long_horizon import feature_table, reference_from
+
+            ds = self.t.ds
+            pool = ds.split["train"]
+            g = generator(int(self.t.cfg.seed), "long/windows")
+            idx = pool.cpu()[torch.randperm(pool.numel(), generator=g)]
+            idx, st, steps, note = reference_from(
+                self.t.cfg, ds, idx, self.horizon, self.episodes, self.t.device,
+                generator(int(self.t.cfg.seed), "long/expert", self.t.device))
+            band = feature_table({"expert": st}, "expert", self.std, self.repeats, self.points,
+                                 generator(int(self.t.cfg.seed), "long/band"))
+            upper = {(r.role, r.distance): float(r.band_upper) for r in band.itertuples()}
+            self._ref = (initial_state(ds, idx, self.t.device), st, steps, note, upper)
+        return self._ref
+
+    def expert_metrics(self) -> dict:
+        """The reference's own ``long/expert/<metric>`` (logged once, for the curves)."""
+        _, st, _, _, _ = self.reference()
+        s = summary(st, int(self.t.ds.n_predators), self.radius, self.contact)
+        return {f"long/expert/{k}": v for k, v in s.items()}
+
+    def evaluate(self, policies: dict, gen: int) -> dict:
+        """``long/*`` of ``policies`` at generation ``gen`` (module docstring)."""
+        from ppgail.analysis.long_horizon import feature_table
+
+        init, ref, steps, _, band = self.reference()
+        with torch.no_grad():
+            ro = policy_rollout(self.t.arena, policies, init, steps,
+                                generator(int(self.t.cfg.seed), f"long/gen{gen}", self.t.device))
+        st = {"pos": ro.pos, "heading": ro.heading, "present": ro.present}
+        out = {f"long/{k}": v for k, v in
+               summary(st, int(self.t.ds.n_predators), self.radius, self.contact).items()}
+        tab = feature_table({"expert": ref, "policy": st}, "expert", self.std, self.repeats,
+                            self.points, generator(int(self.t.cfg.seed), f"long/features{gen}"),
+                            band=band)
+        tab = tab[(tab.source == "policy") & (tab.distance == DISTANCE)]
+        worst = 0.0
+        for r in tab.itertuples():
+            ratio = r.mean / r.band_upper if r.band_upper > 0 else math.inf
+            out[f"long/{r.role}/{DISTANCE}"] = float(r.mean)
+            out[f"long/{r.role}/{DISTANCE}_band_upper"] = float(r.band_upper)
+            out[f"long/{r.role}/{DISTANCE}_band_ratio"] = float(ratio)
+            worst = max(worst, ratio)
+        if len(tab):
+            out[f"long/{DISTANCE}_band_ratio"] = worst
+        return out
+
+
+def long_sustained(history: list[tuple[int, dict]], roles, num_generations: int,
+                   tail: float = 0.2) -> dict:
+    """``final/long_sustained/<role>/feat_sinkhorn``: the fraction of the in-run long-horizon
+    evaluations in the last ``tail`` of the generations whose ratio to their band is <= 1
+    (NaN when none ran there)."""
+    start = num_generations * (1.0 - tail)
+    out = {}
+    for r in roles:
+        key = f"long/{r}/{DISTANCE}_band_ratio"
+        vals = [m[key] for g, m in history if g >= start and key in m]
+        out[f"final/long_sustained/{r}/{DISTANCE}"] = (
+            sum(v <= 1.0 for v in vals) / len(vals) if vals else math.nan)
+    return out

@@ -1,0 +1,102 @@
+"""In-run long-horizon evaluation (``train.long_eval``, ppgail.train.long_eval): its curves,
+selection of ``best.pt`` on it, re-scoring, that it leaves training untouched, its errors."""
+
+import math
+
+import pytest
+import torch
+
+from ppgail.analysis import long_horizon as lh
+from ppgail.stages import gail as job
+from ppgail.train import run_state
+from ppgail.train.evaluation import Evaluator
+from ppgail.train.long_eval import long_sustained
+
+LONG = ["expert=couzin_predator_prey", "trainer=es", "train.long_eval.every=1",
+        "train.long_eval.horizon=10", "train.long_eval.episodes=4", "train.long_eval.repeats=2",
+        "train.long_eval.points=200"]
+
+
+def _history(cfg, run_id, key):
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=cfg.paths.mlflow_uri)
+    return {m.step: m.value for m in client.get_metric_history(run_id, key)}
+
+
+def test_best_pt_is_selected_on_the_long_horizon_curve_and_rescores(tmp_path):
+    from ppgail.config import compose
+
+    cfg = compose(["debug=tiny", *LONG, "train.num_generations=5",
+                   "train.select_on=long/feat_sinkhorn"], root=tmp_path)
+    s = job.run(cfg)
+    ratio = _history(cfg, s.run_id, "long/feat_sinkhorn_band_ratio")
+    assert sorted(ratio) == [0, 1, 2, 3, 4]
+    assert s.best_generation == min(ratio, key=ratio.get)
+    for r in ("predator", "prey"):
+        per_role = _history(cfg, s.run_id, f"long/{r}/feat_sinkhorn_band_ratio")
+        assert all(per_role[g] <= ratio[g] + 1e-12 for g in ratio)  # the worst role is the key
+        assert 0.0 <= s.final[f"final/long_sustained/{r}/feat_sinkhorn"] <= 1.0
+    assert list(_history(cfg, s.run_id, "long/expert/pursuit_alignment_mean")) == [0]
+    best = run_state.load(run_state.run_dir(cfg) / "best.pt")["state"]
+    assert best["values"]["long/feat_sinkhorn_band_ratio"] == pytest.approx(ratio[s.best_generation])
+    tr = job.build(cfg, torch.device("cpu"))
+    ev = Evaluator(tr)
+    ev.load_state_dict(run_state.load(run_state.run_dir(cfg) / "last.pt")["state"]["evaluator"])
+    again = run_state.rescore(tr, ev, best)
+    for k, v in best["values"].items():
+        if k.startswith("long/"):
+            assert again[k] == pytest.approx(v, rel=1e-5, abs=1e-7), k
+
+
+def test_the_long_evaluation_leaves_training_unchanged(make_cfg):
+    on = job.run(make_cfg(*LONG, "train.num_generations=2", "run_name=on"))
+    off = job.run(make_cfg(*LONG[:2], "train.num_generations=2", "run_name=off"))
+    a = run_state.load(on.run_dir + "/last.pt")["state"]["policies"]
+    b = run_state.load(off.run_dir + "/last.pt")["state"]["policies"]
+    for r in ("predator", "prey"):
+        for k in a[r]:
+            assert torch.equal(a[r][k], b[r][k]), (r, k)
+    assert "final/long_sustained/prey/feat_sinkhorn" in on.final
+    assert "final/long_sustained/prey/feat_sinkhorn" not in off.final
+
+
+def test_long_eval_config_errors_name_the_field(make_cfg):
+    with pytest.raises(ValueError, match=r"train.select_on=long/feat_sinkhorn .* train.long_eval.every > 0"):
+        job.run(make_cfg("train.select_on=long/feat_sinkhorn", "train.num_generations=1"))
+    with pytest.raises(ValueError, match="episodes >= 4"):
+        job.run(make_cfg("train.long_eval.every=1", "train.long_eval.episodes=2",
+                         "train.num_generations=1"))
+
+
+def test_long_sustained_counts_the_last_fifth():
+    hist = [(g, {"long/prey/feat_sinkhorn_band_ratio": v})
+            for g, v in ((0, 0.5), (7, 2.0), (8, 0.9), (9, 1.1))]
+    out = long_sustained(hist, ["prey", "predator"], 10)
+    assert out["final/long_sustained/prey/feat_sinkhorn"] == pytest.approx(0.5)  # 8 and 9
+    assert math.isnan(out["final/long_sustained/predator/feat_sinkhorn"])
+
+
+class _Std:
+    """A standardiser stand-in: the prey features are the positions themselves."""
+
+    mean = {"prey": None}
+
+    @staticmethod
+    def features(st):
+        return {"prey": st["pos"].reshape(-1, 2)}
+
+
+def test_feature_table_with_a_given_band_skips_the_reference_rows_and_keeps_the_values():
+    g = torch.Generator().manual_seed(0)
+    ref = {"pos": torch.randn(6, 5, 3, 2, generator=g)}
+    pol = {"pos": torch.randn(6, 5, 3, 2, generator=g) + 1.0}
+    full = lh.feature_table({"expert": ref, "policy": pol}, "expert", _Std, 3, 10_000,
+                            torch.Generator().manual_seed(1))
+    band = {(r.role, r.distance): r.band_upper for r in full[full.source == "expert"].itertuples()}
+    given = lh.feature_table({"expert": ref, "policy": pol}, "expert", _Std, 3, 10_000,
+                             torch.Generator().manual_seed(1), band=band)
+    assert set(given.source) == {"policy"}
+    want = full[full.source == "policy"].reset_index(drop=True)
+    for col in ("mean", "std", "band_upper", "in_band"):
+        assert given[col].tolist() == pytest.approx(want[col].tolist()), col
