@@ -168,3 +168,50 @@ def test_ppo_bc_loss_pulls_towards_expert_actions():
     for _ in range(8):
         last = tr.step()["ppo/prey/bc"]
     assert last < 0.5 * first
+
+
+def test_ppo_world_steps_keeps_worlds_alive_until_their_lifetime_ends():
+    arena, pols, tr = make(world_steps=36)  # horizon 12: lifetimes of 1..3 iterations
+    g = torch.Generator().manual_seed(5)
+    a, b = arena.random_state((24,), 20.0, g), arena.random_state((24,), 20.0, g)
+    assert tr._live_worlds(a) is a  # the first iteration starts every world fresh
+    assert set(tr.worlds["left"].tolist()) <= {1, 2, 3}
+    left = torch.tensor([0, 1, 2] * 8)
+    tr.worlds = {"state": a, "left": left.clone()}
+    out = tr._live_worlds(b)
+    restart = left == 0
+    assert torch.equal(out.pos[restart], b.pos[restart]) and torch.equal(out.pos[~restart], a.pos[~restart])
+    assert torch.equal(out.heading[~restart], a.heading[~restart])
+    assert torch.equal(tr.worlds["left"][~restart], left[~restart])
+    assert set(tr.worlds["left"][restart].tolist()) <= {1, 2, 3}
+    # through collect: a world that lives on starts where its last iteration ended
+    tr2 = make(world_steps=36)[2]
+    tr2.collect()
+    end, alive = tr2.worlds["state"], tr2.worlds["left"] > 0
+    seen = {}
+    real = tr2._live_worlds
+
+    def spy(fresh):
+        seen["start"] = real(fresh)
+        return seen["start"]
+
+    tr2._live_worlds = spy
+    tr2.collect()
+    assert alive.any() and torch.equal(seen["start"].pos[alive], end.pos[alive])
+
+
+def test_ppo_world_steps_resume_is_bit_identical_and_bad_values_are_refused():
+    arena, pols, tr = make(world_steps=24)
+    tr.step()
+    state = copy.deepcopy(tr.state_dict())
+    assert state["worlds"]["pos"].shape == (24, arena.n_agents, 2)
+    pols_b = copy.deepcopy(pols)
+    tr_b = PPOTrainer(arena, pols_b, turn_left_reward, init_fn(arena), {**CFG, "world_steps": 24},
+                      torch.Generator().manual_seed(999))
+    tr_b.load_state_dict(state)
+    for _ in range(2):
+        assert tr.step() == tr_b.step()
+    assert torch.equal(flat_params(pols), flat_params(pols_b))
+    for bad in (6, 30):
+        with pytest.raises(ValueError, match="trainer.world_steps must be a multiple of trainer.horizon=12"):
+            PPOConfig.from_cfg({"horizon": 12, "world_steps": bad})

@@ -4,6 +4,7 @@ name: ppo
 label: ppo                # what run names call this option
 worlds: 64               # parallel arena worlds per iteration
 horizon: 32              # steps per world per iteration (truncated, bootstrapped by GAE)
+world_steps: null        # a multiple of horizon: worlds live on across iterations for up to this many steps; null = restart every iteration
 epochs: 4                # PPO epochs over each batch
 minibatch: 2048          # transitions per Adam step
 clip: 0.2                # PPO ratio clip epsilon

@@ -3,7 +3,12 @@
 One iteration (:meth:`PPOTrainer.step`):
 
 1. **Collect.** ``trainer.worlds`` arena worlds start from ``init_fn`` and run for
-   ``trainer.horizon`` steps. Every agent samples its pre-sigmoid turn
+   ``trainer.horizon`` steps. With ``trainer.world_steps`` (a multiple of the horizon) a
+   world lives on across iterations and restarts from a fresh expert state after a lifetime
+   drawn uniformly from ``horizon, 2 horizon, ..., world_steps`` steps, so the batch holds
+   states up to ``world_steps`` steps deep, as the long-horizon judge does (200 steps),
+   instead of only the first ``horizon`` steps after an expert state. A world only restarts
+   between iterations, so every trajectory is still one truncated piece. Every agent samples its pre-sigmoid turn
    ``a ~ N(loc, scale)`` from its role's policy (:meth:`ModularPolicy.distribution`, the
    exact law of eq. 6-7 in either ``policy.noise`` mode) and acts with ``sigmoid(a)``.
    Parameters are shared within a role; every agent is its own trajectory.
@@ -70,6 +75,7 @@ class PPOConfig:
     normalize_advantage: bool = True
     bc_weight: float | dict = 0.0   # one weight, or {predator: a, prey: b}
     roles: tuple[str, ...] | None = None   # roles this trainer updates (None: every role)
+    world_steps: int | None = None  # lifetime bound of a world across iterations (None: horizon)
 
     @classmethod
     def from_cfg(cls, node) -> PPOConfig:
@@ -94,6 +100,12 @@ class PPOConfig:
                 raise ValueError(f"trainer.{k} must be in [0, 1], got {getattr(c, k)}")
         if len(c.value_hidden) < 1:
             raise ValueError("trainer.value_hidden needs at least one width")
+        if c.world_steps is not None:
+            c.world_steps = int(c.world_steps)
+            if c.world_steps < c.horizon or c.world_steps % c.horizon:
+                raise ValueError(f"trainer.world_steps must be a multiple of trainer.horizon="
+                                 f"{c.horizon} (worlds restart between iterations), got "
+                                 f"{c.world_steps}; null restarts every world every iteration")
         return c
 
 
@@ -168,6 +180,7 @@ class PPOTrainer:
         c = self.cfg
         self.iteration = 0
         self.last_windows: list = []  # {role: Windows [W, H+1, ...]} of the last step
+        self.worlds = None  # trainer.world_steps: the live worlds and their iterations left
         self.values, self.losses, self.gae, self.opts = {}, {}, {}, {}
         for r in self.train_roles:
             pol = policies[r]
@@ -195,6 +208,8 @@ class PPOTrainer:
         """Roll ``worlds x horizon`` steps: per role ``(windows, a [W, H, A_r], logp)``."""
         c, arena = self.cfg, self.arena
         state = self.init_fn(int(c.worlds), self.g)
+        if c.world_steps is not None:
+            state = self._live_worlds(state)
         buf = FrameBuffer(self.roles)
         acts = {r: ([], []) for r in self.roles}
         with torch.no_grad():
@@ -208,8 +223,32 @@ class PPOTrainer:
                 state = arena.step(state, action)
                 obs = arena.observe(state)
                 buf.add(obs)
+        if c.world_steps is not None:
+            self.worlds["state"] = state
+            self.worlds["left"] = self.worlds["left"] - 1
         win = buf.windows()
         return win, {r: (torch.stack(a, 1), torch.stack(lp, 1)) for r, (a, lp) in acts.items()}
+
+    def _live_worlds(self, fresh):
+        """``trainer.world_steps``: the worlds that live on, the others replaced by ``fresh``
+        (an expert state each) with a new lifetime of 1..world_steps/horizon iterations."""
+        from ppgail.sim.arena import ArenaState
+
+        w, k = int(self.cfg.worlds), int(self.cfg.world_steps) // int(self.cfg.horizon)
+        dev = fresh.pos.device
+        life = torch.randint(1, k + 1, (w,), generator=self.g, device=self.g.device).to(dev)
+        if self.worlds is None:
+            self.worlds = {"left": life}
+            return fresh
+        old, restart = self.worlds["state"], self.worlds["left"] <= 0
+        self.worlds["left"] = torch.where(restart, life, self.worlds["left"])
+
+        def pick(a, b):
+            m = restart.view(-1, *([1] * (a.dim() - 1)))
+            return torch.where(m, a, b)
+
+        return ArenaState(pick(fresh.pos, old.pos), pick(fresh.heading, old.heading),
+                          pick(fresh.present, old.present))
 
     def _tensordict(self, role: str, w, a, logp, reward, valid):
         """``[W * A_r, H]`` trajectories of one role (agents folded into the batch)."""
@@ -303,7 +342,17 @@ class PPOTrainer:
     def state_dict(self) -> dict:
         """Value nets, optimisers, generator state and iteration (the policies are the
         caller's and are checkpointed with it)."""
-        return optim_state(self.iteration, self.opts, self.g, values=self.values)
+        out = optim_state(self.iteration, self.opts, self.g, values=self.values)
+        if self.worlds is not None:  # trainer.world_steps: the live worlds resume where they were
+            st = self.worlds["state"]
+            out["worlds"] = {"pos": st.pos, "heading": st.heading, "present": st.present,
+                             "left": self.worlds["left"]}
+        return out
 
     def load_state_dict(self, s: dict) -> None:
+        from ppgail.sim.arena import ArenaState
+
         self.iteration = load_optim_state(s, self.train_roles, self.opts, self.g, "PPO", values=self.values)
+        w = s.get("worlds")
+        self.worlds = None if w is None else {
+            "state": ArenaState(w["pos"], w["heading"], w["present"]), "left": w["left"]}
