@@ -141,6 +141,21 @@ def test_critic_input_per_role(make_cfg, extra):
         job.build(make_cfg("expert=couzin_predator_prey", "critic.input={predator:feature}"), torch.device("cpu"))
 
 
+def test_per_role_critic_input_is_tagged_in_mlflow(tmp_path):
+    """A per-role critic.input reaches the MLflow run as a readable tag (it once crashed the
+    job: MLflow cannot store a dict as a tag)."""
+    from mlflow.tracking import MlflowClient
+
+    from ppgail.config import compose
+
+    cfg = compose(["debug=tiny", "expert=couzin_predator_prey", "trainer=es",
+                   "critic.input={predator:features,prey:embedding}", "train.num_generations=1"],
+                  root=tmp_path)
+    s = job.run(cfg)
+    tags = MlflowClient(tracking_uri=cfg.paths.mlflow_uri).get_run(s.run_id).data.tags
+    assert tags["critic_input"] == "predator:features,prey:embedding"
+
+
 @pytest.mark.parametrize("bad, match", [
     (["discriminator=joint", "trainer=ppo"], "trainer=ppo does not combine with discriminator=joint"),
     (["discriminator=joint", "critic.input=features"], "critic.input=features does not combine with discriminator=joint"),

@@ -121,6 +121,11 @@ def warn_collapsed_encoder(spread: dict, critic_mode: str | dict) -> list[str]:
     return bad
 
 
+def _tag(v) -> str:
+    """An MLflow tag value: a per-role setting ``{predator: a, prey: b}`` as ``predator:a,prey:b``."""
+    return ",".join(f"{k}:{x}" for k, x in v.items()) if isinstance(v, dict) else str(v)
+
+
 def verdict_text(summary: Summary) -> str:
     lines = [f"  held-out verdicts ({'validation' if summary.final.get('final/split_is_val') else 'TRAINING'} "
              f"split, {int(summary.final.get('final/batch_size', 0))} windows per batch; "
@@ -171,7 +176,7 @@ def run(cfg: DictConfig, callback=None) -> Summary:
         print(f"[gail] resuming {rdir} at generation {trainer.generation} (MLflow run {rs.run_id})")
     tracker = make_tracker(cfg)
     tags = {"run_dir": str(rdir), "stabilisers": ",".join(active_stabilisers(cfg)) or "none",
-            "trainer": trainer.trainer_label, "critic_input": trainer.critic_mode}
+            "trainer": trainer.trainer_label, "critic_input": _tag(trainer.critic_mode)}
     sweep = _sweep_name(cfg)
     if sweep:
         tags["sweep"] = sweep
