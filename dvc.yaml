@@ -225,6 +225,7 @@ stages:
       - src/ppgail/models
       - src/ppgail/sim
       - src/ppgail/metrics
+      - src/ppgail/analysis
       - src/ppgail/data
       - conf/stabiliser
       - conf/discriminator/per_role.yaml

@@ -43,6 +43,16 @@ def test_run_selection_and_the_fixed_predator_label(tmp_path):
     assert set(df["config"]) == {"es/bc_kept/predator fixed", "es/bc_kept"}
 
 
+def test_label_by_run_name_groups_the_seeds_of_one_named_configuration(tmp_path):
+    uri = _store(tmp_path)
+    df, _ = ablation.collect([uri], runs=r"bc_kept|none-lr", label="run")
+    assert set(df["config"]) == {"es-bc_kept", "es-none-lr"}
+    tab = ablation.summary(df)
+    assert tab.loc[("es-bc_kept last", "mean"), "pursuit_alignment_mean"] == pytest.approx(0.35)
+    with pytest.raises(ValueError, match="label must be 'config' or 'run'"):
+        ablation.collect([uri], label="seed")
+
+
 def test_collect_summary_table_and_figure(tmp_path):
     uri = _store(tmp_path)
     df, skipped = ablation.collect([uri])

@@ -51,14 +51,27 @@ def run_label(tags: dict, params: dict) -> str:
     return label + ("/predator fixed" if fixed else "")
 
 
+SEED_SUFFIX = re.compile(r"-s\d+$")
+
+
+def name_label(run_name: str) -> str:
+    """``--label run``: a run's name without its trailing ``-s<seed>``, so that runs named
+    ``<config>-s0``, ``<config>-s1`` group as one configuration whatever overrides they
+    differ in (the configuration label shows only trainer, lever and critic input)."""
+    return SEED_SUFFIX.sub("", run_name)
+
+
 def collect(stores: list[str], sweep: str | None = None,
-            runs: str | None = None) -> tuple[pd.DataFrame, list[str]]:
+            runs: str | None = None, label: str = "config") -> tuple[pd.DataFrame, list[str]]:
     """``(table, skipped)``: columns ``store, run, config, seed, source, metric, value`` from
     every GAIL run of ``stores`` (MLflow tracking URIs; only runs tagged ``sweep`` when
     given, only runs whose name matches the regular expression ``runs`` when given), and the
     names of the GAIL runs that have no long-horizon metrics. The references (expert, BC,
     random) are taken once per seed, so a selection should share one BC per seed: select
-    with ``runs`` when a store holds runs started from differently trained BC policies."""
+    with ``runs`` when a store holds runs started from differently trained BC policies.
+    ``label="run"`` labels runs by :func:`name_label` instead of :func:`run_label`."""
+    if label not in ("config", "run"):
+        raise ValueError(f"label must be 'config' or 'run', got {label!r}")
     from mlflow.tracking import MlflowClient
 
     pattern = re.compile(runs) if runs else None
@@ -81,7 +94,8 @@ def collect(stores: list[str], sweep: str | None = None,
                     v = m.get(f"final/long/{src}/{key}")
                     if v is not None:
                         rows.append({"store": uri, "run": r.info.run_name or r.info.run_id,
-                                     "config": run_label(tags, params),
+                                     "config": (run_label(tags, params) if label == "config"
+                                                else name_label(r.info.run_name or r.info.run_id)),
                                      "seed": int(float(params.get("seed", -1))),
                                      "source": src, "metric": key, "value": float(v)})
     cols = ["store", "run", "config", "seed", "source", "metric", "value"]
@@ -185,12 +199,15 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--store", action="append", required=True, help="MLflow tracking URI (repeatable)")
     p.add_argument("--sweep", default=None, help="only runs tagged with this sweep name")
     p.add_argument("--runs", default=None, help="only runs whose name matches this regular expression")
+    p.add_argument("--label", choices=("config", "run"), default="config",
+                   help="group runs by configuration (trainer/lever/critic) or by run name "
+                        "without its -s<seed> suffix")
     p.add_argument("--out", type=Path, required=True, help="PNG of the figure")
     p.add_argument("--table", type=Path, default=None, help="markdown table (default: printed)")
     a = p.parse_args(argv)
     from ppgail.analysis.style import save_figure
 
-    df, skipped = collect(a.store, a.sweep, a.runs)
+    df, skipped = collect(a.store, a.sweep, a.runs, a.label)
     if skipped:
         print(f"[ablation] no long-horizon metrics (evaluate not run) in: {', '.join(sorted(skipped))}")
     if df.empty:
