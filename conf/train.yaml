@@ -54,7 +54,7 @@ train:
   select_on: feat_sinkhorn   # best.pt: lowest worst-role <metric>/band ratio (feat_sinkhorn | feat_energy | sinkhorn | mmd
                              # | long/feat_sinkhorn, which needs long_eval.every > 0)
   long_eval:                 # in-run long-horizon evaluation on TRAINING states (ppgail.train.long_eval)
-    every: 0                 # every k generations (and the last); 0 = off
+    every: 0                 # every k generations (and the last of a run without time budget); 0 = off
     horizon: 200             # steps, as the evaluate stage's judge (evaluate.horizon)
     episodes: 16             # training-split initial states (fixed per run)
     repeats: 3               # half-split repeats of the feature Sinkhorn and its band

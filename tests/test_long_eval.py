@@ -100,3 +100,14 @@ def test_feature_table_with_a_given_band_skips_the_reference_rows_and_keeps_the_
     want = full[full.source == "policy"].reset_index(drop=True)
     for col in ("mean", "std", "band_upper", "in_band"):
         assert given[col].tolist() == pytest.approx(want[col].tolist()), col
+
+
+def test_a_reference_too_short_for_the_horizon_names_the_training_key(make_cfg, monkeypatch):
+    def short(*a, **k):
+        raise lh.HorizonError("the expert tracks give at most 3 consecutive frames")
+
+    monkeypatch.setattr(lh, "reference_from", short)
+    tr = job.build(make_cfg(*LONG), torch.device("cpu"))
+    with pytest.raises(ValueError, match=r"train.long_eval.horizon=10 on the training split: "
+                                         r"the expert tracks give at most 3"):
+        Evaluator(tr).long.reference()

@@ -94,9 +94,18 @@ class LongHorizon:
             pool = ds.split["train"]
             g = generator(int(self.t.cfg.seed), "long/windows")
             idx = pool.cpu()[torch.randperm(pool.numel(), generator=g)]
-            idx, st, steps, note = reference_from(
-                self.t.cfg, ds, idx, self.horizon, self.episodes, self.t.device,
-                generator(int(self.t.cfg.seed), "long/expert", self.t.device))
+            from ppgail.analysis.long_horizon import HorizonError
+
+            try:
+                idx, st, steps, note = reference_from(
+                    self.t.cfg, ds, idx, self.horizon, self.episodes, self.t.device,
+                    generator(int(self.t.cfg.seed), "long/expert", self.t.device))
+            except HorizonError as e:
+                raise ValueError(f"train.long_eval.horizon={self.horizon} on the training "
+                                 f"split: {e}; lower train.long_eval.horizon or set "
+                                 "train.long_eval.every=0") from None
+            if steps < self.horizon:
+                print(f"[gail] train.long_eval: {note}")
             band = feature_table({"expert": st}, "expert", self.std, self.repeats, self.points,
                                  generator(int(self.t.cfg.seed), "long/band"))
             upper = {(r.role, r.distance): float(r.band_upper) for r in band.itertuples()}
