@@ -138,3 +138,17 @@ def test_largest_cluster():
     both = torch.stack([pos, chain])
     mb = largest_cluster(both, 1.5)
     assert mb.shape == (2, 6) and mb[0].tolist() == m.tolist() and mb[1].all()
+
+
+def test_swarm_means_average_every_axis_and_drop_metrics_without_a_value():
+    from ppgail.metrics.swarm import swarm_means, swarm_metrics
+
+    g = torch.Generator().manual_seed(0)
+    pos, heading = torch.randn(3, 5, 6, 2, generator=g), torch.randn(3, 5, 6, generator=g)
+    means = swarm_means(pos, heading, None, 1)
+    full = swarm_metrics(pos, heading, None, 1)
+    assert set(means) == set(full)
+    for k, v in full.items():
+        assert means[k] == pytest.approx(float(torch.nanmean(v.double())))
+    absent = torch.zeros(3, 5, 6, dtype=torch.bool)  # nobody present: no metric has a value
+    assert swarm_means(pos, heading, absent, 1) == {}

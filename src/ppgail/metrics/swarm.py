@@ -206,3 +206,20 @@ def swarm_metrics(
         out["nearest_prey_distance"] = nearest_prey_distance(pos, present, n_predators)
         out["escape_alignment"] = escape_alignment(pos, heading, present, n_predators)
     return out
+
+
+def swarm_means(
+    pos: torch.Tensor,
+    heading: torch.Tensor,
+    present: torch.Tensor | None = None,
+    n_predators: int = 0,
+) -> dict[str, float]:
+    """:func:`swarm_metrics` averaged over every leading axis (NaN-aware); metrics with no
+    finite value are left out."""
+    out = {}
+    for k, v in swarm_metrics(pos, heading, present, n_predators).items():
+        v = torch.nanmean(v.double())
+        if torch.isfinite(v):
+            out[k] = float(v)
+    return out
+

@@ -44,6 +44,14 @@ from ppgail.sim.rollout import Collected, Windows
 METRICS = ("mmd", "sinkhorn", "feat_sinkhorn", "feat_energy")
 
 
+def rollout_summary(pos, heading, present, npred: int, radius: float, contact: float) -> dict:
+    """The inter-group summary of a rollout's states ``[E, S, A, ...]`` after the initial frame
+    (``ppgail.metrics.intergroup``), entries without a value (NaN) left out."""
+    s = intergroup.intergroup_summary(pos[:, 1:], heading[:, 1:], present[:, 1:], npred, radius,
+                                      contact)
+    return {k: v for k, v in s.items() if not math.isnan(v)}
+
+
 class Evaluator:
     """Distribution metrics of a :class:`ppgail.train.gail.GailTrainer`'s policies."""
 
@@ -99,9 +107,9 @@ class Evaluator:
 
     def rollout_metrics(self, col: Collected) -> dict:
         """Inter-group metrics of a collected rollout: ``rollout/<name>``."""
-        s = intergroup.intergroup_summary(col.pos[:, 1:], col.heading[:, 1:], col.present[:, 1:],
-                                          int(self.t.ds.n_predators), self.radius, self.contact)
-        return {f"rollout/{k}": v for k, v in s.items() if not math.isnan(v)}
+        s = rollout_summary(col.pos, col.heading, col.present, int(self.t.ds.n_predators),
+                            self.radius, self.contact)
+        return {f"rollout/{k}": v for k, v in s.items()}
 
     def expert(self, role: str, local: torch.Tensor) -> Windows:
         """Expert windows at positions ``local`` of this evaluator's split."""

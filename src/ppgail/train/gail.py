@@ -55,7 +55,7 @@ import torch
 from omegaconf import DictConfig
 
 from ppgail.config import per_role, role_weights
-from ppgail.metrics.swarm import swarm_metrics
+from ppgail.metrics.swarm import swarm_means
 from ppgail.seeding import generator, seeded
 from ppgail.sim.arena import Arena
 from ppgail.sim.rollout import (
@@ -484,11 +484,8 @@ class GailTrainer:
             stab.ema_update(e, gen, self.stab.ema_start, self.stab.ema_every)
         if "param_decay" in self.stab and self.es_roles:             # line 15
             self.es = stab.param_decay(self.es, float(self.cfg.train.gamma))
-        sw = swarm_metrics(col.pos[:, 1:], col.heading[:, 1:], col.present[:, 1:], int(self.ds.n_predators))
-        for k, v in sw.items():
-            v = torch.nanmean(v.double())
-            if torch.isfinite(v):
-                metrics[f"rollout/{k}"] = float(v)
+        sw = swarm_means(col.pos[:, 1:], col.heading[:, 1:], col.present[:, 1:], int(self.ds.n_predators))
+        metrics.update({f"rollout/{k}": v for k, v in sw.items()})
         if evaluator is not None:
             metrics.update(evaluator.rollout_metrics(col))
         pe = int(self.cfg.train.performance_eval)

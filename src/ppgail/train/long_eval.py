@@ -18,7 +18,7 @@ module measures the judge's quantity during training, so that ``best.pt`` can be
   reference against itself (:func:`ppgail.analysis.long_horizon.feature_table`, the evaluate
   stage's computation): ``long/<role>/feat_sinkhorn``, ``long/<role>/feat_sinkhorn_band_ratio``
   and the worst role's ``long/feat_sinkhorn_band_ratio``;
-* the inter-group summary and polarization of the same rollouts, ``long/<metric>``, beside the
+* the swarm metrics and inter-group summary of the same rollouts, ``long/<metric>``, beside the
   reference's values logged once as ``long/expert/<metric>``.
 
 The evaluate stage's long-horizon section is the report on held-out (validation) states; this
@@ -31,8 +31,7 @@ import math
 
 import torch
 
-from ppgail.metrics import intergroup
-from ppgail.metrics.swarm import swarm_metrics
+from ppgail.metrics.swarm import swarm_means
 from ppgail.seeding import generator
 from ppgail.sim.rollout import initial_state, policy_rollout
 
@@ -40,16 +39,13 @@ DISTANCE = "feat_sinkhorn"
 
 
 def summary(st: dict, npred: int, radius: float, contact: float) -> dict[str, float]:
-    """Polarization and the inter-group summary of states ``pos [E, S, A, 2]`` etc."""
-    out = {k: v for k, v in intergroup.intergroup_summary(
-        st["pos"][:, 1:], st["heading"][:, 1:], st["present"][:, 1:], npred, radius,
-        contact).items() if not math.isnan(v)}
-    sw = swarm_metrics(st["pos"][:, 1:], st["heading"][:, 1:], st["present"][:, 1:], npred)
-    if "polarization" in sw:
-        v = float(torch.nanmean(sw["polarization"].double()))
-        if math.isfinite(v):
-            out["polarization"] = v
-    return out
+    """The swarm metrics and the inter-group summary of states ``pos [E, S, A, 2]`` etc. after
+    the initial frame, as the generation rollouts' ``rollout/*``."""
+    from ppgail.train.evaluation import rollout_summary
+
+    sw = swarm_means(st["pos"][:, 1:], st["heading"][:, 1:], st["present"][:, 1:], npred)
+    return {**sw, **rollout_summary(st["pos"], st["heading"], st["present"], npred, radius,
+                                    contact)}
 
 
 class LongHorizon:

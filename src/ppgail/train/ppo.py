@@ -42,7 +42,7 @@ from torch import nn
 from ppgail.config import role_weights
 from ppgail.models.mlp import MLP
 from ppgail.models.policy import attention
-from ppgail.sim.arena import Arena
+from ppgail.sim.arena import Arena, ArenaState
 from ppgail.sim.rollout import roles_of
 from ppgail.train.gradcommon import (
     FrameBuffer,
@@ -233,8 +233,6 @@ class PPOTrainer:
     def _live_worlds(self, fresh):
         """``trainer.world_steps``: the worlds that live on, the others replaced by ``fresh``
         (an expert state each) with a new lifetime of 1..world_steps/horizon iterations."""
-        from ppgail.sim.arena import ArenaState
-
         w, k = int(self.cfg.worlds), int(self.cfg.world_steps) // int(self.cfg.horizon)
         dev = fresh.pos.device
         life = torch.randint(1, k + 1, (w,), generator=self.g, device=self.g.device).to(dev)
@@ -351,8 +349,6 @@ class PPOTrainer:
         return out
 
     def load_state_dict(self, s: dict) -> None:
-        from ppgail.sim.arena import ArenaState
-
         self.iteration = load_optim_state(s, self.train_roles, self.opts, self.g, "PPO", values=self.values)
         w = s.get("worlds")
         self.worlds = None if w is None else {

@@ -196,11 +196,12 @@ def rescore(trainer, evaluator, best_state: dict) -> dict:
 
     g_cpu = torch.Generator().set_state(best_state["rng"]["g_cpu"])
     g_dev = torch.Generator(device=trainer.device).set_state(best_state["rng"]["g_dev"])
-    col = trainer.collect_policy(policies_from(trainer, best_state), g_cpu=g_cpu, g_dev=g_dev)
+    policies = policies_from(trainer, best_state)
+    col = trainer.collect_policy(policies, g_cpu=g_cpu, g_dev=g_dev)
     gen = int(best_state["generation"])
     out = evaluator.evaluate(col, generator(int(trainer.cfg.seed), f"eval/gen{gen}"))
     if any(k.startswith("long/") for k in best_state.get("values", {})):
-        out.update(evaluator.long.evaluate(policies_from(trainer, best_state), gen))
+        out.update(evaluator.long.evaluate(policies, gen))
     return out
 
 
