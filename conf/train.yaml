@@ -59,6 +59,9 @@ train:
     episodes: 16             # training-split initial states (fixed per run)
     repeats: 3               # half-split repeats of the feature Sinkhorn and its band
     points: 1000             # transitions per half (subsampled; the evaluate stage uses 2000)
+    freeze_ratio: null       # stop a role once its long ratio to the band is <= this (1.0 = inside); null = never
+    freeze_after: 2          # ... on this many evaluations in a row
+    freeze_roles: null       # the roles that may be stopped; null = every role
   final_batches: 10          # held-out verdicts: fresh validation batches per checkpoint (mean +/- sd)
   mmd_bandwidth: null        # RBF bandwidth; null = median heuristic
   sinkhorn_blur: 0.05        # geomloss blur (entropic regularisation scale)

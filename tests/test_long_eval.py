@@ -1,6 +1,7 @@
 """In-run long-horizon evaluation (``train.long_eval``, ppgail.train.long_eval): its curves,
 selection of ``best.pt`` on it, re-scoring, that it leaves training untouched, its errors."""
 
+import copy
 import math
 
 import pytest
@@ -64,6 +65,11 @@ def test_the_long_evaluation_leaves_training_unchanged(make_cfg):
 def test_long_eval_config_errors_name_the_field(make_cfg):
     with pytest.raises(ValueError, match=r"train.select_on=long/feat_sinkhorn .* train.long_eval.every > 0"):
         job.run(make_cfg("train.select_on=long/feat_sinkhorn", "train.num_generations=1"))
+    with pytest.raises(ValueError, match=r"freeze_ratio=1.0 .*every > 0 \(got 0\)"):
+        job.run(make_cfg("train.long_eval.freeze_ratio=1.0", "train.num_generations=1"))
+    with pytest.raises(ValueError, match=r"freeze_roles among this run's roles \['prey'\] \(unknown: \['predator'\]\)"):
+        job.run(make_cfg("train.long_eval.every=1", "train.long_eval.freeze_ratio=1.0",
+                         "train.long_eval.freeze_roles=[predator]", "train.num_generations=1"))
     with pytest.raises(ValueError, match="episodes >= 4"):
         job.run(make_cfg("train.long_eval.every=1", "train.long_eval.episodes=2",
                          "train.num_generations=1"))
@@ -111,3 +117,68 @@ def test_a_reference_too_short_for_the_horizon_names_the_training_key(make_cfg, 
     with pytest.raises(ValueError, match=r"train.long_eval.horizon=10 on the training split: "
                                          r"the expert tracks give at most 3"):
         Evaluator(tr).long.reference()
+
+
+FREEZE = [*LONG, "train.long_eval.freeze_ratio=1e9", "train.long_eval.freeze_after=2"]
+
+
+def test_freeze_stops_the_role_at_the_weights_judged_and_the_other_goes_on(make_cfg):
+    seen, flags = {}, []
+
+    def watch(trainer, metrics):  # after generation g: what generation g + 1 will roll out
+        seen[trainer.generation] = {r: copy.deepcopy(p.state_dict())
+                                    for r, p in trainer.rollout_policies().items()}
+        flags.append((metrics["long/predator/frozen"], metrics["long/prey/frozen"]))
+
+    s = job.run(make_cfg(*FREEZE, "train.long_eval.freeze_roles=[prey]", "train.num_generations=4"),
+                callback=watch)
+    last = run_state.load(s.run_dir + "/last.pt")["state"]
+    assert last["frozen"] == {"prey": 1}   # ratio <= 1e9 at generations 0 and 1: stopped at 1
+    for k, v in last["policies"]["prey"].items():
+        assert torch.equal(v, seen[1]["prey"][k]), k  # the weights generation 1 evaluated
+    assert any(not torch.equal(v, seen[1]["predator"][k]) for k, v in last["policies"]["predator"].items())
+    assert flags == [(0.0, 0.0), (0.0, 1.0), (0.0, 1.0), (0.0, 1.0)]
+    assert s.final["final/frozen/prey/generation"] == 1.0
+    assert math.isnan(s.final["final/frozen/predator/generation"])
+    assert "prey stopped at generation 1" in job.verdict_text(s)
+
+
+def test_a_threshold_never_met_leaves_training_unchanged(make_cfg):
+    never = job.run(make_cfg(*LONG, "train.long_eval.freeze_ratio=1e-9", "train.num_generations=3",
+                             "run_name=never"))
+    off = job.run(make_cfg(*LONG, "train.num_generations=3", "run_name=off"))
+    a = run_state.load(never.run_dir + "/last.pt")["state"]
+    b = run_state.load(off.run_dir + "/last.pt")["state"]
+    assert a["frozen"] == {} and a["freeze_streak"] == {"predator": 0, "prey": 0}
+    for r in ("predator", "prey"):
+        for k in a["policies"][r]:
+            assert torch.equal(a["policies"][r][k], b["policies"][r][k]), (r, k)
+
+
+def test_a_stopped_gradient_role_and_its_streak_survive_a_kill(tmp_path):
+    """trainer=ppo_predator, the predator stopped after 3 evaluations in a row (generation 2).
+    The checkpoint after generation 1 holds a streak of 2, so the resumed run must stop the
+    predator at generation 2 as the uninterrupted one does, and PPO must not step after it."""
+    from ppgail.config import compose
+
+    ov = ["debug=tiny", "tracker=none", *LONG[:1], *LONG[2:], "trainer=ppo_predator",
+          "trainer.minibatch=64", "trainer.epochs=1", "trainer.worlds=4", "trainer.horizon=8",
+          "train.num_generations=5", "train.checkpoint_every=2", "train.long_eval.freeze_ratio=1e9",
+          "train.long_eval.freeze_after=3", "train.long_eval.freeze_roles=[predator]"]
+    job.run(compose([*ov, "run_name=ref"], root=tmp_path))
+    a = run_state.load(tmp_path / "data/gail/couzin_predator_prey/ref/last.pt")["state"]
+    assert a["frozen"] == {"predator": 2}
+    assert a["updater"]["iteration"] == 2  # PPO stepped at generations 0 and 1 only
+
+    def kill(tr, m):
+        if tr.generation == 3:  # generation 2 done, checkpoint written after generation 1
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        job.run(compose([*ov, "run_name=cut"], root=tmp_path), callback=kill)
+    job.run(compose([*ov, "run_name=cut", "resume=true"], root=tmp_path))
+    b = run_state.load(tmp_path / "data/gail/couzin_predator_prey/cut/last.pt")["state"]
+    assert b["frozen"] == a["frozen"] and b["updater"]["iteration"] == 2
+    for r in ("predator", "prey"):
+        for k in a["policies"][r]:
+            assert torch.allclose(a["policies"][r][k], b["policies"][r][k], atol=1e-6), (r, k)

@@ -98,6 +98,9 @@ def held_out_verdicts(trainer, ev_train, rs: RunState, rdir: Path) -> tuple[dict
         out.update(verdicts(held, band, rs.history, ev_train.baseline, trainer.M, name))
     if ev_train.long.enabled:
         out.update(long_sustained(rs.history, trainer.roles, trainer.M))
+    if ev_train.long.freezing:  # train.long_eval.freeze_ratio: where each role was stopped
+        out.update({f"final/frozen/{r}/generation": float(trainer.frozen.get(r, math.nan))
+                    for r in trainer.roles})
     bands = {s: {r: {k: {"mean": b.mean, "std": b.std, "upper": b.upper} for k, b in d.items()}
                  for r, d in bd.items()}
              for s, bd in (("train", ev_train.baseline), (split if split == "val" else "heldout", band))}
@@ -146,6 +149,11 @@ def verdict_text(summary: Summary) -> str:
         lines.append(f"  long-horizon (training states, train.long_eval) {key.split('/')[2]} "
                      f"feat_sinkhorn inside its band in the last 20 %: "
                      f"{'n/a' if math.isnan(v) else f'{v:.0%}'}")
+    for key in sorted(k for k in summary.final if k.startswith("final/frozen/")):
+        v = summary.final[key]
+        lines.append(f"  {key.split('/')[2]} " + ("never stopped (train.long_eval.freeze_ratio)" if math.isnan(v)
+                     else f"stopped at generation {int(v)} (train.long_eval.freeze_ratio): last.pt "
+                          "holds the weights judged there"))
     if summary.best_generation is not None:
         lines.append(f"  best.pt = generation {summary.best_generation}, selected as the minimum of the "
                      "in-run training-split evaluations (its values above are held-out, not the selected minimum)")

@@ -145,6 +145,7 @@ class BPTTTrainer:
         self.cfg = cfg if isinstance(cfg, BPTTConfig) else BPTTConfig.from_cfg(cfg)
         self.roles = roles_of(arena.n_predators)
         self.train_roles = trained_roles(self.cfg.roles, self.roles)
+        self.frozen: set[str] = set()  # roles the caller stopped (train.long_eval.freeze_ratio)
         self.bc_w = role_weights(self.cfg.bc_weight, self.roles, "trainer.bc_weight")
         if any(self.bc_w[r] > 0 for r in self.train_roles) and bc_fn is None:
             raise ValueError("trainer.bc_weight > 0 needs expert windows: pass bc_fn "
@@ -159,7 +160,7 @@ class BPTTTrainer:
 
     def _update(self, win: dict, stats: dict) -> None:
         it, c = self.iteration, self.cfg
-        trained = self.train_roles
+        trained = [r for r in self.train_roles if r not in self.frozen]
         rewards = self.reward_fn({r: win[r] for r in trained})
         losses = {}
         bc = (self.bc_fn({r: self.policies[r] for r in trained}, self.g)

@@ -200,6 +200,9 @@ class GailTrainer:
                               f"{self.trainer_name}({'+'.join(self.grad_roles)})+es({'+'.join(self.es_roles)})")
         self.updater = self._make_updater() if self.grad_roles else None
         self.generation = 0
+        # train.long_eval.freeze_ratio: {role: generation it was stopped at}, and the streaks
+        self.frozen: dict[str, int] = {}
+        self.freeze_streak: dict[str, int] = {}
         # evaluation batch size: as large as train.eval_batch allows with disjoint expert halves
         self.n_expert = int(ds.split["train"].numel())
         init_eps = int(cfg.train.get("init_episodes", cfg.train.episodes))
@@ -294,6 +297,22 @@ class GailTrainer:
     def _make_updater(self):
         return grad_update.make_updater(self)
 
+    def freeze(self, role: str, generation: int) -> None:
+        """Stop updating ``role`` (``train.long_eval.freeze_ratio``): the rollout weights just
+        evaluated (the EMA's once it holds weights) become the online weights too, and from now
+        on neither ES, the gradient trainer, the EMA nor the role's own critic change them, so
+        ``last.pt`` holds what the long-horizon evaluation judged."""
+        src = self.rollout_policies()[role]
+        if src is not self.policies[role]:
+            self.policies[role].load_state_dict(copy.deepcopy(src.state_dict()))
+        self.frozen[role] = int(generation)
+        self.apply_frozen()
+
+    def apply_frozen(self) -> None:
+        """Tell the gradient trainer which roles are stopped (after :meth:`freeze` and resume)."""
+        if self.updater is not None:
+            self.updater.frozen = set(self.frozen)
+
     # -- Algorithm 1 line 5 ---------------------------------------------------------------
     def rollout_policies(self) -> dict:
         """The EMA policies once the EMA holds weights, else the online policies."""
@@ -336,6 +355,8 @@ class GailTrainer:
         max_gap = self.cfg.critic.get("max_gap")
         max_gap = None if max_gap is None else float(max_gap)
         for k in self.critic_keys:  # predator first (roles are ordered predator, prey)
+            if k in self.frozen:  # a stopped role's own critic no longer rewards anybody
+                continue
             ccfg = self.critic_cfg(k)
             std = (
                 stab.disc_noise_std(float(ccfg.noise), gen, self.M, self.stab.noise_until_fraction)
@@ -416,7 +437,7 @@ class GailTrainer:
 
     def es_step(self, gen: int) -> dict:
         c = self.cfg.train
-        roles = self.es_roles
+        roles = tuple(r for r in self.es_roles if r not in self.frozen)
         self.es, params, pop = es_mod.ask_population(self.es, roles, SUBMODULES, self.g_dev)
         member_idx = {r: pop.members(r, self.device) for r in roles}
         init = initial_state(self.ds, self.start_indices(int(c.episodes)), self.device)
@@ -466,22 +487,31 @@ class GailTrainer:
         if long is not None and long.due(gen, self.M - 1):
             # the snapshot's weights, own random streams: training is the same with it on or off
             metrics.update(long.evaluate(self.rollout_policies(), gen))
+            for r in long.to_freeze(metrics, self.freeze_streak, self.frozen):
+                self.freeze(r, gen)
+                print(f"[gail] generation {gen}: {r} stopped (train.long_eval.freeze_ratio="
+                      f"{long.freeze_ratio}: long-horizon ratio "
+                      f"{metrics[f'long/{r}/feat_sinkhorn_band_ratio']:.3f}, "
+                      f"{long.freeze_after} evaluation(s) in a row)")
+            if long.freezing:
+                metrics.update({f"long/{r}/frozen": float(r in self.frozen) for r in self.roles})
             t0 = time.perf_counter()
             metrics["perf/long_eval_seconds"] = t0 - t_gen
         col = self.collect_policy()                                  # line 5
         t1 = time.perf_counter()
         metrics.update(self.update_critics(col.windows, gen))        # lines 6-11
         t2 = time.perf_counter()
-        if self.updater is not None:                                 # lines 12-13
+        if self.updater is not None and set(self.grad_roles) - set(self.frozen):  # lines 12-13
             metrics.update(self.updater.step())                      # trainer.roles (ppo/bptt)
-        if self.es_roles:
+        if set(self.es_roles) - set(self.frozen):
             metrics.update(self.es_step(gen))                        # the other roles: ES
         t3 = time.perf_counter()
         # where a generation's time goes (benchmarks/README.md "ES generation phases")
         metrics.update({"perf/collect_seconds": t1 - t0, "perf/critic_seconds": t2 - t1,
                         "perf/update_seconds": t3 - t2})
-        for e in self.emas.values():                                 # line 14
-            stab.ema_update(e, gen, self.stab.ema_start, self.stab.ema_every)
+        for r, e in self.emas.items():                               # line 14
+            if r not in self.frozen:
+                stab.ema_update(e, gen, self.stab.ema_start, self.stab.ema_every)
         if "param_decay" in self.stab and self.es_roles:             # line 15
             self.es = stab.param_decay(self.es, float(self.cfg.train.gamma))
         sw = swarm_means(col.pos[:, 1:], col.heading[:, 1:], col.present[:, 1:], int(self.ds.n_predators))

@@ -19,7 +19,13 @@ module measures the judge's quantity during training, so that ``best.pt`` can be
   stage's computation): ``long/<role>/feat_sinkhorn``, ``long/<role>/feat_sinkhorn_band_ratio``
   and the worst role's ``long/feat_sinkhorn_band_ratio``;
 * the swarm metrics and inter-group summary of the same rollouts, ``long/<metric>``, beside the
-  reference's values logged once as ``long/expert/<metric>``.
+  reference's values logged once as ``long/expert/<metric>``;
+* optionally a stop per role (``train.long_eval.freeze_ratio``): a role whose ratio is
+  ``<= freeze_ratio`` on ``freeze_after`` evaluations in a row keeps the weights just evaluated
+  for the rest of the run (:meth:`LongHorizon.to_freeze`, :meth:`GAILTrainer.freeze`). On three
+  seeds the prey's ratio reached ~1 and then drifted away again (docs/results.md, session 8):
+  ES with a clipped step does not settle at the expert, so the run stops a role where its judge
+  says it matches, and the other role goes on training against it.
 
 The evaluate stage's long-horizon section is the report on held-out (validation) states; this
 is its training-split twin, used for selection and curves only.
@@ -69,12 +75,45 @@ class LongHorizon:
             raise ValueError(
                 f"train.select_on={sel} selects on the in-run long-horizon evaluation: it needs "
                 f"train.long_eval.every > 0 (got {self.every}) and the metric long/{DISTANCE}")
+        fr = node.get("freeze_ratio")
+        self.freeze_ratio = None if fr is None else float(fr)
+        self.freeze_after = int(node.get("freeze_after", 2))
+        roles = tuple(trainer.roles)
+        self.freeze_roles = tuple(str(r) for r in (node.get("freeze_roles") or roles))
+        if self.freeze_ratio is not None:
+            bad = [r for r in self.freeze_roles if r not in roles]
+            if self.every == 0 or self.freeze_ratio <= 0 or self.freeze_after < 1 or bad:
+                raise ValueError(
+                    f"train.long_eval.freeze_ratio={self.freeze_ratio} stops a role on the in-run "
+                    f"long-horizon ratio: it needs train.long_eval.every > 0 (got {self.every}), "
+                    f"freeze_ratio > 0, freeze_after >= 1 (got {self.freeze_after}) and "
+                    f"freeze_roles among this run's roles {list(roles)} (unknown: {bad})")
         self.std, self.radius, self.contact = standardiser, radius, contact
         self._ref = None
 
     @property
     def enabled(self) -> bool:
         return self.every > 0
+
+    @property
+    def freezing(self) -> bool:
+        return self.freeze_ratio is not None
+
+    def to_freeze(self, metrics: dict, streak: dict, frozen) -> list[str]:
+        """The roles to stop now, given this evaluation's ``metrics``. ``streak`` (``{role:
+        evaluations in a row with ratio <= freeze_ratio}``) is updated in place; roles already
+        in ``frozen`` are left alone."""
+        out = []
+        if not self.freezing:
+            return out
+        for r in self.freeze_roles:
+            key = f"long/{r}/{DISTANCE}_band_ratio"
+            if r in frozen or key not in metrics:
+                continue
+            streak[r] = streak.get(r, 0) + 1 if metrics[key] <= self.freeze_ratio else 0
+            if streak[r] >= self.freeze_after:
+                out.append(r)
+        return out
 
     def due(self, gen: int, last: int) -> bool:
         return self.enabled and (gen % self.every == 0 or gen == last)

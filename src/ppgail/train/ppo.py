@@ -171,6 +171,7 @@ class PPOTrainer:
         self.bc_fn = bc_fn
         self.roles = roles_of(arena.n_predators)
         self.train_roles = trained_roles(self.cfg.roles, self.roles)
+        self.frozen: set[str] = set()  # roles the caller stopped (train.long_eval.freeze_ratio)
         self.bc_w = role_weights(self.cfg.bc_weight, self.roles, "trainer.bc_weight")
         if any(self.bc_w[r] > 0 for r in self.train_roles) and bc_fn is None:
             raise ValueError("trainer.bc_weight > 0 needs expert windows: pass bc_fn "
@@ -318,10 +319,11 @@ class PPOTrainer:
         """One iteration: collect, reward, GAE, PPO epochs. Returns scalar stats."""
         win, acts = self.collect()
         self.last_windows = [win]  # for the GAIL core's critic update (cut_windows)
+        active = [r for r in self.train_roles if r not in self.frozen]
         with torch.no_grad():
-            rewards = self.reward_fn({r: win[r] for r in self.train_roles})
+            rewards = self.reward_fn({r: win[r] for r in active})
         batches, stats = {}, {}
-        for r in self.train_roles:
+        for r in active:
             reward, valid = rewards[r]
             a, logp = acts[r]
             if reward.shape != a.shape or valid.shape != a.shape:

@@ -100,6 +100,8 @@ def trainer_state(trainer, evaluator, rs: RunState) -> dict:
         },
         "updater": None if trainer.updater is None else trainer.updater.state_dict(),
         "evaluator": evaluator.state_dict(),
+        "frozen": dict(trainer.frozen),
+        "freeze_streak": dict(trainer.freeze_streak),
         "best": rs.best,
         "history": rs.history,
         "pending": rs.pending,
@@ -146,6 +148,9 @@ def load_trainer_state(trainer, evaluator, s: dict, where: Path) -> RunState:
     elif s.get("updater") is not None:
         raise ResumeError(f"{where}: checkpoint of a gradient-trainer run, but this run uses trainer=es")
     evaluator.load_state_dict(s.get("evaluator", {}))
+    trainer.frozen = dict(s.get("frozen", {}))
+    trainer.freeze_streak = dict(s.get("freeze_streak", {}))
+    trainer.apply_frozen()
     return RunState(s.get("run_id"), s["best"], list(s.get("history", [])),
                     list(s.get("pending", [])), dict(s.get("last", {})))
 
