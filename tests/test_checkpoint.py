@@ -75,3 +75,27 @@ def test_encoder_stage_saves_frozen_encoders_for_the_layout(make_cfg):
                                         "x": torch.zeros(1, 1, 1, 1, 6)})()}
     with pytest.raises(CheckpointError, match=r"layout\.prey\.channels"):
         load_encoders(res.path, ds=Fake())
+
+
+def test_last_pt_gives_the_policies_the_run_rolled_out(make_cfg):
+    """``last.pt`` holds the online weights (to resume) and the EMA; what the evaluate stage
+    loads from it must be the EMA weights the run itself rolled out and judged at the end."""
+    import copy
+
+    from ppgail.models.checkpoint import load_policies
+    from ppgail.stages import gail as job
+
+    end = {}
+
+    def watch(trainer, metrics):
+        end["rollout"] = {r: copy.deepcopy(p.state_dict()) for r, p in trainer.rollout_policies().items()}
+        end["online"] = {r: copy.deepcopy(p.state_dict()) for r, p in trainer.policies.items()}
+        end["ds"] = trainer.ds
+
+    cfg = make_cfg("train.num_generations=4", "stabiliser.ema.start=1", "stabiliser.ema.every=1")
+    s = job.run(cfg, callback=watch)
+    got, _ = load_policies(s.run_dir + "/last.pt", end["ds"], cfg.policy)
+    w = got["prey"].state_dict()
+    assert any(not torch.equal(end["online"]["prey"][k], end["rollout"]["prey"][k]) for k in w)
+    for k, v in w.items():
+        assert torch.equal(v, end["rollout"]["prey"][k]), k

@@ -223,11 +223,25 @@ def read_checkpoint(path: str | os.PathLike, ds=None, dataset: str = "the datase
     return dict(blob.get("state") or {}), dict(blob.get("config") or {}), meta
 
 
+def rollout_weights(state: Mapping, role: str) -> Mapping:
+    """The weights a GAIL run rolls out for ``role``: its EMA's once the EMA holds weights
+    (stabiliser ``ema``; what the run's own curves, final verdicts and ``best.pt`` use), else
+    the online policy's. ``last.pt`` keeps both (the online weights are needed to resume)."""
+    sd = state["policies"][role]
+    ema = (state.get("emas") or {}).get(role)
+    if isinstance(ema, Mapping) and bool(ema.get("initted", False)):
+        w = {k[len("ema_model."):]: v for k, v in ema.items() if k.startswith("ema_model.")}
+        if set(w) == set(sd):
+            return w
+    return sd
+
+
 def build_policies(state: Mapping, ds, policy_cfg, device, where: str,
                    dataset: str = "the dataset") -> dict[str, nn.Module]:
     """``{role: ModularPolicy}`` of every role of ``ds`` from a checkpoint payload: either
     ``{"modules": {role: module_entry}}`` (:func:`save_modules`, e.g. BC) or
-    ``{"policies": {role: state_dict}}`` with ``"policy_kwargs"`` (the GAIL trainer), falling
+    ``{"policies": {role: state_dict}}`` with ``"policy_kwargs"`` (the GAIL trainer; the
+    :func:`rollout_weights`, so ``last.pt`` gives the EMA policies the run rolled out), falling
     back to the ``policy`` config for the constructor. A missing role or a policy whose input
     width differs from the dataset's raises :class:`CheckpointError` naming both."""
     from ppgail.models.policy import ModularPolicy
@@ -257,7 +271,7 @@ def build_policies(state: Mapping, ds, policy_cfg, device, where: str,
                 f"{getattr(pol, 'in_features', '?')} input channels, but {dataset} has "
                 f"{f_in} {role} state channels {list(ds.roles[role].channels[:f_in])}")
         if not isinstance(entries, Mapping):
-            pol.load_state_dict(sds[role])
+            pol.load_state_dict(rollout_weights(state, role))
         out[role] = pol.to(device).eval()
     return out
 

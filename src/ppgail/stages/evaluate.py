@@ -8,7 +8,8 @@ Which policies (top-level keys, conf/evaluate/default.yaml):
 
 * ``checkpoint=``: a GAIL checkpoint file, or a GAIL run directory (``evaluate.which``:
   ``best.pt`` -- the rollout policies of the generation with the best Sinkhorn band ratio --
-  or ``last.pt`` -- the online policies at the end);
+  or ``last.pt`` -- the rollout policies at the end: the EMA's weights once the EMA holds
+  weights, as the run's own final verdicts; :func:`ppgail.models.checkpoint.rollout_weights`);
 * ``run_id=``: the GAIL run's directory comes from its ``run_dir`` tag; if it is not on this
   machine, the ``checkpoints/best.pt`` artifact of the run is downloaded;
 * neither: the most recent GAIL run directory of the expert under ``paths.gail`` that holds
