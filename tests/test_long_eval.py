@@ -182,3 +182,13 @@ def test_a_stopped_gradient_role_and_its_streak_survive_a_kill(tmp_path):
     for r in ("predator", "prey"):
         for k in a["policies"][r]:
             assert torch.allclose(a["policies"][r][k], b["policies"][r][k], atol=1e-6), (r, k)
+
+
+def test_heading_channels_reach_the_in_run_judge(make_cfg):
+    cfg = make_cfg(*LONG, "evaluate.feature_headings=true", "train.num_generations=1")
+    tr = job.build(cfg, torch.device("cpu"))
+    ev = Evaluator(tr)
+    assert ev.std.headings and ev.long.std is ev.std
+    assert ev.std.mean["prey"].numel() == 2 + 3 * 5 + 6  # speed, turn; 3 neighbours; predator
+    out = ev.long.evaluate(tr.rollout_policies(), 0)
+    assert math.isfinite(out["long/prey/feat_sinkhorn_band_ratio"])

@@ -126,3 +126,42 @@ def test_feature_band_uses_val_windows_and_is_reproducible():
             assert len(b1[r][name].values) == 4 and b1[r][name].std > 0
     with pytest.raises(ValueError, match="disjoint batches of 9"):
         tf.feature_band(ds, st, batch=9, n_repeats=2)  # 16 val windows < 2 * 9
+
+
+def test_heading_channels_known_values_and_the_rest_unchanged():
+    pos, hd, pr = line_scene()
+    plain = tf.transition_features(pos, hd, pr, n_predators=1, k=1)
+    f = tf.transition_features(pos, hd, pr, n_predators=1, k=1, headings=True)
+    names = tf.feature_names("prey", 1, 1, headings=True)
+    assert f["prey"].shape == (4, len(names)) and len(names) == len(tf.feature_names("prey", 1, 1)) + 4
+    x = dict(zip(names, f["prey"][0].tolist(), strict=True))  # t=0, prey 1 (heading +x)
+    assert (x["nb0_hcos"], x["nb0_hsin"]) == pytest.approx((1.0, 0.0))           # prey 2 also +x
+    assert (x["pred_hcos"], x["pred_hsin"]) == pytest.approx((0.0, 1.0), abs=1e-12)  # predator +y
+    p = dict(zip(tf.feature_names("predator", 1, 1, True), f["predator"][0].tolist(), strict=True))
+    assert (p["prey_hcos"], p["prey_hsin"]) == pytest.approx((0.0, -1.0), abs=1e-12)
+    for role in ("prey", "predator"):  # every position channel is what it was
+        keep = [i for i, n in enumerate(tf.feature_names(role, 1, 1, True)) if "_h" not in n]
+        assert torch.equal(f[role][:, keep], plain[role])
+    st = tf.Standardiser.fit(pos.expand(3, -1, -1, -1), hd.expand(3, -1, -1) + torch.arange(3.0)[:, None, None],
+                             None, 1, k=1, headings=True)
+    back = tf.Standardiser.from_dict(st.to_dict())
+    assert back.headings and torch.equal(back.mean["prey"], st.mean["prey"])
+
+
+def test_only_the_heading_channels_see_alignment():
+    """Same isotropic positions and no turning; the prey either all head one way or each its own
+    way. The bearings to neighbours are then alike in law (positions carry no direction), so the
+    positions-only clouds differ only by sampling; the heading channels tell them apart."""
+    g = torch.Generator().manual_seed(0)
+    steps, n = 4, 12
+    base = torch.rand(16, 1, n, 2, generator=g, dtype=torch.float64) * 20
+    pos = base.expand(16, steps, n, 2).clone()
+    aligned = torch.zeros(16, steps, n, dtype=torch.float64)
+    spread = (torch.rand(16, 1, n, generator=g, dtype=torch.float64) * 2 * math.pi).expand(16, steps, n)
+    d = {}
+    for h in (False, True):
+        st = tf.Standardiser.fit(pos, aligned, None, 0, k=2, headings=h)
+        za, zs = st.features({"pos": pos, "heading": aligned}), st.features({"pos": pos, "heading": spread})
+        d[h] = tf.distances(za["prey"], zs["prey"], torch.Generator().manual_seed(1), 500)
+    assert d[True]["feat_sinkhorn"] > 3 * d[False]["feat_sinkhorn"], d   # 2.53 against 0.54
+    assert d[True]["feat_energy"] > 10 * d[False]["feat_energy"], d      # 0.31 against 0.020

@@ -46,6 +46,7 @@ evaluate:
   threat_quantile: 0.5      # of the expert's predator -> nearest-prey distance (train windows)
   contact_quantile: 0.05
   feature_k: 3              # same-role neighbours in the encoder-free transition features
+  feature_headings: false   # add each neighbour's / partner's heading relative to the focal one (sees alignment)
   feature_points: 2000      # points per side of each feature Sinkhorn / energy evaluation
   feature_repeats: 10       # half splits of the initial states (mean ± sd; the band)
   role_swap: false          # also roll out last.pt's prey with the BC predator and last.pt's predator

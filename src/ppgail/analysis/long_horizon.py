@@ -254,7 +254,7 @@ def report(ctx, out) -> None:
     summ = pd.DataFrame([{"source": s, **intergroup.intergroup_summary(
         st["pos"], st["heading"], st["present"], npred, radius, contact)}
         for s, st in states.items()])
-    stdz = fit_standardiser(ds, int(ev.feature_k))
+    stdz = fit_standardiser(ds, int(ev.feature_k), bool(ev.get("feature_headings", False)))
     feat = feature_table(states, "expert", stdz, int(ev.feature_repeats), int(ev.feature_points),
                          ctx.generator("long_horizon/features", "cpu"))
     for df, name in ((tab, "long_horizon.csv"), (summ, "long_horizon_summary.csv"),

@@ -16,7 +16,13 @@ arena, the default, has no wrap-around). Bearings are relative to the focal head
 * prey, with a predator present: ``pred_dist``, ``pred_cos``, ``pred_sin`` and the closing
   speed ``pred_closing = d_t - d_{t+1}`` (> 0 when prey and predator get closer);
 * predator: the same four channels to its nearest present prey at ``t`` (``prey_*``; the
-  closing speed follows that prey to ``t+1``).
+  closing speed follows that prey to ``t+1``);
+* with ``headings=True`` (``evaluate.feature_headings``) every relation also carries the other
+  agent's heading relative to the focal heading, ``(cos, sin)(h_other - h_focal)``:
+  ``nb{j}_hcos``, ``nb{j}_hsin``, ``pred_hcos``, ``pred_hsin``, ``prey_hcos``, ``prey_hsin``.
+  Without them the prey's cloud holds positions only and cannot see alignment: prey whose
+  polarization swung from 0.36 to 0.72 all sat within 10 % of the band edge (results.md,
+  session 9).
 
 A sample needs the focal agent present at ``t`` and ``t+1``, ``k`` present same-role
 neighbours and, where the role has them, a present partner (predator / prey) at both steps;
@@ -45,15 +51,18 @@ from ppgail.metrics.distribution import Baseline, mc_baseline, sinkhorn
 DISTANCES = ("feat_sinkhorn", "feat_energy")
 
 
-def feature_names(role: str, n_predators: int, k: int) -> tuple[str, ...]:
+def feature_names(role: str, n_predators: int, k: int, headings: bool = False) -> tuple[str, ...]:
     """Channel names of :func:`transition_features` for ``role``."""
     names = ["speed", "turn"]
     for j in range(k if role == "prey" else 0):
         names += [f"nb{j}_dist", f"nb{j}_cos", f"nb{j}_sin"]
+        names += [f"nb{j}_hcos", f"nb{j}_hsin"] if headings else []
     if role == "prey" and n_predators:
         names += ["pred_dist", "pred_cos", "pred_sin", "pred_closing"]
+        names += ["pred_hcos", "pred_hsin"] if headings else []
     if role == "predator":
         names += ["prey_dist", "prey_cos", "prey_sin", "prey_closing"]
+        names += ["prey_hcos", "prey_hsin"] if headings else []
     return tuple(names)
 
 
@@ -83,6 +92,7 @@ def transition_features(
     present: torch.Tensor | None,
     n_predators: int,
     k: int = 3,
+    headings: bool = False,
 ) -> dict[str, torch.Tensor]:
     """``{role: features [M, F]}`` (float64; channel order :func:`feature_names`) of every
     valid (world, transition, focal agent) sample of the states (module docstring)."""
@@ -116,14 +126,19 @@ def transition_features(
             ok = ok & torch.isfinite(nd).all(-1) if kk == k else ok & False
             dv = torch.gather(d, -2, ni[..., None].expand(*ni.shape, 2))
             c, s_ = _bearing(dv, h0[..., None])
+            rel = torch.gather(h0[..., None, :].expand(*ni.shape[:-1], n_agents), -1, ni) - h0[..., None]
             for j in range(kk):
                 chans += [nd[..., j], c[..., j], s_[..., j]]
+                chans += [torch.cos(rel[..., j]), torch.sin(rel[..., j])] if headings else []
         if n_predators:
             dp = p0[..., :1, :] - p0  # predator - focal
             c, s_ = _bearing(dp, h0)
             d0 = torch.linalg.vector_norm(dp, dim=-1)
             d1 = torch.linalg.vector_norm(p1[..., :1, :] - p1, dim=-1)
             chans += [d0, c, s_, d0 - d1]
+            if headings:
+                rel = h0[..., :1] - h0
+                chans += [torch.cos(rel), torch.sin(rel)]
             ok = ok & both[..., :1]
         x = torch.stack(chans, -1)  # [B, S-1, A, F]
         out["prey"] = x[ok]
@@ -139,7 +154,11 @@ def transition_features(
         d1 = torch.linalg.vector_norm(torch.gather(
             p1, -2, idx[..., None].expand(*idx.shape, 2))[..., 0, :] - p1[..., 0, :], dim=-1)
         partner = valid.any(-1) & torch.gather(m1, -1, idx)[..., 0]
-        x = torch.stack([speed[..., 0], turn[..., 0], d0, c, s_, d0 - d1], -1)
+        chans = [speed[..., 0], turn[..., 0], d0, c, s_, d0 - d1]
+        if headings:
+            rel = torch.gather(h0, -1, idx)[..., 0] - h0[..., 0]
+            chans += [torch.cos(rel), torch.sin(rel)]
+        x = torch.stack(chans, -1)
         out["predator"] = x[both[..., 0] & partner]
     return out
 
@@ -150,15 +169,17 @@ class Standardiser:
 
     n_predators: int
     k: int
+    headings: bool = False
     mean: dict[str, torch.Tensor] = field(default_factory=dict)
     std: dict[str, torch.Tensor] = field(default_factory=dict)
 
     @classmethod
-    def fit(cls, pos, heading, present, n_predators: int, k: int = 3) -> Standardiser:
+    def fit(cls, pos, heading, present, n_predators: int, k: int = 3,
+            headings: bool = False) -> Standardiser:
         """Statistics of the transition features of ``pos/heading/present`` (the expert train
         windows); a role without a sample raises (nothing to standardise with)."""
-        feats = transition_features(pos, heading, present, n_predators, k)
-        st = cls(int(n_predators), int(k))
+        feats = transition_features(pos, heading, present, n_predators, k, headings)
+        st = cls(int(n_predators), int(k), bool(headings))
         for role, x in feats.items():
             if x.shape[0] < 2:
                 raise ValueError(
@@ -178,36 +199,37 @@ class Standardiser:
     def features(self, states: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Standardised features ``{role: [M, F]}`` of ``{"pos", "heading", "present"}``."""
         raw = transition_features(states["pos"], states["heading"], states.get("present"),
-                                  self.n_predators, self.k)
+                                  self.n_predators, self.k, self.headings)
         return {r: self.transform(r, x) for r, x in raw.items() if r in self.mean}
 
     def to_dict(self) -> dict:
-        return {"n_predators": self.n_predators, "k": self.k,
-                "names": {r: list(feature_names(r, self.n_predators, self.k)) for r in self.mean},
+        return {"n_predators": self.n_predators, "k": self.k, "headings": self.headings,
+                "names": {r: list(feature_names(r, self.n_predators, self.k, self.headings))
+                          for r in self.mean},
                 "mean": {r: v.tolist() for r, v in self.mean.items()},
                 "std": {r: v.tolist() for r, v in self.std.items()}}
 
     @classmethod
     def from_dict(cls, d: Mapping) -> Standardiser:
-        st = cls(int(d["n_predators"]), int(d["k"]))
+        st = cls(int(d["n_predators"]), int(d["k"]), bool(d.get("headings", False)))
         for r in d["mean"]:
-            want = len(feature_names(r, st.n_predators, st.k))
+            want = len(feature_names(r, st.n_predators, st.k, st.headings))
             if len(d["mean"][r]) != want or len(d["std"][r]) != want:
                 raise ValueError(f"standardiser entry {r!r} has {len(d['mean'][r])} features, "
-                                 f"expected {want} for k={st.k}")
+                                 f"expected {want} for k={st.k}, headings={st.headings}")
             st.mean[r] = torch.tensor(d["mean"][r], dtype=torch.float64)
             st.std[r] = torch.tensor(d["std"][r], dtype=torch.float64)
         return st
 
 
-def fit_standardiser(ds, k: int = 3) -> Standardiser:
+def fit_standardiser(ds, k: int = 3, headings: bool = False) -> Standardiser:
     """:meth:`Standardiser.fit` on the TRAIN split windows of an ``ExpertDataset``."""
     idx = ds.split.get("train")
     if idx is None or idx.numel() == 0:
         raise ValueError("the expert dataset has no train split to fit the standardiser on")
     idx = idx.to(ds.pos.device)
     return Standardiser.fit(ds.pos[idx], ds.heading[idx], ds.present[idx],
-                            int(ds.n_predators), k)
+                            int(ds.n_predators), k, headings)
 
 
 _ENERGY: dict = {}

@@ -65,7 +65,7 @@ class Evaluator:
         ecfg = trainer.cfg.evaluate
         self.k = int(ecfg.get("feature_k", 3))
         self.points = int(ecfg.get("feature_points", 2000))
-        self.std = tf.fit_standardiser(trainer.ds, self.k)
+        self.std = tf.fit_standardiser(trainer.ds, self.k, bool(ecfg.get("feature_headings", False)))
         self.radius, self.contact = intergroup.configured_radii(trainer.cfg, trainer.ds)
         from ppgail.train.long_eval import LongHorizon
 
