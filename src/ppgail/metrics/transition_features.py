@@ -20,9 +20,9 @@ arena, the default, has no wrap-around). Bearings are relative to the focal head
 * with ``headings=True`` (``evaluate.feature_headings``) every relation also carries the other
   agent's heading relative to the focal heading, ``(cos, sin)(h_other - h_focal)``:
   ``nb{j}_hcos``, ``nb{j}_hsin``, ``pred_hcos``, ``pred_hsin``, ``prey_hcos``, ``prey_hsin``.
-  Without them the prey's cloud holds positions only and cannot see alignment: prey whose
-  polarization swung from 0.36 to 0.72 all sat within 10 % of the band edge (results.md,
-  session 9).
+  Without them the prey's cloud holds positions and bearings only and hardly sees alignment:
+  while a run's long-horizon prey polarization went 0.68 -> 0.36 -> 0.59 (expert 0.65), its
+  ratio to the band edge stayed at 1.01-1.09 (results.md, session 9).
 
 A sample needs the focal agent present at ``t`` and ``t+1``, ``k`` present same-role
 neighbours and, where the role has them, a present partner (predator / prey) at both steps;
