@@ -100,7 +100,7 @@ def held_out_verdicts(trainer, ev_train, rs: RunState, rdir: Path) -> tuple[dict
         out.update(long_sustained(rs.history, trainer.roles, trainer.M))
     if ev_train.long.freezing:  # train.long_eval.freeze_ratio: where each role was stopped
         out.update({f"final/frozen/{r}/generation": float(trainer.frozen.get(r, math.nan))
-                    for r in trainer.roles})
+                    for r in ev_train.long.freeze_roles})
     bands = {s: {r: {k: {"mean": b.mean, "std": b.std, "upper": b.upper} for k, b in d.items()}
                  for r, d in bd.items()}
              for s, bd in (("train", ev_train.baseline), (split if split == "val" else "heldout", band))}
