@@ -139,7 +139,7 @@ def test_freeze_stops_the_role_at_the_weights_judged_and_the_other_goes_on(make_
     assert any(not torch.equal(v, seen[1]["predator"][k]) for k, v in last["policies"]["predator"].items())
     assert flags == [(0.0, 0.0), (0.0, 1.0), (0.0, 1.0), (0.0, 1.0)]
     assert s.final["final/frozen/prey/generation"] == 1.0
-    assert math.isnan(s.final["final/frozen/predator/generation"])
+    assert "final/frozen/predator/generation" not in s.final  # not among freeze_roles
     assert "prey stopped at generation 1" in job.verdict_text(s)
 
 
