@@ -22,7 +22,10 @@ arena, the default, has no wrap-around). Bearings are relative to the focal head
   ``nb{j}_hcos``, ``nb{j}_hsin``, ``pred_hcos``, ``pred_hsin``, ``prey_hcos``, ``prey_hsin``.
   Without them the prey's cloud holds positions and bearings only and hardly sees alignment:
   while a run's long-horizon prey polarization went 0.68 -> 0.36 -> 0.59 (expert 0.65), its
-  ratio to the band edge stayed at 1.01-1.09 (results.md, session 9).
+  ratio to the band edge stayed at 1.01-1.09. With them it still hardly does (1.01-1.06 while
+  another run went 0.67 -> 0.45 -> 0.63): they see the alignment of the k nearest neighbours,
+  and a school that splits into aligned groups keeps that while its global polarization falls
+  (results.md, session 9).
 
 A sample needs the focal agent present at ``t`` and ``t+1``, ``k`` present same-role
 neighbours and, where the role has them, a present partner (predator / prey) at both steps;
