@@ -22,7 +22,7 @@ module measures the judge's quantity during training, so that ``best.pt`` can be
   reference's values logged once as ``long/expert/<metric>``;
 * optionally a stop per role (``train.long_eval.freeze_ratio``): a role whose ratio is
   ``<= freeze_ratio`` on ``freeze_after`` evaluations in a row keeps the weights just evaluated
-  for the rest of the run (:meth:`LongHorizon.to_freeze`, :meth:`GAILTrainer.freeze`). On three
+  for the rest of the run (:meth:`LongHorizon.to_freeze`, :meth:`ppgail.train.gail.GailTrainer.freeze`). On three
   seeds the prey's ratio reached ~1 and then drifted away again (docs/results.md, session 8):
   ES with a clipped step does not settle at the expert, so the run stops a role where its judge
   says it matches, and the other role goes on training against it.
