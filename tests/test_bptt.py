@@ -145,7 +145,7 @@ def test_bptt_config_errors():
         BPTTConfig.from_cfg({"bc_weight": {"pray": 1.0}})
 
 
-@pytest.mark.parametrize("mode", ["embedding", "features", "both"])
+@pytest.mark.parametrize("mode", ["embedding", "features", "both", "order"])
 def test_bptt_gradient_flows_through_frozen_encoder_and_critic(mode):
     from ppgail.models.critic import Critic
     from ppgail.models.encoder import TransitionEncoder

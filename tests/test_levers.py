@@ -13,7 +13,7 @@ from ppgail.models.policy import ModularPolicy, gaussian
 from ppgail.sim.arena import ArenaState
 from ppgail.sim.rollout import Windows
 from ppgail.train.augment import augment_view, feature_dropout, neighbour_dropout, protected_rows
-from ppgail.train.relational import critic_input, relational_features
+from ppgail.train.relational import critic_input, relational_features, school_order
 from ppgail.train.stratify import StratifiedSampler, attack_mask, attack_split, sampler_from_cfg
 
 
@@ -181,7 +181,7 @@ def test_relational_features_invalid_rows_and_gradients():
 def test_critic_input_widths_match():
     _, win = _pair_windows((28.0, 29.0), (27.0, 26.0))
     emb = torch.randn(1, 1, 2, 8)
-    for mode, width in (("embedding", 8), ("features", 5), ("both", 13)):
+    for mode, width in (("embedding", 8), ("features", 5), ("both", 13), ("order", 10)):
         h, v = critic_input(mode, emb, win["prey"], "prey", 1)
         assert h.shape == (1, 1, 2, width) and v.shape == (1, 1, 2)
         c = Critic.for_input(mode, 8, (8, 4))
@@ -191,6 +191,35 @@ def test_critic_input_widths_match():
         critic_in_dim("pixels", 8)
     with pytest.raises(ValueError, match="critic.input=features"):
         Critic.for_input("features", 8)(emb)
+
+
+def _school_windows(prey_headings, pred_heading):
+    """Predator and three prey at fixed places; two frames of the same headings."""
+    arena = tiny_arena(n_prey=3)
+    pos = torch.tensor([[[5.0, 5.0], [20.0, 20.0], [24.0, 20.0], [20.0, 26.0]]])
+    s = ArenaState.from_positions(pos, torch.tensor([[pred_heading, *prey_headings]]))
+    f = arena.observe(s)
+    return {r: Windows(*(torch.stack([getattr(f[r], k)] * 2, 1) for k in ("x", "mask", "agent_mask")))
+            for r in ("predator", "prey")}
+
+
+def test_school_order_known_values_and_the_predator_row_left_out():
+    """``critic.input=order``: the mean of the prey neighbours' headings in the focal frame."""
+    win = _school_windows((0.0, 0.0, 0.0), math.pi / 2)
+    o, v = school_order(win["prey"], "prey", 1)
+    assert o.shape == (1, 1, 3, 2) and bool(v.all())
+    torch.testing.assert_close(o[0, 0], torch.tensor([[1.0, 0.0]] * 3), rtol=1e-4, atol=1e-5)
+    op, _ = school_order(win["predator"], "predator", 1)  # the school heads -90 deg from it
+    torch.testing.assert_close(op[0, 0, 0], torch.tensor([0.0, -1.0]), rtol=1e-4, atol=1e-5)
+    turned = _school_windows((0.0, 0.0, 0.0), 0.0)        # only the predator turns
+    assert torch.equal(school_order(turned["prey"], "prey", 1)[0], o)
+    # prey 0 heads +x, prey 1 +y, prey 2 -x: prey 0 sees (+y, -x) -> mean (-1/2, +1/2)
+    mixed = _school_windows((0.0, math.pi / 2, math.pi), 0.0)
+    om, _ = school_order(mixed["prey"], "prey", 1)
+    torch.testing.assert_close(om[0, 0, 0], torch.tensor([-0.5, 0.5]), rtol=1e-4, atol=1e-5)
+    alone = Windows(win["prey"].x, win["prey"].mask.clone(), win["prey"].agent_mask)
+    alone.mask[..., 1:] = False                             # only the predator row left
+    assert not bool(school_order(alone, "prey", 1)[1].any())
 
 
 # ------------------------------------------------------------------ stratified sampling

@@ -192,3 +192,17 @@ def test_heading_channels_reach_the_in_run_judge(make_cfg):
     assert ev.std.mean["prey"].numel() == 2 + 3 * 5 + 6  # speed, turn; 3 neighbours; predator
     out = ev.long.evaluate(tr.rollout_policies(), 0)
     assert math.isfinite(out["long/prey/feat_sinkhorn_band_ratio"])
+
+
+def test_a_school_order_critic_trains_in_the_loop(make_cfg):
+    """critic.input=order for the prey (embedding + school order): the critic has the width
+    and the loop runs with it, ES prey and a PPO predator on relational features."""
+    cfg = make_cfg("expert=couzin_predator_prey", "trainer=ppo_predator", "trainer.worlds=4",
+                   "trainer.horizon=6", "trainer.minibatch=64", "trainer.epochs=1",
+                   "critic.input={predator:features,prey:order}", "train.num_generations=2")
+    tr = job.build(cfg, torch.device("cpu"))
+    assert tr.critics["prey"].in_dim == int(tr.encoders["prey"].out_dim) + 2
+    before = {k: v.clone() for k, v in tr.critics["prey"].state_dict().items()}
+    m, _ = tr.generation_step(None)
+    assert math.isfinite(m["critic/prey/gap"])
+    assert any(not torch.equal(v, before[k]) for k, v in tr.critics["prey"].state_dict().items())

@@ -6,4 +6,4 @@ prey: {lr: 5.0e-4, lambda_gp: 5.0, noise: 0.005, balance: 2}
 predator: {lr: 2.0e-4, lambda_gp: 10.0, noise: 0.005, balance: 2}
 batch_size: 64
 max_gap: null          # critic balance: skip a critic step while its gap E[D(expert)]-E[D(policy)] exceeds this (null: never)
-input: embedding         # embedding (thesis) | features (relational: bearing, range, closing speed) | both; or per role {predator: features, prey: embedding}
+input: embedding         # embedding (thesis) | features (relational: bearing, range, closing speed) | both | order (embedding + school order); or per role {predator: features, prey: embedding}

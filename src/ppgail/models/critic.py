@@ -19,7 +19,8 @@
 * :func:`make_optimizer`: RMSProp (§4.3.1).
 * ``critic.input`` (issue 12): ``embedding`` (the thesis), ``features`` (the relational
   transition features of :mod:`ppgail.train.relational`: bearing, range, closing speed and
-  bearing rate to the predator / nearest prey) or ``both`` (concatenated);
+  bearing rate to the predator / nearest prey), ``both`` (concatenated) or ``order`` (the
+  embedding and the school's mean heading in the focal frame, :func:`ppgail.train.relational.school_order`);
   :func:`critic_in_dim` gives the matching width, :meth:`Critic.for_input` builds one.
 """
 
@@ -32,8 +33,9 @@ from torch import nn
 
 from ppgail.models.mlp import MLP
 
-CRITIC_INPUTS = ("embedding", "features", "both")
+CRITIC_INPUTS = ("embedding", "features", "both", "order")
 N_RELATIONAL = 5  # ppgail.train.relational.FEATURE_NAMES
+N_ORDER = 2       # ppgail.train.relational.ORDER_NAMES
 
 
 def check_critic_input(mode: str) -> str:
@@ -46,7 +48,7 @@ def critic_in_dim(mode: str, embed_dim: int) -> int:
     """Critic input width for ``critic.input=mode`` with an encoder of ``embed_dim`` (2z)."""
     check_critic_input(mode)
     return {"embedding": int(embed_dim), "features": N_RELATIONAL,
-            "both": int(embed_dim) + N_RELATIONAL}[mode]
+            "both": int(embed_dim) + N_RELATIONAL, "order": int(embed_dim) + N_ORDER}[mode]
 
 
 class Critic(nn.Module):

@@ -23,6 +23,14 @@ in the focal frame (arena-diagonal units, eq. 2-3)::
 invalid rows are replaced by a fixed direction before the maths), so
 ``critic.input=features`` works with ``trainer=bptt``. Invalid transitions (focal or target
 missing at either frame) get zero features and ``valid`` False.
+
+``critic.input=order`` is the embedding and the **school's order** as the focal agent sees it
+at the transition's first frame (:func:`school_order`): the mean of the present prey
+neighbours' velocity rows in the focal frame, ``(order_along, order_across)``. With unit
+speeds its length is the polarization of the neighbours and its first component the focal's
+alignment with their mean heading. The chase rose and fell with the school's global order
+while the per-transition relations stayed alike (docs/results.md, session 9), and the
+attention encoder's embedding need not carry a mean over 31 rows.
 """
 
 from __future__ import annotations
@@ -30,14 +38,22 @@ from __future__ import annotations
 import torch
 
 from ppgail.config import per_role
-from ppgail.models.critic import CRITIC_INPUTS, N_RELATIONAL, check_critic_input, critic_in_dim
+from ppgail.models.critic import (
+    CRITIC_INPUTS,
+    N_ORDER,
+    N_RELATIONAL,
+    check_critic_input,
+    critic_in_dim,
+)
 from ppgail.sim.rollout import Windows
 
 FEATURE_NAMES = ("cos_bearing", "sin_bearing", "range", "closing_speed", "bearing_rate")
 N_FEATURES = len(FEATURE_NAMES)
 assert N_FEATURES == N_RELATIONAL
-__all__ = ["CRITIC_INPUTS", "FEATURE_NAMES", "N_FEATURES", "critic_in_dim", "critic_input", "critic_reward_fn",
-           "relational_features"]
+ORDER_NAMES = ("order_along", "order_across")
+assert len(ORDER_NAMES) == N_ORDER
+__all__ = ["CRITIC_INPUTS", "FEATURE_NAMES", "N_FEATURES", "ORDER_NAMES", "critic_in_dim", "critic_input",
+           "critic_reward_fn", "relational_features", "school_order"]
 
 
 def _position_channels(role: str, n_predators: int) -> slice:
@@ -77,6 +93,25 @@ def relational_features(w: Windows, role: str, n_predators: int,
     return feats.masked_fill(~v2, 0.0), valid
 
 
+def school_order(w: Windows, role: str, n_predators: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``w.x [B, T, A, N, F]`` -> ``(order [B, T-1, A, 2], valid [B, T-1, A])``: the mean of the
+    present prey rows' ``(vx, vy)`` (the neighbours' velocities in the focal frame, eq. 3) at
+    each transition's first frame; the predator row of a prey is left out. ``valid``: the focal
+    present at both frames and at least one prey neighbour present."""
+    if w.x.dim() != 5 or w.x.shape[1] < 2:
+        raise ValueError(f"windows must be [B, T, A, N, F] with T >= 2, got {tuple(w.x.shape)}")
+    pos = _position_channels(role, n_predators)
+    v = w.x[:, :-1, ..., pos.start + 2: pos.stop + 2]          # [B, T-1, A, N, 2]
+    m = w.mask[:, :-1].clone()
+    if role == "prey" and n_predators:
+        m[..., 0] = False                                       # the predator row
+    mf = m[..., None].to(v.dtype)
+    n = mf.sum(-2)                                              # [B, T-1, A, 1]
+    order = (v * mf).sum(-2) / n.clamp_min(1.0)
+    valid = (n[..., 0] > 0) & w.agent_mask[:, :-1] & w.agent_mask[:, 1:]
+    return order.masked_fill(~valid[..., None], 0.0), valid
+
+
 def critic_input(mode: str, embedding: torch.Tensor | None, w: Windows, role: str,
                  n_predators: int, rate_scale: float = 20.0) -> tuple[torch.Tensor, torch.Tensor]:
     """``(input [B, T-1, A, critic_in_dim], valid [B, T-1, A])`` for ``critic.input=mode``.
@@ -91,6 +126,11 @@ def critic_input(mode: str, embedding: torch.Tensor | None, w: Windows, role: st
         if embedding is None:
             raise ValueError("critic.input=embedding needs the encoder embedding")
         return embedding, tvalid
+    if mode == "order":
+        if embedding is None:
+            raise ValueError("critic.input=order needs the encoder embedding")
+        order, valid = school_order(w, role, n_predators)
+        return torch.cat([embedding, order.to(embedding.dtype)], dim=-1), valid & tvalid
     feats, valid = relational_features(w, role, n_predators, rate_scale)
     if mode == "features":
         return feats, valid
