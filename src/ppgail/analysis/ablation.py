@@ -61,6 +61,25 @@ def name_label(run_name: str) -> str:
     return SEED_SUFFIX.sub("", run_name)
 
 
+def gail_runs(stores: list[str], runs: str | None = None, sweep: str | None = None):
+    """``(uri, client, run)`` of every GAIL run (tag ``stage=gail``) of ``stores`` (MLflow
+    tracking URIs), only those whose name matches the regular expression ``runs`` and, when
+    given, tagged ``sweep``."""
+    from mlflow.tracking import MlflowClient
+
+    pattern = re.compile(runs) if runs else None
+    for uri in stores:
+        client = MlflowClient(tracking_uri=uri)
+        exps = [e.experiment_id for e in client.search_experiments()]
+        for r in client.search_runs(exps) if exps else []:
+            tags = r.data.tags
+            if tags.get("stage") != "gail" or (sweep and tags.get("sweep") != sweep):
+                continue
+            if pattern and not pattern.search(r.info.run_name or r.info.run_id):
+                continue
+            yield uri, client, r
+
+
 def collect(stores: list[str], sweep: str | None = None,
             runs: str | None = None, label: str = "config") -> tuple[pd.DataFrame, list[str]]:
     """``(table, skipped)``: columns ``store, run, config, seed, source, metric, value`` from
@@ -72,32 +91,22 @@ def collect(stores: list[str], sweep: str | None = None,
     ``label="run"`` labels runs by :func:`name_label` instead of :func:`run_label`."""
     if label not in ("config", "run"):
         raise ValueError(f"label must be 'config' or 'run', got {label!r}")
-    from mlflow.tracking import MlflowClient
-
-    pattern = re.compile(runs) if runs else None
     rows, skipped = [], []
-    for uri in stores:
-        client = MlflowClient(tracking_uri=uri)
-        exps = [e.experiment_id for e in client.search_experiments()]
-        for r in client.search_runs(exps) if exps else []:
-            tags, params, m = r.data.tags, r.data.params, r.data.metrics
-            if tags.get("stage") != "gail" or (sweep and tags.get("sweep") != sweep):
-                continue
-            if pattern and not pattern.search(r.info.run_name or ""):
-                continue
-            have = [k for k in m if k.startswith("final/long/")]
-            if not have:
-                skipped.append(r.info.run_name or r.info.run_id)
-                continue
-            for src in POLICY_SOURCES + REFERENCES:
-                for key, _ in METRICS:
-                    v = m.get(f"final/long/{src}/{key}")
-                    if v is not None:
-                        rows.append({"store": uri, "run": r.info.run_name or r.info.run_id,
-                                     "config": (run_label(tags, params) if label == "config"
-                                                else name_label(r.info.run_name or r.info.run_id)),
-                                     "seed": int(float(params.get("seed", -1))),
-                                     "source": src, "metric": key, "value": float(v)})
+    for uri, _, r in gail_runs(stores, runs, sweep):
+        tags, params, m = r.data.tags, r.data.params, r.data.metrics
+        have = [k for k in m if k.startswith("final/long/")]
+        if not have:
+            skipped.append(r.info.run_name or r.info.run_id)
+            continue
+        for src in POLICY_SOURCES + REFERENCES:
+            for key, _ in METRICS:
+                v = m.get(f"final/long/{src}/{key}")
+                if v is not None:
+                    rows.append({"store": uri, "run": r.info.run_name or r.info.run_id,
+                                 "config": (run_label(tags, params) if label == "config"
+                                            else name_label(r.info.run_name or r.info.run_id)),
+                                 "seed": int(float(params.get("seed", -1))),
+                                 "source": src, "metric": key, "value": float(v)})
     cols = ["store", "run", "config", "seed", "source", "metric", "value"]
     return pd.DataFrame(rows, columns=cols), skipped
 

@@ -13,7 +13,6 @@ The MLflow UI draws one store at a time; seeds of this project often live in sep
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 
 import pandas as pd
@@ -39,31 +38,25 @@ def collect(stores: list[str], runs: str | None = None) -> tuple[pd.DataFrame, l
     ``curve="expert/<curve>"`` (step 0) and the generation a role was stopped as
     ``curve="frozen/<role>"`` (value 1). ``skipped``: the matching GAIL runs without
     ``long/*`` curves (``train.long_eval.every=0``)."""
-    from mlflow.tracking import MlflowClient
+    from ppgail.analysis.ablation import gail_runs
 
-    pattern = re.compile(runs) if runs else None
     rows, skipped = [], []
-    for uri in stores:
-        client = MlflowClient(tracking_uri=uri)
-        exps = [e.experiment_id for e in client.search_experiments()]
-        for r in client.search_runs(exps) if exps else []:
-            name = r.info.run_name or r.info.run_id
-            if r.data.tags.get("stage") != "gail" or (pattern and not pattern.search(name)):
-                continue
-            m = r.data.metrics
-            if not any(k.startswith("long/") for k in m):
-                skipped.append(name)
-                continue
-            for key, _ in CURVES:
-                for h in client.get_metric_history(r.info.run_id, f"long/{key}"):
-                    rows.append((uri, name, key, int(h.step), float(h.value)))
-                if f"long/expert/{key}" in m:
-                    rows.append((uri, name, f"expert/{key}", 0, float(m[f"long/expert/{key}"])))
-            for role in ROLES:
-                hist = client.get_metric_history(r.info.run_id, f"long/{role}/frozen")
-                stopped = sorted(int(h.step) for h in hist if h.value > 0)
-                if stopped:
-                    rows.append((uri, name, f"frozen/{role}", stopped[0], 1.0))
+    for uri, client, r in gail_runs(stores, runs):
+        name = r.info.run_name or r.info.run_id
+        m = r.data.metrics
+        if not any(k.startswith("long/") for k in m):
+            skipped.append(name)
+            continue
+        for key, _ in CURVES:
+            for h in client.get_metric_history(r.info.run_id, f"long/{key}"):
+                rows.append((uri, name, key, int(h.step), float(h.value)))
+            if f"long/expert/{key}" in m:
+                rows.append((uri, name, f"expert/{key}", 0, float(m[f"long/expert/{key}"])))
+        for role in ROLES:
+            hist = client.get_metric_history(r.info.run_id, f"long/{role}/frozen")
+            stopped = sorted(int(h.step) for h in hist if h.value > 0)
+            if stopped:
+                rows.append((uri, name, f"frozen/{role}", stopped[0], 1.0))
     return pd.DataFrame(rows, columns=COLUMNS), skipped
 
 
