@@ -49,6 +49,8 @@ train:
   init_episodes: 16          # expert initial states of that rollout (windows cut with windows.stride)
   pert_steps: 20             # perturbation rollout length; table 3: 100
   episodes: 2                # expert initial states per perturbation (shared by all members)
+  policy_starts: 0.0         # share of those start states taken from the rollout policies' own states
+                             # (random frames of line 5's rollout; 0 = the thesis: expert states only)
   eval_batch: 128            # windows per distribution-metric evaluation (capped, see docs)
   baseline_mc: 20            # Monte-Carlo repeats of the expert-vs-expert baseline (§4.6)
   select_on: feat_sinkhorn   # best.pt: lowest worst-role <metric>/band ratio (feat_sinkhorn | feat_energy | sinkhorn | mmd

@@ -24,7 +24,8 @@ Algorithm 1, line by line, as implemented here:
      perturbed (``es.num_perturbations`` mirrored pairs each, the layout of
      ``ppgail.train.es.Population``), ALL candidates are evaluated in one batched arena rollout
      of ``train.pert_steps`` steps from ``train.episodes`` shared expert initial states
-     (``ppgail.sim.rollout``), the fitness is the role's critic score (``reward=mean``) or the
+     (``ppgail.sim.rollout``; with ``train.policy_starts`` a share of them are states the
+     rollout policies reached in line 5, :meth:`GailTrainer.es_starts`), the fitness is the role's critic score (``reward=mean``) or the
      shaped reward (``reward=shaped``); the predator's step is applied first, then the prey's
      (``es_clip`` bounds each step). With ``trainer.roles`` (ppo/bptt) the gradient trainer
      updates only those roles and this ES step the others (``trainer=ppo_predator``; a role
@@ -57,7 +58,7 @@ from omegaconf import DictConfig
 from ppgail.config import per_role, role_weights
 from ppgail.metrics.swarm import swarm_means
 from ppgail.seeding import generator, seeded
-from ppgail.sim.arena import Arena
+from ppgail.sim.arena import Arena, ArenaState
 from ppgail.sim.rollout import (
     Collected,
     Windows,
@@ -199,6 +200,15 @@ class GailTrainer:
         self.trainer_label = (self.trainer_name if not (self.grad_roles and self.es_roles) else
                               f"{self.trainer_name}({'+'.join(self.grad_roles)})+es({'+'.join(self.es_roles)})")
         self.updater = self._make_updater() if self.grad_roles else None
+        # train.policy_starts: share of the ES start states taken from the policies' own rollout
+        self.policy_starts = float(cfg.train.get("policy_starts", 0.0) or 0.0)
+        if not 0.0 <= self.policy_starts <= 1.0:
+            raise ValueError(f"train.policy_starts must be in [0, 1] (a share of train.episodes), "
+                             f"got {self.policy_starts}")
+        if self.policy_starts and not self.es_roles:
+            raise ValueError(f"train.policy_starts={self.policy_starts} sets where ES rollouts start, but "
+                             f"trainer={self.trainer_name} updates every role ({list(self.grad_roles)}) "
+                             "without ES; set it to 0 or leave a role to ES with trainer.roles")
         self.generation = 0
         # train.long_eval.freeze_ratio: {role: generation it was stopped at}, and the streaks
         self.frozen: dict[str, int] = {}
@@ -435,14 +445,39 @@ class GailTrainer:
                                   self.T, score_fn, pop.size, generator)
         return res, score_s[0]
 
-    def es_step(self, gen: int) -> dict:
+    def es_starts(self, n: int, col: Collected | None = None) -> tuple[ArenaState, int]:
+        """The ``n`` shared start states of this generation's ES rollouts and how many of them
+        are the policies' own. Without ``train.policy_starts``: frame 0 of expert windows
+        (§4.4, Algorithm 1). With a share ``s > 0``: ``round(s * n)`` of them are states the
+        rollout policies reached themselves, each a random episode and frame ``1..S`` of the
+        rollout ``col`` that line 5 just collected; the rest are expert starts. A 20-step
+        perturbation from expert starts never sees where the school drifts over 200 steps;
+        from the policies' own states it does (DAgger's state distribution, Ross et al. 2011)."""
+        k = int(round(self.policy_starts * n))
+        if k and col is None:
+            raise ValueError("train.policy_starts > 0 needs this generation's collected rollout")
+        parts = []
+        if n - k:
+            parts.append(initial_state(self.ds, self.start_indices(n - k), self.device))
+        if k:
+            E, S1 = col.pos.shape[:2]
+            e = torch.randint(E, (k,), generator=self.g_cpu).to(col.pos.device)
+            f = torch.randint(1, S1, (k,), generator=self.g_cpu).to(col.pos.device)
+            parts.append(ArenaState(col.pos[e, f].float(), col.heading[e, f].float(), col.present[e, f].bool()))
+        if len(parts) == 1:
+            return parts[0], k
+        return ArenaState(*(torch.cat([getattr(p, a) for p in parts]) for a in ("pos", "heading", "present"))), k
+
+    def es_step(self, gen: int, col: Collected | None = None) -> dict:
         c = self.cfg.train
         roles = tuple(r for r in self.es_roles if r not in self.frozen)
         self.es, params, pop = es_mod.ask_population(self.es, roles, SUBMODULES, self.g_dev)
         member_idx = {r: pop.members(r, self.device) for r in roles}
-        init = initial_state(self.ds, self.start_indices(int(c.episodes)), self.device)
+        init, own = self.es_starts(int(c.episodes), col)
         res, score_s = self.score_population(params, pop, init, self.g_dev)
         metrics = {"perf/score_seconds": score_s}
+        if own:
+            metrics["es/own_starts"] = float(own)
         clip = (lambda s, t: stab.es_clip(s, t, self.stab.clip_alpha)) if "es_clip" in self.stab else None
         bc_w = self.bc_w
         bc_idx = (self.ds.sample("train", int(c.get("bc_batch", 16)), generator=self.g_cpu)
@@ -504,7 +539,7 @@ class GailTrainer:
         if self.updater is not None and set(self.grad_roles) - set(self.frozen):  # lines 12-13
             metrics.update(self.updater.step())                      # trainer.roles (ppo/bptt)
         if set(self.es_roles) - set(self.frozen):
-            metrics.update(self.es_step(gen))                        # the other roles: ES
+            metrics.update(self.es_step(gen, col))                   # the other roles: ES
         t3 = time.perf_counter()
         # where a generation's time goes (benchmarks/README.md "ES generation phases")
         metrics.update({"perf/collect_seconds": t1 - t0, "perf/critic_seconds": t2 - t1,
