@@ -7,3 +7,9 @@ predator: {lr: 2.0e-4, lambda_gp: 10.0, noise: 0.005, balance: 2}
 batch_size: 64
 max_gap: null          # critic balance: skip a critic step while its gap E[D(expert)]-E[D(policy)] exceeds this (null: never)
 input: embedding         # embedding (thesis) | features (relational: bearing, range, closing speed) | both | order (embedding + school order); or per role {predator: features, prey: embedding}
+school:                  # one critic of the whole prey school per frame (ppgail.train.school); weight 0 = off
+  weight: 0.0            # its score (mean over a member's frames) x this is added to the ES fitness of `roles`
+  roles: [prey]          # roles on ES that get it
+  lr: 5.0e-4
+  lambda_gp: 5.0
+  balance: 2             # critic steps per generation

@@ -200,6 +200,8 @@ class GailTrainer:
         self.trainer_label = (self.trainer_name if not (self.grad_roles and self.es_roles) else
                               f"{self.trainer_name}({'+'.join(self.grad_roles)})+es({'+'.join(self.es_roles)})")
         self.updater = self._make_updater() if self.grad_roles else None
+        # critic.school: one critic of the whole prey school per frame, added to ES fitness
+        self.school = self._make_school_critic(seed)
         # train.policy_starts: share of the ES start states taken from the policies' own rollout
         self.policy_starts = float(cfg.train.get("policy_starts", 0.0) or 0.0)
         if not 0.0 <= self.policy_starts <= 1.0:
@@ -225,6 +227,20 @@ class GailTrainer:
                 f"(expert training windows: {self.n_expert}, policy windows per generation: {n_pol}); "
                 "generate more expert data or raise train.init_steps / train.init_episodes"
             )
+
+    def _make_school_critic(self, seed: int):
+        from ppgail.train.school import SchoolCritic
+
+        node = self.cfg.critic.get("school")
+        if node is None or not float(node.get("weight", 0.0) or 0.0):
+            return None
+        roles = [str(r) for r in node.roles]
+        bad = [r for r in roles if r not in self.es_roles]
+        if bad:
+            raise ValueError(f"critic.school.roles={roles}: {bad} not among the roles ES updates in this run "
+                             f"{list(self.es_roles)} (the school score is added to ES fitness only)")
+        return seeded(seed, "critic/school", lambda: SchoolCritic(
+            node, self.ds, self.cfg.critic.hidden, self.arena.dist_scale, self.device))
 
     # -- configuration per critic ---------------------------------------------------------
     def critic_cfg(self, key: str):
@@ -357,6 +373,22 @@ class GailTrainer:
         )
 
     # -- Algorithm 1 lines 6-11 ----------------------------------------------------------
+    def update_school(self, col: Collected, gen: int) -> dict:
+        """``critic.school.balance`` WGAN-GP steps of the school critic: expert training windows
+        against windows of line 5's rollout ``col`` (:mod:`ppgail.train.school`)."""
+        from ppgail.train.school import cut_windows
+
+        sc, bs, rows = self.school, int(self.cfg.critic.batch_size), []
+        for _ in range(sc.balance):
+            e_idx = self.start_indices(bs).to(self.ds.pos.device)
+            ex = tuple(t[e_idx].to(self.device) for t in (self.ds.pos, self.ds.heading, self.ds.present))
+            pol = cut_windows(col.pos, col.heading, col.present, self.T, bs, self.g_cpu)
+            st = sc.update(ex, pol, self.g_dev)
+            finite("critic/school loss", st["critic/loss"], gen)
+            rows.append(st)
+        return {f"critic/school/{k.split('/')[1]}": float(np.mean([r[k] for r in rows]))
+                for k in ("critic/loss", "critic/gap", "critic/gp")}
+
     def update_critics(self, policy_win: dict[str, Windows], gen: int) -> dict:
         from ppgail.models.critic import critic_loss
 
@@ -487,6 +519,10 @@ class GailTrainer:
                 self.cfg.reward, r, res.mean(r)[:, None], None, res.pos, res.present,
                 int(self.ds.n_predators), self.arena.dist_scale,
             )
+            if self.school is not None and r in self.school.roles:  # critic.school: the school as a whole
+                school = self.school.member_score(res.pos, res.heading, res.present).to(fit)
+                metrics[f"es/{r}/school_score"] = float(school[member_idx[r]].mean())
+                fit = fit + self.school.weight * school
             if r in self.null_fitness:  # null control: what ES does with no signal (a random walk)
                 fit = torch.randn(fit.shape, generator=self.g_cpu).to(fit)
             if bc_w[r] > 0:  # the BC loss kept during training (issue "Learn the chase", lever 5)
@@ -535,6 +571,8 @@ class GailTrainer:
         col = self.collect_policy()                                  # line 5
         t1 = time.perf_counter()
         metrics.update(self.update_critics(col.windows, gen))        # lines 6-11
+        if self.school is not None:
+            metrics.update(self.update_school(col, gen))
         t2 = time.perf_counter()
         if self.updater is not None and set(self.grad_roles) - set(self.frozen):  # lines 12-13
             metrics.update(self.updater.step())                      # trainer.roles (ppo/bptt)
