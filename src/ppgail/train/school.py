@@ -64,7 +64,7 @@ def cut_windows(pos: torch.Tensor, heading: torch.Tensor, present: torch.Tensor,
 
 class SchoolCritic:
     """The school critic, its RMSProp optimiser and the expert standardisation (module
-    docstring). ``cfg``: the ``critic.school`` node; ``expert``: the expert dataset (training
+    docstring). ``cfg``: the ``critic.school`` node; ``ds``: the expert dataset (training
     split) the standardisation is computed from."""
 
     def __init__(self, cfg, ds, hidden, dist_scale: float, device):
