@@ -99,7 +99,7 @@ def trainer_state(trainer, evaluator, rs: RunState) -> dict:
             "numpy": np.random.get_state(),
         },
         "updater": None if trainer.updater is None else trainer.updater.state_dict(),
-        "school": None if getattr(trainer, "school", None) is None else trainer.school.state_dict(),
+        "school": None if trainer.school is None else trainer.school.state_dict(),
         "evaluator": evaluator.state_dict(),
         "frozen": dict(trainer.frozen),
         "freeze_streak": dict(trainer.freeze_streak),
@@ -133,7 +133,7 @@ def load_trainer_state(trainer, evaluator, s: dict, where: Path) -> RunState:
     for k, o in trainer.optims.items():
         o.load_state_dict(s["optims"][k])
     trainer.es = {k: es_mod.ESState.from_state_dict(v, trainer.device) for k, v in s["es"].items()}
-    if getattr(trainer, "school", None) is not None:
+    if trainer.school is not None:
         if s.get("school") is None:
             raise ResumeError(f"{where}: checkpoint of a run without critic.school; this run has one "
                               "(critic.school.weight > 0): start fresh with resume=false or set the weight to 0")

@@ -24,7 +24,8 @@ from __future__ import annotations
 import torch
 
 from ppgail.metrics.swarm import swarm_metrics
-from ppgail.models.critic import Critic, critic_loss
+from ppgail.models.critic import Critic, critic_loss, make_optimizer
+from ppgail.train.rewards import mean_score
 
 FEATURES = ("polarization", "milling", "sparsity", "predator_prey_distance")
 
@@ -75,7 +76,7 @@ class SchoolCritic:
         self.n_predators, self.dist_scale = int(ds.n_predators), float(dist_scale)
         n_feat = len(FEATURES) if self.n_predators else len(FEATURES) - 1
         self.critic = Critic(2 * n_feat, tuple(hidden)).to(device)
-        self.optim = torch.optim.RMSprop(self.critic.parameters(), lr=self.lr)
+        self.optim = make_optimizer(self.critic, self.lr)
         idx = ds.split["train"]
         x, v = self.raw(ds.pos[idx].to(device), ds.heading[idx].to(device), ds.present[idx].to(device))
         if int(v.sum()) < 2:
@@ -101,9 +102,7 @@ class SchoolCritic:
 
     def member_score(self, pos, heading, present) -> torch.Tensor:
         """Mean valid score per population member of rollouts ``[P, E, S, A, ...]`` -> ``[P]``."""
-        s, v = self.score(pos, heading, present)
-        v = v.reshape(v.shape[0], -1).to(s.dtype)
-        return (s.reshape(s.shape[0], -1) * v).sum(1) / v.sum(1).clamp_min(1.0)
+        return mean_score(*self.score(pos, heading, present))
 
     def update(self, expert: tuple, policy: tuple, generator=None) -> dict:
         """One WGAN-GP step (eq. 13) on expert and policy windows ``(pos, heading, present)``."""
