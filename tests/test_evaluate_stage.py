@@ -134,6 +134,15 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
     assert sw["gail_predator_bc_prey"]["predator"] is sw["gail_last"]["predator"]
     long_horizon.report(Context(swap, ds, arena, named, "arena units", torch.device("cpu"), sw), out)
     assert "final/long/gail_predator_bc_prey/contact_rate" in out.metrics
+    # evaluate.expert_swap: last.pt's prey against the Couzin predator rule, and the other way
+    ex = at(root, EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.expert_swap=true")
+    long_horizon.report(Context(ex, ds, arena, named, "arena units", torch.device("cpu"),
+                                sources), out)
+    for src in ("expert_predator_gail_prey", "gail_predator_expert_prey"):
+        assert f"final/long/{src}/pursuit_alignment_mean" in out.metrics
+    assert "expert_swap" not in out.skipped
+    lt = pd.read_csv(root / "lh" / "long_horizon.csv")
+    assert {"expert_predator_gail_prey", "gail_predator_expert_prey"} <= set(lt.source)
     bad = at(root, EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.threat_radius=0")
     with pytest.raises(ValueError, match="evaluate.threat_radius"):
         long_horizon.report(Context(bad, ds, arena, named, "arena units", torch.device("cpu"),

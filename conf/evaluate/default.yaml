@@ -51,3 +51,6 @@ evaluate:
   feature_repeats: 10       # half splits of the initial states (mean ± sd; the band)
   role_swap: false          # also roll out last.pt's prey with the BC predator and last.pt's predator
                             # with the BC prey (sources bc_predator_gail_prey, gail_predator_bc_prey)
+  expert_swap: false        # also roll out last.pt's prey against the Couzin predator rule and last.pt's
+                            # predator against Couzin prey (Couzin experts; expert_predator_gail_prey,
+                            # gail_predator_expert_prey; ppgail.sim.mixed)

@@ -11,7 +11,10 @@ states of ``evaluate.horizon_episodes`` distinct VALIDATION windows:
 * ``gail_best`` / ``gail_last``: the run's ``best.pt`` / ``last.pt``; ``bc``: ``paths.bc`` when
   it exists; ``random``: freshly initialised policies of the same architecture;
 * with ``evaluate.role_swap``, ``bc_predator_gail_prey`` and ``gail_predator_bc_prey``: one
-  role from ``last.pt``, the other from BC (:func:`role_swaps`).
+  role from ``last.pt``, the other from BC (:func:`role_swaps`);
+* with ``evaluate.expert_swap`` (a Couzin expert), ``expert_predator_gail_prey`` and
+  ``gail_predator_expert_prey``: one role from ``last.pt``, the other the expert's own Couzin
+  rule (:func:`expert_swaps`, :mod:`ppgail.sim.mixed`).
 
 Metrics: the swarm metrics of §6.1 and the inter-group series of
 :mod:`ppgail.metrics.intergroup` (threat radius / contact distance from ``evaluate.*`` or
@@ -56,6 +59,30 @@ def role_swaps(sources: dict, gail: str = "gail_last") -> dict:
         return {}
     return {"bc_predator_gail_prey": {**g, "predator": b["predator"]},
             "gail_predator_bc_prey": {**b, "predator": g["predator"]}}
+
+
+def expert_swaps(ctx, init, steps: int, gail: str = "gail_last") -> tuple[dict, str]:
+    """``({source: states}, reason)`` of ``evaluate.expert_swap``: ``expert_predator_gail_prey``
+    (the Couzin predator against ``gail``'s prey) and ``gail_predator_expert_prey``, rolled out
+    from ``init`` with :func:`ppgail.sim.mixed.mixed_rollout`. Empty, with the reason, where
+    there is no Couzin expert with a predator or no ``gail`` source."""
+    from ppgail.analysis.runs import couzin_model
+    from ppgail.sim.mixed import mixed_rollout
+
+    cfg, ds = ctx.cfg, ctx.ds
+    pols = ctx.sources.get(gail)
+    if str(cfg.expert.get("source", "")) != "couzin" or not cfg.expert.get("couzin"):
+        return {}, "evaluate.expert_swap needs a Couzin expert (the rule stands in for a role)"
+    if not int(ds.n_predators) or pols is None:
+        return {}, f"evaluate.expert_swap needs a predator and {gail} ({gail[5:]}.pt)"
+    model = couzin_model(cfg, ds, ctx.device)
+    out = {}
+    for name, rule in (("expert_predator_gail_prey", ("predator",)),
+                       ("gail_predator_expert_prey", ("prey",))):
+        ro = mixed_rollout(ctx.arena, model, pols, init, steps, rule,
+                           ctx.generator(f"long_horizon/{name}"))
+        out[name] = {"pos": ro.pos, "heading": ro.heading, "present": ro.present}
+    return out, ""
 
 
 def video_reference(ds, idx: torch.Tensor, horizon: int, n: int):
@@ -248,6 +275,11 @@ def report(ctx, out) -> None:
     for name, pols in ctx.sources.items():
         ro = policy_rollout(ctx.arena, pols, init, steps, ctx.generator(f"long_horizon/{name}"))
         states[name] = {"pos": ro.pos, "heading": ro.heading, "present": ro.present}
+    if ev.get("expert_swap", False):
+        swaps, why = expert_swaps(ctx, init, steps)
+        states.update(swaps)
+        if why:
+            out.skipped["expert_swap"] = why
     radius, contact = intergroup.configured_radii(ctx.cfg, ds)
     series = {s: all_series(st, npred, radius, contact) for s, st in states.items()}
     tab = metric_table(series)
