@@ -87,8 +87,9 @@ def test_mirrored_pairs_share_initial_states_in_the_batched_rollout():
     pin = torch.cat([cand, cand[:1]])
     seen = []
 
-    def score_fn(win, p):
+    def score_fn(win, p, block):
         seen.append(win["prey"].x.shape)
+        assert block.pos.shape == (15, 3, 4, 2)  # the same frames as states
         # score = mean x-offset of the first neighbour, per member
         s = win["prey"].x[..., 0, 0].reshape(p, -1).sum(1)
         return {"prey": (s, torch.ones(p))}

@@ -194,7 +194,8 @@ class PopulationResult:
         return self.score_sum[role] / self.count[role].clamp_min(1.0)
 
 
-ScoreFn = Callable[[dict[str, Windows], int], dict[str, tuple[torch.Tensor, torch.Tensor]]]
+ScoreFn = Callable[[dict[str, Windows], int, ArenaState],
+                   dict[str, tuple[torch.Tensor, torch.Tensor]]]
 
 
 def evaluate_population(
@@ -212,8 +213,10 @@ def evaluate_population(
     """Roll the ``population`` members (``params = {role: (pin [P, Dp] | None, an [P, Da] | None)}``)
     from the shared initial states ``init [E, A]`` for ``steps`` steps (with common action
     noise across members when ``shared_noise``). Each complete block of
-    ``length`` generated frames is passed to ``score_fn(windows, P) -> {role: (sum [P], count [P])}``
-    as ``{role: Windows}`` with ``B = P * E`` (member-major)."""
+    ``length`` generated frames is passed to ``score_fn(windows, P, states) -> {key: (sum [P],
+    count [P])}`` as ``{role: Windows}`` with ``B = P * E`` (member-major), and ``states`` the
+    same frames as an :class:`ArenaState` ``[B, T, A]``. The sums and counts of every key
+    returned (a role, or e.g. ``"prey/attack"`` for a part of its transitions) are added up."""
     if steps < length:
         raise ValueError(
             f"train.pert_steps={steps} is shorter than one window (windows.length={length}); "
@@ -223,8 +226,8 @@ def evaluate_population(
     state = broadcast(init, p)
     roles = roles_of(arena.n_predators)
     dev = init.pos.device
-    sums = {r: torch.zeros(p, device=dev) for r in roles}
-    counts = {r: torch.zeros(p, device=dev) for r in roles}
+    sums: dict[str, torch.Tensor] = {r: torch.zeros(p, device=dev) for r in roles}
+    counts: dict[str, torch.Tensor] = {r: torch.zeros(p, device=dev) for r in roles}
     buf = {r: ([], [], []) for r in roles}
     pos, heading, present = [state.pos], [state.heading], [state.present]
     for state, obs, _ in run_steps(arena, state, policies, params, steps, generator, shared_noise):  # noqa: B020
@@ -240,10 +243,12 @@ def evaluate_population(
                 r: Windows(*(torch.stack(v, dim=2).flatten(0, 1) for v in buf[r]))
                 for r in roles
             }
+            block = ArenaState(*(torch.stack(v[-length:], dim=2).flatten(0, 1)
+                                 for v in (pos, heading, present)))
             with torch.no_grad():
-                for r, (s, c) in score_fn(win, p).items():
-                    sums[r] += s
-                    counts[r] += c
+                for r, (s, c) in score_fn(win, p, block).items():
+                    sums[r] = sums.get(r, 0) + s
+                    counts[r] = counts.get(r, 0) + c
             buf = {r: ([], [], []) for r in roles}
     return PopulationResult(sums, counts, torch.stack(pos, 2), torch.stack(heading, 2), torch.stack(present, 2))
 

@@ -72,7 +72,7 @@ from ppgail.train import grad_update, relational
 from ppgail.train import rewards as rw
 from ppgail.train import stabilisers as stab
 from ppgail.train.gradcommon import trained_roles
-from ppgail.train.stratify import sampler_from_cfg
+from ppgail.train.stratify import attack_transitions, sampler_from_cfg
 
 TRAINERS = ("es", "ppo", "bptt")
 
@@ -196,6 +196,22 @@ class GailTrainer:
         if bad:
             raise ValueError(f"train.null_fitness={list(self.null_fitness)}: {bad} not among the roles ES "
                              f"updates in this run {list(self.es_roles)}")
+        # trainer.stratify.fitness_share: ES fitness stratified over attack transitions
+        snode = tnode.get("stratify") or {}
+        fs = snode.get("fitness_share")
+        self.fitness_share = None if fs is None else float(fs)
+        self.attack_radius = float(snode.get("radius", 8.0))
+        if self.fitness_share is not None:
+            why = ("must be in [0, 1]" if not 0.0 <= self.fitness_share <= 1.0 else
+                   "needs a predator-prey expert" if not int(ds.n_predators) else
+                   "needs a role on ES (trainer=es, or trainer.roles leaving one to ES)"
+                   if not self.es_roles else
+                   "does not combine with discriminator=joint (one score for both roles)"
+                   if "joint" in self.critic_keys else
+                   f"needs trainer.stratify.radius > 0 (got {self.attack_radius})"
+                   if not self.attack_radius > 0 else "")
+            if why:
+                raise ValueError(f"trainer.stratify.fitness_share={self.fitness_share} {why}")
         # what runs are tagged with: "ppo", or "ppo(predator)+es(prey)" for per-role trainers
         self.trainer_label = (self.trainer_name if not (self.grad_roles and self.es_roles) else
                               f"{self.trainer_name}({'+'.join(self.grad_roles)})+es({'+'.join(self.es_roles)})")
@@ -455,7 +471,14 @@ class GailTrainer:
         E = init.pos.shape[0]
         score_s = [0.0]
 
-        def score_fn(win: dict[str, Windows], p: int):
+        def member_sums(s, v, mem, p):
+            full_s = torch.zeros(p, device=self.device)
+            full_c = torch.zeros(p, device=self.device)
+            full_s[mem] = (s * v).reshape(len(mem), -1).sum(1)
+            full_c[mem] = v.reshape(len(mem), -1).sum(1).float()
+            return full_s, full_c
+
+        def score_fn(win: dict[str, Windows], p: int, block):
             ts = time.perf_counter()
             out = {}
             for k in keys:
@@ -463,13 +486,12 @@ class GailTrainer:
                 rows = (mem[:, None] * E + torch.arange(E, device=self.device)).reshape(-1)
                 sub = {r: win[r].index(rows) for r in self.key_roles(k)}
                 s, v = self.scores(sub, (k,))[k]
-                ssum = (s * v).reshape(len(mem), -1).sum(1)
-                cnt = v.reshape(len(mem), -1).sum(1).float()
-                full_s = torch.zeros(p, device=self.device)
-                full_c = torch.zeros(p, device=self.device)
-                full_s[mem], full_c[mem] = ssum, cnt
                 for r in self.key_roles(k):
-                    out[r] = (full_s, full_c)
+                    out[r] = member_sums(s, v, mem, p)
+                if self.fitness_share is not None and k != "joint":
+                    att = attack_transitions(block.pos[rows], block.present[rows],
+                                             int(self.ds.n_predators), self.attack_radius)[k]
+                    out[f"{k}/attack"] = member_sums(s, v & att, mem, p)
             score_s[0] += time.perf_counter() - ts
             return out
 
@@ -515,8 +537,14 @@ class GailTrainer:
         bc_idx = (self.ds.sample("train", int(c.get("bc_batch", 16)), generator=self.g_cpu)
                   if any(bc_w[r] > 0 for r in roles) else None)
         for r in roles:  # predator first, then prey (Algorithm 1 lines 12-13)
+            score = res.mean(r)
+            if self.fitness_share is not None:  # trainer.stratify.fitness_share
+                a, ca = res.score_sum[f"{r}/attack"], res.count[f"{r}/attack"]
+                score = rw.stratified_mean(res.score_sum[r], res.count[r], a, ca, self.fitness_share)
+                metrics[f"es/{r}/attack_transitions"] = float(
+                    (ca[member_idx[r]] / res.count[r][member_idx[r]].clamp_min(1)).mean())
             fit = rw.role_reward(
-                self.cfg.reward, r, res.mean(r)[:, None], None, res.pos, res.present,
+                self.cfg.reward, r, score[:, None], None, res.pos, res.present,
                 int(self.ds.n_predators), self.arena.dist_scale,
             )
             if self.school is not None and r in self.school.roles:  # critic.school: the school as a whole

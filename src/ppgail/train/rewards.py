@@ -26,6 +26,19 @@ def mean_score(scores: torch.Tensor, valid: torch.Tensor | None = None) -> torch
     return (s * v).sum(1) / v.sum(1).clamp_min(1.0)
 
 
+def stratified_mean(total: torch.Tensor, count: torch.Tensor, attack: torch.Tensor,
+                    attack_count: torch.Tensor, share: float) -> torch.Tensor:
+    """``share * mean(attack) + (1 - share) * mean(rest)`` per member ``[P]`` from score sums
+    and counts (``total``/``count`` over all transitions, ``attack``/``attack_count`` over the
+    attack ones; ``trainer.stratify.fitness_share``). A member without attack transitions (or
+    without others) gets the mean of what it has."""
+    rest, rest_c = total - attack, count - attack_count
+    ma = attack / attack_count.clamp_min(1.0)
+    mr = rest / rest_c.clamp_min(1.0)
+    mix = float(share) * ma + (1.0 - float(share)) * mr
+    return torch.where(attack_count <= 0, mr, torch.where(rest_c <= 0, ma, mix))
+
+
 def shaping(
     role: str, pos: torch.Tensor, present: torch.Tensor | None, dist_scale: float
 ) -> torch.Tensor:

@@ -17,6 +17,14 @@ attack windows from the predator's neighbour rows (range = ``hypot(dx, dy) * dis
 the same criterion, and ``StratifiedSampler.from_mask(..., strict=False)`` stratifies a
 policy batch, falling back to the other stratum when a rollout produced no attack (or only
 attack) windows.
+
+``trainer.stratify.fitness_share`` does for ES fitness what ``attack_share`` does for batches.
+In a member's rollouts, only the few threatened prey (and the predator's frames near a prey)
+take part in the chase. The plain member mean (thesis eq. 8) lets them vanish among the rest
+(issue 12, "Averaging"). With a share ``s``, a member's fitness is ``s * (mean score of its
+attack transitions) + (1 - s) * (mean of the others)``, with attacks found by
+:func:`attack_transitions`. This reweights the critic's own scores: no term rewards pointing
+at the prey or away from the predator, so it counts as pure imitation.
 """
 
 from __future__ import annotations
@@ -36,6 +44,23 @@ def attack_mask(pos: torch.Tensor, present: torch.Tensor, n_predators: int,
     d = (pos[:, :, 1:] - pos[:, :, :1]).norm(dim=-1)  # [B, T, A-1]
     near = (d < float(radius)) & present[:, :, 1:] & present[:, :, :1]
     return near.flatten(1).any(dim=1)
+
+
+def attack_transitions(pos: torch.Tensor, present: torch.Tensor, n_predators: int,
+                       radius: float) -> dict[str, torch.Tensor]:
+    """Attack transitions of windows ``pos [B, T, A, 2]``, ``present [B, T, A]`` (agent 0 the
+    predator), per role in the critics' layout ``[B, T-1, A_role]``: a prey transition ``t``
+    is an attack when that prey is closer than ``radius`` to the present predator at frame
+    ``t``; a predator transition when any present prey is (``trainer.stratify.fitness_share``)."""
+    if not float(radius) > 0:
+        raise ValueError(f"trainer.stratify.radius must be > 0, got {radius}")
+    if n_predators != 1:
+        raise ValueError("trainer.stratify.fitness_share needs a predator-prey expert with one "
+                         f"predator (this one has {n_predators})")
+    p = pos[:, :-1]
+    d = (p[:, :, 1:] - p[:, :, :1]).norm(dim=-1)                      # [B, T-1, n_prey]
+    prey = (d < float(radius)) & present[:, :-1, 1:] & present[:, :-1, :1]
+    return {"predator": prey.any(-1, keepdim=True), "prey": prey}
 
 
 def window_attack_mask(predator_x: torch.Tensor, predator_mask: torch.Tensor, radius: float,
