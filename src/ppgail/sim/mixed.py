@@ -31,9 +31,8 @@ from ppgail.sim.rollout import act, broadcast, roles_of
 
 def check_kinematics(arena: Arena, model) -> None:
     """Refuse a Couzin model that moves agents differently from ``arena`` (naming the fields)."""
-    pairs = {"speed": (arena.speed, model.speed)}
-    bad = [k for k, (a, m) in pairs.items() if a.shape != m.shape or not torch.allclose(
-        a.to(m.device, m.dtype), m)]
+    a, m = arena.speed, model.speed
+    bad = [] if a.shape == m.shape and torch.allclose(a.to(m.device, m.dtype), m) else ["speed"]
     for k in ("step_size", "width", "height", "boundary"):
         if getattr(arena, k) != getattr(model, k):
             bad.append(k)
