@@ -215,3 +215,23 @@ def test_ppo_world_steps_resume_is_bit_identical_and_bad_values_are_refused():
     for bad in (6, 30):
         with pytest.raises(ValueError, match="trainer.world_steps must be a multiple of trainer.horizon=12"):
             PPOConfig.from_cfg({"horizon": 12, "world_steps": bad})
+
+
+def test_ppo_max_transitions_caps_the_epochs_per_role_and_still_learns():
+    # 24 worlds x 12 steps x 4 prey = 1152 valid transitions; capped at 512 with minibatch 128
+    arena, pols, tr = make(max_transitions={"prey": 512}, minibatch=128, epochs=2)
+    before = mean_action(arena, pols)
+    for _ in range(6):
+        stats = tr.step()
+    assert stats["ppo/prey/transitions"] == 512.0
+    assert stats["ppo/prey/adam_steps"] == 2 * (512 // 128)
+    assert mean_action(arena, pols) > before + 0.08
+    _, _, full = make(minibatch=128, epochs=2)
+    s = full.step()
+    assert s["ppo/prey/transitions"] == 24 * 12 * 4 and s["ppo/prey/adam_steps"] == 2 * 9
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.5, {"prey": 0}, {"fish": 100}])
+def test_ppo_max_transitions_bad_values_name_the_key(bad):
+    with pytest.raises(ValueError, match="trainer.max_transitions"):
+        PPOConfig.from_cfg({"max_transitions": bad})

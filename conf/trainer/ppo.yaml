@@ -7,6 +7,7 @@ horizon: 32              # steps per world per iteration (truncated, bootstrappe
 world_steps: null        # a multiple of horizon: worlds live on across iterations for up to this many steps; null = restart every iteration
 epochs: 4                # PPO epochs over each batch
 minibatch: 2048          # transitions per Adam step
+max_transitions: null    # per iteration and role, a random subset the epochs use (after GAE on all), e.g. {prey: 8192}; null = all
 clip: 0.2                # PPO ratio clip epsilon
 gamma: 0.99
 lmbda: 0.95              # GAE lambda

@@ -22,7 +22,8 @@ One iteration (:meth:`PPOTrainer.step`):
    the value of the last frame.
 4. **Update.** TorchRL's :class:`~torchrl.objectives.ClipPPOLoss` (clipped surrogate +
    value loss + entropy bonus) on shuffled minibatches of the valid transitions for
-   ``trainer.epochs`` epochs, Adam per role, gradient norm clipped to
+   ``trainer.epochs`` epochs, Adam per role (with ``trainer.max_transitions``, a fresh random
+   subset of at most that many transitions per role and iteration, after GAE saw them all), gradient norm clipped to
    ``trainer.max_grad_norm``. A non-finite reward, loss or gradient raises
    :class:`~ppgail.train.gradcommon.NonFiniteError` naming the quantity. With
    ``trainer.bc_weight > 0`` each minibatch loss adds that weight times the BC error on
@@ -33,13 +34,13 @@ One iteration (:meth:`PPOTrainer.step`):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import torch
 from torch import nn
 
-from ppgail.config import role_weights
+from ppgail.config import per_role, role_weights
 from ppgail.models.mlp import MLP
 from ppgail.models.policy import attention
 from ppgail.sim.arena import Arena, ArenaState
@@ -77,6 +78,7 @@ class PPOConfig:
     bc_weight: float | dict = 0.0   # one weight, or {predator: a, prey: b}
     roles: tuple[str, ...] | None = None   # roles this trainer updates (None: every role)
     world_steps: int | None = None  # lifetime bound of a world across iterations (None: horizon)
+    max_transitions: int | dict | None = None  # per role: random subset the PPO epochs use
 
     @classmethod
     def from_cfg(cls, node) -> PPOConfig:
@@ -99,6 +101,13 @@ class PPOConfig:
         for k in ("gamma", "lmbda"):
             if not 0.0 <= float(getattr(c, k)) <= 1.0:
                 raise ValueError(f"trainer.{k} must be in [0, 1], got {getattr(c, k)}")
+        if c.max_transitions is not None:
+            m = c.max_transitions
+            vals = list(m.values()) if isinstance(m, Mapping) else [m]
+            named = set(m) <= {"predator", "prey"} if isinstance(m, Mapping) else True
+            if not named or not all(v is None or (isinstance(v, int) and v >= 1) for v in vals):
+                raise ValueError(f"trainer.max_transitions = {c.max_transitions!r}: expected an "
+                                 "integer >= 1, one per role ({predator: a, prey: b}), or null")
         if len(c.value_hidden) < 1:
             raise ValueError("trainer.value_hidden needs at least one width")
         if c.world_steps is not None:
@@ -287,6 +296,10 @@ class PPOTrainer:
             n = flat.shape[0]
             if n == 0:
                 continue
+            cap = per_role(c.max_transitions, r, None)
+            if cap is not None and n > int(cap):  # GAE saw every transition; the epochs see a subset
+                keep = torch.randperm(n, generator=self.g, device=self.g.device)[:int(cap)]
+                flat, n = flat[keep.to(flat.device)], int(cap)
             mb = min(int(c.minibatch), n)
             sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0}
             steps, gnorm = 0, 0.0
@@ -312,6 +325,8 @@ class PPOTrainer:
             for k, v in sums.items():
                 stats[f"ppo/{r}/{k}"] = v / max(steps, 1)
             stats[f"ppo/{r}/grad_norm"] = gnorm / max(steps, 1)
+            stats[f"ppo/{r}/transitions"] = float(n)
+            stats[f"ppo/{r}/adam_steps"] = float(steps)
             stats[f"ppo/{r}/value_target"] = float(flat["value_target"].mean())
         return stats
 
