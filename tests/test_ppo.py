@@ -235,3 +235,12 @@ def test_ppo_max_transitions_caps_the_epochs_per_role_and_still_learns():
 def test_ppo_max_transitions_bad_values_name_the_key(bad):
     with pytest.raises(ValueError, match="trainer.max_transitions"):
         PPOConfig.from_cfg({"max_transitions": bad})
+
+
+def test_ppo_logs_how_far_each_step_moves_the_policy():
+    _, _, tr = make(epochs=4)
+    moved = tr.step()
+    assert 0.0 < moved["ppo/prey/clip_fraction"] <= 1.0 and moved["ppo/prey/kl_approx"] > 0.0
+    _, _, still = make(lr=0.0, epochs=4)
+    s = still.step()  # no update: every ratio stays 1
+    assert s["ppo/prey/clip_fraction"] == 0.0 and abs(s["ppo/prey/kl_approx"]) < 1e-6

@@ -318,9 +318,10 @@ class PPOTrainer:
                     loss.backward()
                     gnorm += clip_checked(params, float(c.max_grad_norm), f"{r} PPO", it)
                     self.opts[r].step()
-                    for k in ("loss_objective", "loss_critic", "loss_entropy"):
-                        if k in out.keys():
-                            sums[k] += float(out[k].detach())
+                    for k in ("loss_objective", "loss_critic", "loss_entropy", "kl_approx",
+                              "clip_fraction"):
+                        if k in out.keys():  # the last two: how far the step moved the policy
+                            sums[k] = sums.get(k, 0.0) + float(out[k].detach())
                     steps += 1
             for k, v in sums.items():
                 stats[f"ppo/{r}/{k}"] = v / max(steps, 1)
