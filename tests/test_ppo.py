@@ -244,3 +244,18 @@ def test_ppo_logs_how_far_each_step_moves_the_policy():
     _, _, still = make(lr=0.0, epochs=4)
     s = still.step()  # no update: every ratio stays 1
     assert s["ppo/prey/clip_fraction"] == 0.0 and abs(s["ppo/prey/kl_approx"]) < 1e-6
+
+
+def test_ppo_per_role_learning_rate_moves_only_the_roles_given_one():
+    _, pols, tr = make(lr={"predator": 0.0, "prey": 1e-2})
+    pred0 = torch.nn.utils.parameters_to_vector(pols["predator"].parameters()).clone()
+    prey0 = torch.nn.utils.parameters_to_vector(pols["prey"].parameters()).clone()
+    tr.step()
+    assert torch.equal(torch.nn.utils.parameters_to_vector(pols["predator"].parameters()), pred0)
+    assert not torch.equal(torch.nn.utils.parameters_to_vector(pols["prey"].parameters()), prey0)
+
+
+@pytest.mark.parametrize("bad", [-1.0, {"prey": -1e-3}, {"fish": 1e-3}, "fast"])
+def test_ppo_bad_learning_rate_names_the_key(bad):
+    with pytest.raises(ValueError, match="trainer.lr"):
+        PPOConfig.from_cfg({"lr": bad})

@@ -11,7 +11,7 @@ max_transitions: null    # per iteration and role, a random subset the epochs us
 clip: 0.2                # PPO ratio clip epsilon
 gamma: 0.99
 lmbda: 0.95              # GAE lambda
-lr: 3.0e-4               # Adam, policy and value net of a role together
+lr: 3.0e-4               # Adam, policy and value net of a role together; or per role {predator: a, prey: b}
 entropy_coef: 0.0
 value_coef: 0.5
 value_hidden: [32, 32]   # value net: attention-pooled neighbour embedding [0], head [1:]

@@ -69,7 +69,7 @@ class PPOConfig:
     clip: float = 0.2
     gamma: float = 0.99
     lmbda: float = 0.95
-    lr: float = 3e-4
+    lr: float | dict = 3e-4   # one rate, or {predator: a, prey: b}
     entropy_coef: float = 0.0
     value_coef: float = 0.5
     value_hidden: tuple[int, ...] = (32, 32)
@@ -95,9 +95,14 @@ class PPOConfig:
         for k in ("worlds", "horizon", "epochs", "minibatch"):
             if int(getattr(c, k)) < 1:
                 raise ValueError(f"trainer.{k} must be >= 1, got {getattr(c, k)}")
-        for k in ("clip", "lr"):
-            if not float(getattr(c, k)) >= 0:
-                raise ValueError(f"trainer.{k} must be >= 0, got {getattr(c, k)}")
+        if not float(c.clip) >= 0:
+            raise ValueError(f"trainer.clip must be >= 0, got {c.clip}")
+        per = isinstance(c.lr, Mapping)
+        lrs = list(c.lr.values()) if per else [c.lr]
+        if not ((not per or set(c.lr) <= {"predator", "prey"})
+                and all(isinstance(v, (int, float)) and float(v) >= 0 for v in lrs)):
+            raise ValueError(f"trainer.lr = {c.lr!r}: expected a number >= 0, or one per role "
+                             "({predator: a, prey: b})")
         for k in ("gamma", "lmbda"):
             if not 0.0 <= float(getattr(c, k)) <= 1.0:
                 raise ValueError(f"trainer.{k} must be in [0, 1], got {getattr(c, k)}")
@@ -212,7 +217,7 @@ class PPOTrainer:
             self.gae[r] = GAE(gamma=float(c.gamma), lmbda=float(c.lmbda), value_network=critic,
                               average_gae=False, shifted=True)
             self.opts[r] = torch.optim.Adam(list(pol.parameters()) + list(value.parameters()),
-                                            lr=float(c.lr))
+                                            lr=float(per_role(c.lr, r, 3e-4)))
 
     # -- collection ------------------------------------------------------------------------
     def collect(self):
