@@ -79,13 +79,13 @@ def role_weights(value, roles, key: str) -> dict[str, float]:
     """``{role: weight}`` of a loss weight given once or per role (``train.bc_weight``,
     ``trainer.bc_weight``); a role the mapping does not name gets 0. Raises ValueError naming
     ``key`` on a negative weight or an unknown role."""
-    if not _per_role_ok(value if value is not None else 0.0, lambda e: float(e) >= 0):
+    if not per_role_ok(value if value is not None else 0.0, lambda e: float(e) >= 0):
         raise ValueError(f"{key} = {value!r}: expected a number >= 0, or one per role "
                          "({predator: a, prey: b})")
     return {r: float(per_role(value, r, 0.0) or 0.0) for r in roles}
 
 
-def _per_role_ok(v, ok) -> bool:
+def per_role_ok(v, ok) -> bool:
     """``ok`` holds for ``v``, or for every value of a per-role mapping naming only roles."""
     if isinstance(v, Mapping):
         return set(v) <= {"predator", "prey"} and all(ok(e) for e in v.values())
@@ -138,10 +138,10 @@ def validate_config(cfg: DictConfig) -> None:
     _check(cfg, "encoder.batch_size", lambda v: _int(v) >= 2,
            "an integer >= 2 (VICReg needs two windows per batch)")
     _check(cfg, "bc.batch_size", lambda v: _int(v) >= 1, pos_int)
-    _check(cfg, "bc.max_epochs", lambda v: _per_role_ok(v, lambda e: _int(e) >= 1),
+    _check(cfg, "bc.max_epochs", lambda v: per_role_ok(v, lambda e: _int(e) >= 1),
            "an integer >= 1, or one per role ({predator: N, prey: M})")
     for key in ("train.bc_weight", "trainer.bc_weight"):
-        _check(cfg, key, lambda v: _per_role_ok(v, lambda e: float(e) >= 0),
+        _check(cfg, key, lambda v: per_role_ok(v, lambda e: float(e) >= 0),
                "a number >= 0, or one per role ({predator: a, prey: b})")
     _check(cfg, "bc.patience", lambda v: _int(v) >= 1, pos_int)
     for key in ("encoder.lr", "bc.lr"):

@@ -23,8 +23,8 @@ One iteration (:meth:`PPOTrainer.step`):
 4. **Update.** TorchRL's :class:`~torchrl.objectives.ClipPPOLoss` (clipped surrogate +
    value loss + entropy bonus) on shuffled minibatches of the valid transitions for
    ``trainer.epochs`` epochs, Adam per role (with ``trainer.max_transitions``, a fresh random
-   subset of at most that many transitions per role and iteration, after GAE saw them all), gradient norm clipped to
-   ``trainer.max_grad_norm``. A non-finite reward, loss or gradient raises
+   subset of at most that many transitions per role and iteration, after GAE saw them all),
+   gradient norm clipped to ``trainer.max_grad_norm``. A non-finite reward, loss or gradient raises
    :class:`~ppgail.train.gradcommon.NonFiniteError` naming the quantity. With
    ``trainer.bc_weight > 0`` each minibatch loss adds that weight times the BC error on
    expert windows (:func:`ppgail.train.bptt.expert_bc_fn`).
@@ -34,13 +34,13 @@ One iteration (:meth:`PPOTrainer.step`):
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 from torch import nn
 
-from ppgail.config import per_role, role_weights
+from ppgail.config import per_role, per_role_ok, role_weights
 from ppgail.models.mlp import MLP
 from ppgail.models.policy import attention
 from ppgail.sim.arena import Arena, ArenaState
@@ -97,20 +97,15 @@ class PPOConfig:
                 raise ValueError(f"trainer.{k} must be >= 1, got {getattr(c, k)}")
         if not float(c.clip) >= 0:
             raise ValueError(f"trainer.clip must be >= 0, got {c.clip}")
-        per = isinstance(c.lr, Mapping)
-        lrs = list(c.lr.values()) if per else [c.lr]
-        if not ((not per or set(c.lr) <= {"predator", "prey"})
-                and all(isinstance(v, (int, float)) and float(v) >= 0 for v in lrs)):
+        if not per_role_ok(c.lr, lambda v: isinstance(v, (int, float)) and v >= 0):
             raise ValueError(f"trainer.lr = {c.lr!r}: expected a number >= 0, or one per role "
                              "({predator: a, prey: b})")
         for k in ("gamma", "lmbda"):
             if not 0.0 <= float(getattr(c, k)) <= 1.0:
                 raise ValueError(f"trainer.{k} must be in [0, 1], got {getattr(c, k)}")
         if c.max_transitions is not None:
-            m = c.max_transitions
-            vals = list(m.values()) if isinstance(m, Mapping) else [m]
-            named = set(m) <= {"predator", "prey"} if isinstance(m, Mapping) else True
-            if not named or not all(v is None or (isinstance(v, int) and v >= 1) for v in vals):
+            if not per_role_ok(c.max_transitions,
+                               lambda v: v is None or (isinstance(v, int) and v >= 1)):
                 raise ValueError(f"trainer.max_transitions = {c.max_transitions!r}: expected an "
                                  "integer >= 1, one per role ({predator: a, prey: b}), or null")
         if len(c.value_hidden) < 1:
