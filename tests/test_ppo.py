@@ -259,3 +259,35 @@ def test_ppo_per_role_learning_rate_moves_only_the_roles_given_one():
 def test_ppo_bad_learning_rate_names_the_key(bad):
     with pytest.raises(ValueError, match="trainer.lr"):
         PPOConfig.from_cfg({"lr": bad})
+
+
+def test_ppo_target_kl_stops_a_roles_epochs_before_the_step_past_it():
+    # 24 worlds x 12 steps x 4 prey = 1152 transitions, minibatch 128, 4 epochs: 36 steps
+    _, pols, tr = make(target_kl={"prey": 1e-9}, minibatch=128, epochs=4)
+    s = tr.step()
+    # TorchRL's kl_approx is the plain estimator mean(log pi_old - log pi), which may dip below
+    # zero on one minibatch, so the stop may come a step or two after the first
+    assert s["ppo/prey/stopped_early"] == 1.0 and 1.0 <= s["ppo/prey/adam_steps"] < 36.0
+    assert s["ppo/prey/kl_at_stop"] > 1.5e-9
+    # a target never reached: the same steps and parameters as no target at all
+    _, pols_a, loose = make(target_kl={"prey": 1e9}, minibatch=128, epochs=4)
+    _, pols_b, free = make(minibatch=128, epochs=4)
+    sa, sb = loose.step(), free.step()
+    assert sa["ppo/prey/stopped_early"] == 0.0 and sa["ppo/prey/adam_steps"] == 36.0
+    assert "ppo/prey/stopped_early" not in sb and sb["ppo/prey/adam_steps"] == 36.0
+    assert torch.equal(flat_params(pols_a), flat_params(pols_b))
+
+
+def test_ppo_with_a_target_kl_still_learns():
+    arena, pols, tr = make(target_kl=0.05)
+    before = mean_action(arena, pols)
+    for _ in range(6):
+        stats = tr.step()
+    assert mean_action(arena, pols) > before + 0.08
+    assert stats["ppo/prey/adam_steps"] >= 1.0
+
+
+@pytest.mark.parametrize("bad", [0, -0.01, "small", True, {"prey": 0.0}, {"fish": 0.02}])
+def test_ppo_target_kl_bad_values_name_the_key(bad):
+    with pytest.raises(ValueError, match="trainer.target_kl"):
+        PPOConfig.from_cfg({"target_kl": bad})

@@ -24,7 +24,12 @@ One iteration (:meth:`PPOTrainer.step`):
    value loss + entropy bonus) on shuffled minibatches of the valid transitions for
    ``trainer.epochs`` epochs, Adam per role (with ``trainer.max_transitions``, a fresh random
    subset of at most that many transitions per role and iteration, after GAE saw them all),
-   gradient norm clipped to ``trainer.max_grad_norm``. A non-finite reward, loss or gradient raises
+   gradient norm clipped to ``trainer.max_grad_norm``. With ``trainer.target_kl`` a role's
+   epochs stop, before the Adam step, at the first minibatch whose approximate KL to the
+   collecting policy (TorchRL's ``kl_approx``, ``mean(log pi_old - log pi)``) exceeds 1.5
+   times the target (the early stop of Stable-Baselines3 and
+   cleanrl's PPO; Schulman et al. 2017 §4 use the KL as an adaptive penalty instead).
+   A non-finite reward, loss or gradient raises
    :class:`~ppgail.train.gradcommon.NonFiniteError` naming the quantity. With
    ``trainer.bc_weight > 0`` each minibatch loss adds that weight times the BC error on
    expert windows (:func:`ppgail.train.bptt.expert_bc_fn`).
@@ -79,6 +84,7 @@ class PPOConfig:
     roles: tuple[str, ...] | None = None   # roles this trainer updates (None: every role)
     world_steps: int | None = None  # lifetime bound of a world across iterations (None: horizon)
     max_transitions: int | dict | None = None  # per role: random subset the PPO epochs use
+    target_kl: float | dict | None = None  # per role: stop the epochs past 1.5 x this KL
 
     @classmethod
     def from_cfg(cls, node) -> PPOConfig:
@@ -108,6 +114,11 @@ class PPOConfig:
                                lambda v: v is None or (isinstance(v, int) and v >= 1)):
                 raise ValueError(f"trainer.max_transitions = {c.max_transitions!r}: expected an "
                                  "integer >= 1, one per role ({predator: a, prey: b}), or null")
+        if c.target_kl is not None:
+            if not per_role_ok(c.target_kl, lambda v: v is None or (
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0)):
+                raise ValueError(f"trainer.target_kl = {c.target_kl!r}: expected a number > 0, "
+                                 "one per role ({predator: a, prey: b}), or null")
         if len(c.value_hidden) < 1:
             raise ValueError("trainer.value_hidden needs at least one width")
         if c.world_steps is not None:
@@ -302,12 +313,19 @@ class PPOTrainer:
                 flat, n = flat[keep.to(flat.device)], int(cap)
             mb = min(int(c.minibatch), n)
             sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0}
-            steps, gnorm = 0, 0.0
+            steps, gnorm, stopped = 0, 0.0, False
             params = [p for g in self.opts[r].param_groups for p in g["params"]]
+            kl_stop = per_role(c.target_kl, r, None)
             for _ in range(int(c.epochs)):
+                if stopped:
+                    break
                 perm = torch.randperm(n, generator=self.g, device=self.g.device).to(flat.device)
                 for s in range(0, n - mb + 1, mb):
                     out = self.losses[r](flat[perm[s:s + mb]])
+                    if kl_stop is not None and float(out["kl_approx"]) > 1.5 * float(kl_stop):
+                        stopped = True  # this minibatch's step is not taken
+                        stats[f"ppo/{r}/kl_at_stop"] = float(out["kl_approx"])
+                        break
                     loss = sum(out[k] for k in sums if k in out.keys())
                     if self.bc_w[r] > 0:
                         bc = self.bc_fn({r: self.policies[r]}, self.g)[r]
@@ -328,6 +346,8 @@ class PPOTrainer:
             stats[f"ppo/{r}/grad_norm"] = gnorm / max(steps, 1)
             stats[f"ppo/{r}/transitions"] = float(n)
             stats[f"ppo/{r}/adam_steps"] = float(steps)
+            if kl_stop is not None:
+                stats[f"ppo/{r}/stopped_early"] = float(stopped)
             stats[f"ppo/{r}/value_target"] = float(flat["value_target"].mean())
         return stats
 
