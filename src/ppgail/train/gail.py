@@ -72,6 +72,7 @@ from ppgail.train import grad_update, relational
 from ppgail.train import rewards as rw
 from ppgail.train import stabilisers as stab
 from ppgail.train.gradcommon import trained_roles
+from ppgail.train.replay import CriticReplay
 from ppgail.train.stratify import attack_transitions, sampler_from_cfg
 
 TRAINERS = ("es", "ppo", "bptt")
@@ -163,6 +164,8 @@ class GailTrainer:
             c = seeded(seed, f"critic/{k}", lambda d=in_dim: Critic(d, tuple(cfg.critic.hidden))).to(device)
             self.critics[k] = c
             self.optims[k] = torch.optim.RMSprop(c.parameters(), lr=float(self.critic_cfg(k).lr))
+        # critic.replay: past generations' policy windows in the critics' batches (replay.py)
+        self.replay = CriticReplay.from_cfg(cfg.critic.get("replay"))
         self.es = {
             f"{r}/{m}": es_mod.init_state(
                 self.policies[r].get_flat(m).to(device),
@@ -425,10 +428,13 @@ class GailTrainer:
             rows = []
             for _ in range(int(ccfg.balance)):
                 e_idx = self.start_indices(bs)  # attack-stratified with trainer.stratify
-                p_idx = torch.randint(len(policy_win[self.roles[0]]), (bs,), generator=self.g_cpu)
                 roles = self.key_roles(k)
                 ew = {r: self.expert_windows(r, e_idx) for r in roles}
-                pw = {r: policy_win[r].index(p_idx.to(policy_win[r].x.device)) for r in roles}
+                if self.replay is None:
+                    p_idx = torch.randint(len(policy_win[self.roles[0]]), (bs,), generator=self.g_cpu)
+                    pw = {r: policy_win[r].index(p_idx.to(policy_win[r].x.device)) for r in roles}
+                else:
+                    pw = self.replay.batch({r: policy_win[r] for r in roles}, bs, self.g_cpu)
                 he, ewn = self.embed(roles, ew, std)
                 hp, pwn = self.embed(roles, pw, std)
                 xe, ve = self.critic_input(k, he, ewn)
@@ -457,6 +463,9 @@ class GailTrainer:
                 f"critic/{k}/updates": mean["critic/updates"] * int(ccfg.balance),
                 f"critic/{k}/weight_norm": float(torch.cat([q.detach().flatten() for q in critic.parameters()]).norm()),
             })
+        if self.replay is not None:  # after the steps: this generation's windows count as past from now on
+            self.replay.add({r: policy_win[r] for r in self.roles}, self.g_cpu)
+            metrics["critic/replay/windows"] = float(len(self.replay))
         return metrics
 
     # -- Algorithm 1 lines 12-13 ---------------------------------------------------------
