@@ -29,6 +29,7 @@ METRICS = (
     ("contact_rate", "contact rate"),
     ("nearest_prey_distance_mean", "predator-nearest-prey distance"),
     ("polarization_mean", "prey polarization"),
+    ("prey_nn_distance_mean", "prey nearest-neighbour distance"),   # the school's spacing
     ("prey/feat_sinkhorn_mean", "prey feat. Sinkhorn"),
     ("predator/feat_sinkhorn_mean", "predator feat. Sinkhorn"),
 )
