@@ -245,3 +245,30 @@ def test_null_fitness_steps_without_the_critic(make_cfg):
     with pytest.raises(ValueError, match=r"train.null_fitness=\['predator'\]: \['predator'\] not among the roles ES"):
         job.build(make_cfg("expert=couzin_predator_prey", "trainer=ppo_predator", "train.null_fitness=[predator]",
                            *GRAD), torch.device("cpu"))
+
+
+@pytest.mark.parametrize("replay", [[], ["critic.replay.size=64", "critic.replay.share=0.5"]])
+def test_attack_stratified_critic_batches_stratify_the_policy_windows_too(make_cfg, replay):
+    # attack_share 1: every policy window the critics see is an attack window, as the expert's are
+    from ppgail.train.stratify import window_attack_mask
+
+    tr = job.build(make_cfg("expert=couzin_predator_prey", "trainer.stratify.attack_share=1.0",
+                            "trainer.stratify.radius=2", *replay), torch.device("cpu"))
+    col = tr.collect_policy()
+    w = col.windows["predator"]
+    att = window_attack_mask(w.x, w.mask, 2.0, tr.arena.dist_scale)
+    assert att.any() and not att.all()  # the rollout has both kinds, so the test can fail
+    seen = []
+    orig = tr.embed
+
+    def spy(roles, win, std):
+        if win is not None and "predator" in win:
+            seen.append(window_attack_mask(win["predator"].x, win["predator"].mask, 2.0,
+                                           tr.arena.dist_scale))
+        return orig(roles, win, std)
+
+    tr.embed = spy
+    m = tr.update_critics(col.windows, 0)
+    assert m["critic/policy_attack_share"] == pytest.approx(float(att.float().mean()))
+    # the expert batches are all attacks by construction; the policy batches must be too
+    assert seen and all(bool(s.all()) for s in seen)

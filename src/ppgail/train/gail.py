@@ -73,7 +73,12 @@ from ppgail.train import rewards as rw
 from ppgail.train import stabilisers as stab
 from ppgail.train.gradcommon import trained_roles
 from ppgail.train.replay import CriticReplay
-from ppgail.train.stratify import attack_transitions, sampler_from_cfg
+from ppgail.train.stratify import (
+    StratifiedSampler,
+    attack_transitions,
+    sampler_from_cfg,
+    window_attack_mask,
+)
 
 TRAINERS = ("es", "ppo", "bptt")
 
@@ -408,6 +413,17 @@ class GailTrainer:
         return {f"critic/school/{k.split('/')[1]}": float(np.mean([r[k] for r in rows]))
                 for k in ("critic/loss", "critic/gap", "critic/gp")}
 
+    def policy_sampler(self, policy_win: dict[str, Windows]):
+        """With ``trainer.stratify.attack_share``, the sampler that stratifies the critics'
+        policy windows as the expert's are (attack windows found from the predator's rows,
+        :func:`~ppgail.train.stratify.window_attack_mask`; a rollout without attack windows,
+        or with nothing else, falls back to the other stratum). None otherwise."""
+        if self.sampler is None or "predator" not in policy_win:
+            return None
+        w = policy_win["predator"]
+        att = window_attack_mask(w.x, w.mask, self.attack_radius, self.arena.dist_scale)
+        return StratifiedSampler.from_mask(att, self.sampler.share, strict=False)
+
     def update_critics(self, policy_win: dict[str, Windows], gen: int) -> dict:
         from ppgail.models.critic import critic_loss
 
@@ -415,6 +431,9 @@ class GailTrainer:
         bs = int(self.cfg.critic.batch_size)
         max_gap = self.cfg.critic.get("max_gap")
         max_gap = None if max_gap is None else float(max_gap)
+        pol_sampler = self.policy_sampler(policy_win)
+        if pol_sampler is not None:
+            metrics["critic/policy_attack_share"] = pol_sampler.observed_share
         for k in self.critic_keys:  # predator first (roles are ordered predator, prey)
             if k in self.frozen:  # a stopped role's own critic no longer rewards anybody
                 continue
@@ -431,10 +450,11 @@ class GailTrainer:
                 roles = self.key_roles(k)
                 ew = {r: self.expert_windows(r, e_idx) for r in roles}
                 if self.replay is None:
-                    p_idx = torch.randint(len(policy_win[self.roles[0]]), (bs,), generator=self.g_cpu)
+                    p_idx = (pol_sampler.sample(bs, self.g_cpu) if pol_sampler is not None else
+                             torch.randint(len(policy_win[self.roles[0]]), (bs,), generator=self.g_cpu))
                     pw = {r: policy_win[r].index(p_idx.to(policy_win[r].x.device)) for r in roles}
                 else:
-                    pw = self.replay.batch({r: policy_win[r] for r in roles}, bs, self.g_cpu)
+                    pw = self.replay.batch({r: policy_win[r] for r in roles}, bs, self.g_cpu, pol_sampler)
                 he, ewn = self.embed(roles, ew, std)
                 hp, pwn = self.embed(roles, pw, std)
                 xe, ve = self.critic_input(k, he, ewn)

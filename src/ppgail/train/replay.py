@@ -76,12 +76,15 @@ class CriticReplay:
         self.n += free
         self.added += k
 
-    def batch(self, win: dict[str, Windows], batch: int, generator: torch.Generator
-              ) -> dict[str, Windows]:
+    def batch(self, win: dict[str, Windows], batch: int, generator: torch.Generator,
+              sampler=None) -> dict[str, Windows]:
         """``batch`` policy windows per role: ``round(share * batch)`` from the buffer (none
-        while it is empty), the rest drawn from the current generation's ``win``."""
+        while it is empty), the rest drawn from the current generation's ``win``, uniformly
+        or by ``sampler`` (a :class:`~ppgail.train.stratify.StratifiedSampler` over ``win``;
+        the buffer's part is drawn uniformly)."""
         n_old = min(round(self.share * batch), batch) if self.n else 0
-        cur = torch.randint(len(next(iter(win.values()))), (batch - n_old,), generator=generator)
+        cur = (sampler.sample(batch - n_old, generator) if sampler is not None else
+               torch.randint(len(next(iter(win.values()))), (batch - n_old,), generator=generator))
         old = torch.randint(self.n, (n_old,), generator=generator) if n_old else None
         out = {}
         for r, w in win.items():
