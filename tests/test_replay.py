@@ -27,11 +27,13 @@ def test_the_buffer_fills_then_replaces_and_keeps_roles_aligned():
     g = torch.Generator().manual_seed(0)
     buf = CriticReplay(size=8, share=0.5, add=3)
     seen = []
-    for gen in range(5):
+    for gen in range(5):  # 3, 6, then 2 free slots + 1 overwrite: every new window is kept
         ids = list(range(100 * gen, 100 * gen + 6))
         buf.add(wins(ids), g)
         seen += ids
         assert len(buf) == min(8, 3 * (gen + 1))
+        stored_now = set(ids_of(buf.store["prey"])[:len(buf)].tolist())
+        assert len(stored_now & set(ids)) == 3  # the 3 taken this generation are all kept
     stored = ids_of(buf.store["prey"])
     assert set(stored.tolist()) <= set(seen)
     assert len(set(stored.tolist())) == 8                      # no window stored twice

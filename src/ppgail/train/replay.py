@@ -55,7 +55,7 @@ class CriticReplay:
     def add(self, win: dict[str, Windows], generator: torch.Generator) -> None:
         """Take ``add`` random windows (all of them if fewer) of one generation."""
         n_new = len(next(iter(win.values())))
-        k = min(self.add_n, n_new)
+        k = min(self.add_n, n_new, self.size)
         pick = torch.randperm(n_new, generator=generator)[:k]
         if self.store is None:
             self.store = {r: Windows(*(torch.zeros((self.size, *t.shape[1:]), dtype=t.dtype,
@@ -66,8 +66,8 @@ class CriticReplay:
             raise ValueError(f"critic.replay holds roles {sorted(self.store)}, got {sorted(win)}")
         free = min(k, self.size - self.n)
         slots = torch.arange(self.n, self.n + free)
-        if k > free:  # full: overwrite random slots (distinct within one generation)
-            slots = torch.cat([slots, torch.randperm(self.size, generator=generator)[:k - free]])
+        if k > free:  # full: overwrite random earlier slots (distinct within one generation)
+            slots = torch.cat([slots, torch.randperm(self.n, generator=generator)[:k - free]])
         for r, w in win.items():
             s = self.store[r]
             src = w.index(pick.to(w.x.device))
