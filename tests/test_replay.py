@@ -5,7 +5,7 @@ import torch
 
 from ppgail.sim.rollout import Windows
 from ppgail.stages import gail as job
-from ppgail.train.replay import CriticReplay
+from ppgail.train.replay import CriticReplay, policy_batch
 
 
 def wins(ids, n_agents=(1, 3)):
@@ -45,10 +45,10 @@ def test_a_batch_draws_its_share_from_the_buffer_and_nothing_while_empty():
     g = torch.Generator().manual_seed(1)
     buf = CriticReplay(size=16, share=0.25, add=16)
     cur = wins([-1.0] * 10)  # the current generation: id -1
-    first = buf.batch(cur, 12, g)
+    first = policy_batch(cur, 12, g, replay=buf)
     assert first["prey"].x.shape == (12, 4, 3, 2, 5) and (ids_of(first["prey"]) == -1).all()
     buf.add(wins(list(range(16))), g)
-    b = buf.batch(cur, 12, g)
+    b = policy_batch(cur, 12, g, replay=buf)
     for r in ("predator", "prey"):
         assert len(b[r]) == 12 and int((ids_of(b[r]) >= 0).sum()) == 3   # round(0.25 * 12)
     assert torch.equal(ids_of(b["prey"]), ids_of(b["predator"]))

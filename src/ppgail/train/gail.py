@@ -72,7 +72,7 @@ from ppgail.train import grad_update, relational
 from ppgail.train import rewards as rw
 from ppgail.train import stabilisers as stab
 from ppgail.train.gradcommon import trained_roles
-from ppgail.train.replay import CriticReplay
+from ppgail.train.replay import CriticReplay, policy_batch
 from ppgail.train.stratify import (
     StratifiedSampler,
     attack_transitions,
@@ -449,12 +449,8 @@ class GailTrainer:
                 e_idx = self.start_indices(bs)  # attack-stratified with trainer.stratify
                 roles = self.key_roles(k)
                 ew = {r: self.expert_windows(r, e_idx) for r in roles}
-                if self.replay is None:
-                    p_idx = (pol_sampler.sample(bs, self.g_cpu) if pol_sampler is not None else
-                             torch.randint(len(policy_win[self.roles[0]]), (bs,), generator=self.g_cpu))
-                    pw = {r: policy_win[r].index(p_idx.to(policy_win[r].x.device)) for r in roles}
-                else:
-                    pw = self.replay.batch({r: policy_win[r] for r in roles}, bs, self.g_cpu, pol_sampler)
+                pw = policy_batch({r: policy_win[r] for r in roles}, bs, self.g_cpu,
+                                  pol_sampler, self.replay)
                 he, ewn = self.embed(roles, ew, std)
                 hp, pwn = self.embed(roles, pw, std)
                 xe, ve = self.critic_input(k, he, ewn)

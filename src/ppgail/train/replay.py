@@ -16,7 +16,7 @@ After each generation's critic steps it takes ``add`` random windows of that gen
 once it is full, each new window overwrites a random slot, so a window's age in the buffer
 is geometric (mean about ``size / add`` generations). Each critic batch then draws
 ``round(share * batch)`` windows from the buffer and the rest from the current
-generation. The buffer lives in memory: a resumed run starts it empty (it is a training
+generation (:func:`policy_batch`, which also draws the critics' batches without a buffer). The buffer lives in memory: a resumed run starts it empty (it is a training
 aid, not a result; docs/training.md).
 """
 
@@ -40,7 +40,6 @@ class CriticReplay:
         self.size, self.share, self.add_n = int(size), float(share), int(add)
         self.store: dict[str, Windows] | None = None
         self.n = 0          # filled slots
-        self.added = 0      # windows taken in so far
 
     @classmethod
     def from_cfg(cls, node) -> CriticReplay | None:
@@ -74,23 +73,24 @@ class CriticReplay:
             dst = slots.to(s.x.device)
             s.x[dst], s.mask[dst], s.agent_mask[dst] = src.x, src.mask, src.agent_mask
         self.n += free
-        self.added += k
 
-    def batch(self, win: dict[str, Windows], batch: int, generator: torch.Generator,
-              sampler=None) -> dict[str, Windows]:
-        """``batch`` policy windows per role: ``round(share * batch)`` from the buffer (none
-        while it is empty), the rest drawn from the current generation's ``win``, uniformly
-        or by ``sampler`` (a :class:`~ppgail.train.stratify.StratifiedSampler` over ``win``;
-        the buffer's part is drawn uniformly)."""
-        n_old = min(round(self.share * batch), batch) if self.n else 0
-        cur = (sampler.sample(batch - n_old, generator) if sampler is not None else
-               torch.randint(len(next(iter(win.values()))), (batch - n_old,), generator=generator))
-        old = torch.randint(self.n, (n_old,), generator=generator) if n_old else None
-        out = {}
-        for r, w in win.items():
-            parts = [w.index(cur.to(w.x.device))]
-            if old is not None:
-                parts.append(self.store[r].index(old.to(self.store[r].x.device)))
-            out[r] = Windows(*(torch.cat([getattr(p, f) for p in parts])
+
+def policy_batch(win: dict[str, Windows], batch: int, generator: torch.Generator,
+                 sampler=None, replay: CriticReplay | None = None) -> dict[str, Windows]:
+    """``batch`` policy windows per role for one critic step: ``round(replay.share * batch)``
+    from the buffer (none without one, or while it is empty), the rest from the current
+    generation's ``win``, uniformly or by ``sampler`` (a
+    :class:`~ppgail.train.stratify.StratifiedSampler` over ``win``; the buffer's part is
+    uniform). Without a replay this is one uniform (or stratified) draw of ``batch``."""
+    n_old = min(round(replay.share * batch), batch) if replay is not None and replay.n else 0
+    cur = (sampler.sample(batch - n_old, generator) if sampler is not None else
+           torch.randint(len(next(iter(win.values()))), (batch - n_old,), generator=generator))
+    old = torch.randint(replay.n, (n_old,), generator=generator) if n_old else None
+    out = {}
+    for r, w in win.items():
+        out[r] = w.index(cur.to(w.x.device))
+        if old is not None:
+            past = replay.store[r].index(old.to(replay.store[r].x.device))
+            out[r] = Windows(*(torch.cat([getattr(out[r], f), getattr(past, f)])
                                for f in ("x", "mask", "agent_mask")))
-        return out
+    return out
