@@ -16,8 +16,9 @@ After each generation's critic steps it takes ``add`` random windows of that gen
 once it is full, each new window overwrites a random slot, so a window's age in the buffer
 is geometric (mean about ``size / add`` generations). Each critic batch then draws
 ``round(share * batch)`` windows from the buffer and the rest from the current
-generation (:func:`policy_batch`, which also draws the critics' batches without a buffer). The buffer lives in memory: a resumed run starts it empty (it is a training
-aid, not a result; docs/training.md).
+generation (:func:`policy_batch`, which also draws the critics' batches without a buffer).
+The buffer lives in memory: a resumed run starts it empty (it is a training aid, not a
+result; docs/training.md).
 """
 
 from __future__ import annotations
