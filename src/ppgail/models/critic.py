@@ -96,6 +96,20 @@ def masked_mean(v: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
     return (v * m).sum() / m.sum().clamp_min(1.0)
 
 
+def stratified_masked_mean(v: torch.Tensor, mask: torch.Tensor | None, attack: torch.Tensor | None,
+                           share: float | None) -> torch.Tensor:
+    """``share * mean(v[attack]) + (1 - share) * mean(v[rest])`` over the True entries of
+    ``mask`` (``trainer.stratify.critic_share``); the plain :func:`masked_mean` when ``share``
+    is None or one stratum is empty in this batch."""
+    if share is None or attack is None:
+        return masked_mean(v, mask)
+    valid = torch.ones_like(attack) if mask is None else mask
+    a, r = valid & attack, valid & ~attack
+    if not bool(a.any()) or not bool(r.any()):
+        return masked_mean(v, mask)
+    return float(share) * masked_mean(v, a) + (1.0 - float(share)) * masked_mean(v, r)
+
+
 def gradient_penalty(
     critic: nn.Module,
     real: torch.Tensor,
@@ -135,14 +149,20 @@ def critic_loss(
     real_mask: torch.Tensor | None = None,
     fake_mask: torch.Tensor | None = None,
     generator: torch.Generator | None = None,
+    real_attack: torch.Tensor | None = None,
+    fake_attack: torch.Tensor | None = None,
+    attack_share: float | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Eq. 13 (sign convention in the module docstring): ``E[D(fake)] - E[D(real)] + lambda GP``.
 
+    With ``attack_share`` and the attack masks ``real_attack`` / ``fake_attack`` (shaped like
+    the masks), each expectation is stratified (:func:`stratified_masked_mean`,
+    ``trainer.stratify.critic_share``); the gradient penalty is not.
     Returns the loss and ``{"critic/loss", "critic/gap", "critic/gp", "critic/real",
     "critic/fake"}`` (floats, for logging).
     """
-    d_real = masked_mean(critic(real), real_mask)
-    d_fake = masked_mean(critic(fake), fake_mask)
+    d_real = stratified_masked_mean(critic(real), real_mask, real_attack, attack_share)
+    d_fake = stratified_masked_mean(critic(fake), fake_mask, fake_attack, attack_share)
     gp = gradient_penalty(critic, real, fake, generator, real_mask, fake_mask)
     loss = d_fake - d_real + lambda_gp * gp
     stats = {

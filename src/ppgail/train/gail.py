@@ -55,7 +55,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from ppgail.config import per_role, role_weights
+from ppgail.config import per_role, per_role_ok, role_weights
 from ppgail.metrics.swarm import swarm_means
 from ppgail.seeding import generator, seeded
 from ppgail.sim.arena import Arena, ArenaState
@@ -78,6 +78,7 @@ from ppgail.train.stratify import (
     attack_transitions,
     sampler_from_cfg,
     window_attack_mask,
+    window_attack_transitions,
 )
 
 TRAINERS = ("es", "ppo", "bptt")
@@ -220,6 +221,8 @@ class GailTrainer:
                    if not self.attack_radius > 0 else "")
             if why:
                 raise ValueError(f"trainer.stratify.fitness_share={self.fitness_share} {why}")
+        # trainer.stratify.critic_share: each critic's loss stratified over attack transitions
+        self.critic_share = self._critic_share(snode.get("critic_share"), int(ds.n_predators))
         # what runs are tagged with: "ppo", or "ppo(predator)+es(prey)" for per-role trainers
         self.trainer_label = (self.trainer_name if not (self.grad_roles and self.es_roles) else
                               f"{self.trainer_name}({'+'.join(self.grad_roles)})+es({'+'.join(self.es_roles)})")
@@ -251,6 +254,24 @@ class GailTrainer:
                 f"(expert training windows: {self.n_expert}, policy windows per generation: {n_pol}); "
                 "generate more expert data or raise train.init_steps / train.init_episodes"
             )
+
+    def _critic_share(self, value, n_predators: int) -> dict[str, float]:
+        """``{role: share}`` of ``trainer.stratify.critic_share`` (one number or per role; roles
+        without one are left out), checked with the field named."""
+        if value is None:
+            return {}
+        key = f"trainer.stratify.critic_share = {value!r}"
+        if not per_role_ok(value, lambda v: v is None or 0.0 <= float(v) <= 1.0):
+            raise ValueError(f"{key}: expected a number in [0, 1], or one per role ({{predator: a, prey: b}})")
+        out = {r: float(v) for r in self.roles if (v := per_role(value, r, None)) is not None}
+        why = ("needs a predator-prey expert with one predator" if out and n_predators != 1 else
+               "does not combine with discriminator=joint (one score for both roles)"
+               if out and "joint" in self.critic_keys else
+               f"needs trainer.stratify.radius > 0 (got {self.attack_radius})"
+               if out and not self.attack_radius > 0 else "")
+        if why:
+            raise ValueError(f"{key} {why}")
+        return out
 
     def _make_school_critic(self, seed: int):
         from ppgail.train.school import SchoolCritic
@@ -455,8 +476,17 @@ class GailTrainer:
                 hp, pwn = self.embed(roles, pw, std)
                 xe, ve = self.critic_input(k, he, ewn)
                 xp, vp = self.critic_input(k, hp, pwn)
+                ae = ap = None
+                if k in self.critic_share:  # trainer.stratify.critic_share, on the noise-free windows
+                    ae, ap = (window_attack_transitions(w[k], k, int(self.ds.n_predators),
+                                                        self.attack_radius, self.arena.dist_scale)
+                              for w in (ew, pw))
                 # eq. 13: the critic minimises E[D(policy)] - E[D(expert)] + lambda_gp * GP (eq. 12)
-                loss, st = critic_loss(critic, xe, xp, float(ccfg.lambda_gp), ve, vp, self.g_dev)
+                loss, st = critic_loss(critic, xe, xp, float(ccfg.lambda_gp), ve, vp, self.g_dev,
+                                       ae, ap, self.critic_share.get(k))
+                if ae is not None:
+                    st["critic/attack_expert"] = float((ae & ve).sum() / ve.sum().clamp_min(1))
+                    st["critic/attack_policy"] = float((ap & vp).sum() / vp.sum().clamp_min(1))
                 finite(f"critic/{k} loss", loss.detach(), gen)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
@@ -479,6 +509,9 @@ class GailTrainer:
                 f"critic/{k}/updates": mean["critic/updates"] * int(ccfg.balance),
                 f"critic/{k}/weight_norm": float(torch.cat([q.detach().flatten() for q in critic.parameters()]).norm()),
             })
+            if k in self.critic_share:  # observed shares of attack transitions before the reweighting
+                metrics[f"critic/{k}/attack_transitions_expert"] = mean["critic/attack_expert"]
+                metrics[f"critic/{k}/attack_transitions_policy"] = mean["critic/attack_policy"]
         if self.replay is not None:  # after the steps: this generation's windows count as past from now on
             self.replay.add({r: policy_win[r] for r in self.roles}, self.g_cpu)
             metrics["critic/replay/windows"] = float(len(self.replay))

@@ -25,6 +25,16 @@ take part in the chase. The plain member mean (thesis eq. 8) lets them vanish am
 attack transitions) + (1 - s) * (mean of the others)``, with attacks found by
 :func:`attack_transitions`. This reweights the critic's own scores: no term rewards pointing
 at the prey or away from the predator, so it counts as pure imitation.
+
+``trainer.stratify.critic_share`` does the same for each critic's **loss** (eq. 13): the
+critic's expectations over expert and over policy transitions become ``s * mean(attack
+transitions) + (1 - s) * mean(the others)``, each side over its own strata, with attacks
+found from the windows themselves by :func:`window_attack_transitions` (a prey transition is
+an attack when its predator row is closer than the radius at the first frame; a predator
+transition when any present prey row is). The policy's reward is still the critic's score
+of each transition; what changes is where the critic spends its capacity: with ``s = 0.5``
+and 10 % threatened prey transitions, each of them weighs 9 times more than a prey far
+from the predator.
 """
 
 from __future__ import annotations
@@ -72,6 +82,30 @@ def window_attack_mask(predator_x: torch.Tensor, predator_mask: torch.Tensor, ra
         raise ValueError(f"trainer.stratify.radius must be > 0, got {radius}")
     rng = torch.hypot(predator_x[..., 0], predator_x[..., 1]) * float(dist_scale)
     return ((rng < float(radius)) & predator_mask).flatten(1).any(dim=1)
+
+
+def window_attack_transitions(w, role: str, n_predators: int, radius: float,
+                              dist_scale: float) -> torch.Tensor:
+    """Attack transitions ``[B, T-1, A]`` of a role's windows ``w`` (:class:`Windows`, ``x
+    [B, T, A, N, F]`` with the neighbours' ``dx, dy`` in arena diagonals): the criterion of
+    :func:`attack_transitions` read from the focal agent's neighbour rows at each
+    transition's first frame. Prey: the predator row (row 0, channels 1-2 after the
+    predator flag) present and closer than ``radius``. Predator: any present row closer."""
+    if not float(radius) > 0:
+        raise ValueError(f"trainer.stratify.radius must be > 0, got {radius}")
+    if n_predators != 1:
+        raise ValueError("trainer.stratify.critic_share needs a predator-prey expert with one "
+                         f"predator (this one has {n_predators})")
+    x, m = w.x[:, :-1], w.mask[:, :-1]
+    if role == "prey":
+        rng = torch.hypot(x[..., 0, 1], x[..., 0, 2]) * float(dist_scale)   # [B, T-1, A]
+        hit = (rng < float(radius)) & m[..., 0]
+    elif role == "predator":
+        rng = torch.hypot(x[..., 0], x[..., 1]) * float(dist_scale)         # [B, T-1, A, N]
+        hit = ((rng < float(radius)) & m).any(-1)
+    else:
+        raise ValueError(f"role must be 'predator' or 'prey', got {role!r}")
+    return hit & w.agent_mask[:, :-1] & w.agent_mask[:, 1:]
 
 
 def attack_split(ds, radius: float, split: str = "train") -> tuple[torch.Tensor, torch.Tensor]:
