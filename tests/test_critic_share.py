@@ -39,7 +39,7 @@ def test_window_attack_transitions_known_values():
     assert window_attack_transitions(pw, "predator", 1, 2.0, 100.0).tolist() == [[[True], [False]]]
     with pytest.raises(ValueError, match="trainer.stratify.radius must be > 0"):
         window_attack_transitions(w, "prey", 1, 0.0, 100.0)
-    with pytest.raises(ValueError, match="critic_share needs a predator-prey expert with one predator"):
+    with pytest.raises(ValueError, match="critic_share / bc_share need a predator-prey expert with one predator"):
         window_attack_transitions(w, "prey", 0, 2.0, 100.0)
 
 
@@ -116,3 +116,59 @@ def test_critic_share_errors_name_the_field(make_cfg):
     with pytest.raises(ValueError, match="critic_share = 0.5 does not combine with discriminator=joint"):
         job.build(make_cfg(PP[0], "trainer=es", "discriminator=joint", "trainer.stratify.critic_share=0.5"),
                   torch.device("cpu"))
+
+
+# -- trainer.stratify.bc_share: the gradient trainers' BC term over attack frames -------------
+
+def test_bc_share_one_fits_only_the_attack_frames(make_cfg):
+    """With ``bc_share={prey: 1}`` the prey's BC loss is the error on the attack frames
+    alone: it ignores a policy change that only moves the actions of prey far from the
+    predator, which the plain BC loss sees."""
+    from ppgail.train.bptt import expert_bc_fn
+    from ppgail.train.stratify import window_attack_frames
+
+    tr = job.build(make_cfg(*PP), torch.device("cpu"))
+    ds, ds_scale = tr.ds, tr.arena.dist_scale
+    t = ds.roles["prey"]
+    att = window_attack_frames(t.x, t.mask, "prey", 1, 8.0, ds_scale)
+    assert 0 < int(att.sum()) < int(t.agent_mask.sum())
+
+    class Shift(torch.nn.Module):
+        """The prey policy, plus ``delta`` on every frame that is not an attack frame."""
+
+        def __init__(self, pol, delta):
+            super().__init__()
+            self.pol, self.delta = pol, delta
+
+        def forward(self, x, m, deterministic=True):
+            a = self.pol(x, m, deterministic=deterministic)
+            far = ~window_attack_frames(x, m, "prey", 1, 8.0, ds_scale)
+            return a + self.delta * far
+
+    def losses(share):
+        fn = expert_bc_fn(ds, 8, share=share, radius=8.0, dist_scale=ds_scale)
+        out = []
+        for delta in (0.0, 0.5):
+            with torch.no_grad():
+                out.append(float(fn({"prey": Shift(tr.policies["prey"], delta)},
+                                    torch.Generator().manual_seed(3))["prey"]))
+        return out
+
+    strat = losses({"prey": 1.0})
+    plain = losses(None)
+    assert strat[0] == pytest.approx(strat[1])
+    assert plain[1] > plain[0] + 0.01
+
+
+def test_bc_share_reaches_the_ppo_update_and_errors_name_the_field(make_cfg):
+    a = job.build(make_cfg(*PP, "trainer.bc_weight=1.0", "trainer.stratify.bc_share={prey:1.0}"),
+                  torch.device("cpu"))
+    b = job.build(make_cfg(*PP, "trainer.bc_weight=1.0"), torch.device("cpu"))
+    assert a.bc_share == {"prey": 1.0} and b.bc_share == {}
+    ma, mb = a.updater.step(), b.updater.step()
+    assert ma["ppo/prey/bc"] != pytest.approx(mb["ppo/prey/bc"])
+    assert ma["ppo/predator/bc"] == pytest.approx(mb["ppo/predator/bc"])
+    with pytest.raises(ValueError, match=r"bc_share = 2.0: expected a number in \[0, 1\]"):
+        job.build(make_cfg(*PP, "trainer.stratify.bc_share=2.0"), torch.device("cpu"))
+    with pytest.raises(ValueError, match="bc_share = 0.5 weights the BC term of trainer=ppo|bptt"):
+        job.build(make_cfg(PP[0], "trainer=es", "trainer.stratify.bc_share=0.5"), torch.device("cpu"))

@@ -97,12 +97,20 @@ def check_differentiable(arena: Arena) -> None:
             "trainer=ppo / trainer=es")
 
 
-def expert_bc_fn(ds, batch: int, split: str = "train") -> BCFn:
+def expert_bc_fn(ds, batch: int, split: str = "train", share: dict | None = None,
+                 radius: float = 8.0, dist_scale: float = 1.0) -> BCFn:
     """``fn(policies, generator) -> {role: loss}``: the BC mean squared error of the
     deterministic actions of ``policies`` against the expert's on ``batch`` windows of
     ``split`` drawn with ``ds.sample`` (the loss of :mod:`ppgail.train.bc`). Used by
-    :class:`BPTTTrainer` and :class:`ppgail.train.ppo.PPOTrainer` for ``trainer.bc_weight``."""
+    :class:`BPTTTrainer` and :class:`ppgail.train.ppo.PPOTrainer` for ``trainer.bc_weight``.
+    ``share``: ``{role: s}`` of ``trainer.stratify.bc_share``; that role's error is the
+    stratified mean over attack frames (predator within ``radius`` arena units,
+    :func:`ppgail.train.stratify.window_attack_frames`) and the others."""
+    from ppgail.models.critic import stratified_masked_mean
     from ppgail.train.bc import target_actions
+    from ppgail.train.stratify import window_attack_frames
+
+    share = dict(share or {})
 
     def batch_fn(policies: dict, generator: torch.Generator) -> dict[str, torch.Tensor]:
         idx = ds.sample(split, int(batch), generator)
@@ -113,7 +121,13 @@ def expert_bc_fn(ds, batch: int, split: str = "train") -> BCFn:
             target, valid = target_actions(x, m, am)
             pred = pol(x[..., :-1], m, deterministic=True)
             err = (pred - target) ** 2
-            out[r] = err[valid].mean() if valid.any() else err.sum() * 0.0
+            if not valid.any():
+                out[r] = err.sum() * 0.0
+            elif r in share:
+                att = window_attack_frames(x, m, r, int(ds.n_predators), radius, dist_scale)
+                out[r] = stratified_masked_mean(err, valid, att, share[r])
+            else:
+                out[r] = err[valid].mean()
         return out
 
     return batch_fn

@@ -222,7 +222,12 @@ class GailTrainer:
             if why:
                 raise ValueError(f"trainer.stratify.fitness_share={self.fitness_share} {why}")
         # trainer.stratify.critic_share: each critic's loss stratified over attack transitions
-        self.critic_share = self._critic_share(snode.get("critic_share"), int(ds.n_predators))
+        self.critic_share = self._role_share("critic_share", snode.get("critic_share"), int(ds.n_predators))
+        # trainer.stratify.bc_share: the gradient trainers' BC term stratified over attack frames
+        self.bc_share = self._role_share("bc_share", snode.get("bc_share"), int(ds.n_predators))
+        if self.bc_share and not self.grad_roles:
+            raise ValueError(f"trainer.stratify.bc_share = {snode.get('bc_share')!r} weights the BC term "
+                             "of trainer=ppo|bptt (trainer.bc_weight); this run has no role on them")
         # what runs are tagged with: "ppo", or "ppo(predator)+es(prey)" for per-role trainers
         self.trainer_label = (self.trainer_name if not (self.grad_roles and self.es_roles) else
                               f"{self.trainer_name}({'+'.join(self.grad_roles)})+es({'+'.join(self.es_roles)})")
@@ -255,18 +260,18 @@ class GailTrainer:
                 "generate more expert data or raise train.init_steps / train.init_episodes"
             )
 
-    def _critic_share(self, value, n_predators: int) -> dict[str, float]:
-        """``{role: share}`` of ``trainer.stratify.critic_share`` (one number or per role; roles
-        without one are left out), checked with the field named."""
+    def _role_share(self, name: str, value, n_predators: int) -> dict[str, float]:
+        """``{role: share}`` of ``trainer.stratify.<name>`` (``critic_share``, ``bc_share``: one
+        number or per role; roles without one are left out), checked with the field named."""
         if value is None:
             return {}
-        key = f"trainer.stratify.critic_share = {value!r}"
+        key = f"trainer.stratify.{name} = {value!r}"
         if not per_role_ok(value, lambda v: v is None or 0.0 <= float(v) <= 1.0):
             raise ValueError(f"{key}: expected a number in [0, 1], or one per role ({{predator: a, prey: b}})")
         out = {r: float(v) for r in self.roles if (v := per_role(value, r, None)) is not None}
         why = ("needs a predator-prey expert with one predator" if out and n_predators != 1 else
                "does not combine with discriminator=joint (one score for both roles)"
-               if out and "joint" in self.critic_keys else
+               if out and name == "critic_share" and "joint" in self.critic_keys else
                f"needs trainer.stratify.radius > 0 (got {self.attack_radius})"
                if out and not self.attack_radius > 0 else "")
         if why:

@@ -35,6 +35,11 @@ transition when any present prey row is). The policy's reward is still the criti
 of each transition; what changes is where the critic spends its capacity: with ``s = 0.5``
 and 10 % threatened prey transitions, each of them weighs 9 times more than a prey far
 from the predator.
+
+``trainer.stratify.bc_share`` does the same for the gradient trainers' BC term
+(``trainer.bc_weight``): the squared action error on expert frames becomes ``s * mean(attack
+frames) + (1 - s) * mean(the others)``, so the anchor to the expert's actions can sit on the
+threatened prey while the rest of the school is left to the critic.
 """
 
 from __future__ import annotations
@@ -84,27 +89,33 @@ def window_attack_mask(predator_x: torch.Tensor, predator_mask: torch.Tensor, ra
     return ((rng < float(radius)) & predator_mask).flatten(1).any(dim=1)
 
 
-def window_attack_transitions(w, role: str, n_predators: int, radius: float,
-                              dist_scale: float) -> torch.Tensor:
-    """Attack transitions ``[B, T-1, A]`` of a role's windows ``w`` (:class:`Windows`, ``x
-    [B, T, A, N, F]`` with the neighbours' ``dx, dy`` in arena diagonals): the criterion of
-    :func:`attack_transitions` read from the focal agent's neighbour rows at each
-    transition's first frame. Prey: the predator row (row 0, channels 1-2 after the
-    predator flag) present and closer than ``radius``. Predator: any present row closer."""
+def window_attack_frames(x: torch.Tensor, mask: torch.Tensor, role: str, n_predators: int,
+                         radius: float, dist_scale: float) -> torch.Tensor:
+    """Attack frames ``[B, T, A]`` from a role's neighbour rows ``x [B, T, A, N, F]`` (the
+    neighbours' ``dx, dy`` in arena diagonals) and ``mask [B, T, A, N]``: the criterion of
+    :func:`attack_transitions` read from the focal agent's own rows. Prey: the predator row
+    (row 0, channels 1-2 after the predator flag) present and closer than ``radius``.
+    Predator: any present row closer."""
     if not float(radius) > 0:
         raise ValueError(f"trainer.stratify.radius must be > 0, got {radius}")
     if n_predators != 1:
-        raise ValueError("trainer.stratify.critic_share needs a predator-prey expert with one "
-                         f"predator (this one has {n_predators})")
-    x, m = w.x[:, :-1], w.mask[:, :-1]
+        raise ValueError("trainer.stratify.critic_share / bc_share need a predator-prey expert "
+                         f"with one predator (this one has {n_predators})")
     if role == "prey":
-        rng = torch.hypot(x[..., 0, 1], x[..., 0, 2]) * float(dist_scale)   # [B, T-1, A]
-        hit = (rng < float(radius)) & m[..., 0]
-    elif role == "predator":
-        rng = torch.hypot(x[..., 0], x[..., 1]) * float(dist_scale)         # [B, T-1, A, N]
-        hit = ((rng < float(radius)) & m).any(-1)
-    else:
-        raise ValueError(f"role must be 'predator' or 'prey', got {role!r}")
+        rng = torch.hypot(x[..., 0, 1], x[..., 0, 2]) * float(dist_scale)   # [B, T, A]
+        return (rng < float(radius)) & mask[..., 0]
+    if role == "predator":
+        rng = torch.hypot(x[..., 0], x[..., 1]) * float(dist_scale)         # [B, T, A, N]
+        return ((rng < float(radius)) & mask).any(-1)
+    raise ValueError(f"role must be 'predator' or 'prey', got {role!r}")
+
+
+def window_attack_transitions(w, role: str, n_predators: int, radius: float,
+                              dist_scale: float) -> torch.Tensor:
+    """Attack transitions ``[B, T-1, A]`` of a role's windows ``w`` (:class:`Windows`): those
+    whose first frame is an attack frame (:func:`window_attack_frames`), the focal agent
+    present at both frames."""
+    hit = window_attack_frames(w.x[:, :-1], w.mask[:, :-1], role, n_predators, radius, dist_scale)
     return hit & w.agent_mask[:, :-1] & w.agent_mask[:, 1:]
 
 
