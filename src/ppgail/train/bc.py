@@ -61,17 +61,47 @@ def window_chunks(b: torch.Tensor, per_chunk: int):
     return b.split(per_chunk) if len(b) > per_chunk else (b,)
 
 
-def _sq_err_sum(policy, x, mask, agent_mask, idx, per_chunk) -> tuple[float, int]:
-    """Sum of squared errors and count over windows ``idx`` (no grad)."""
-    total, count = 0.0, 0
+def _sq_err_sum(policy, x, mask, agent_mask, idx, per_chunk, attack=None) -> tuple[float, int] | dict:
+    """Sum of squared errors and count over windows ``idx`` (no grad); with ``attack`` (an
+    :class:`AttackFrames`) the sums and counts of the attack frames and the others."""
+    total, count = [0.0, 0.0], [0, 0]
     with torch.no_grad():
         for b in window_chunks(idx, per_chunk):
             xb, mb = x[b], mask[b]
             target, valid = target_actions(xb, mb, agent_mask[b])
             pred = policy(xb[..., :-1], mb, deterministic=True)
-            total += float(((pred - target)[valid] ** 2).sum())
-            count += int(valid.sum())
-    return total, count
+            se = (pred - target) ** 2
+            att = attack.frames(xb, mb) if attack is not None else torch.zeros_like(valid)
+            for k, part in enumerate((valid & att, valid & ~att)):
+                total[k] += float(se[part].sum())
+                count[k] += int(part.sum())
+    if attack is None:
+        return total[1], count[1]
+    return {"attack": (total[0], count[0]), "rest": (total[1], count[1])}
+
+
+@dataclass
+class AttackFrames:
+    """``bc.attack_share``: the BC loss stratified over attack frames of a role (predator within
+    ``radius`` arena units, :func:`ppgail.train.stratify.window_attack_frames`), ``share`` of
+    the weight on them (the same stratified mean as ``trainer.stratify.bc_share``)."""
+
+    share: float
+    radius: float
+    dist_scale: float
+    role: str
+
+    def frames(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        from ppgail.train.stratify import window_attack_frames
+
+        return window_attack_frames(x, mask, self.role, 1, self.radius, self.dist_scale)
+
+    def mix(self, parts: dict) -> float:
+        """The stratified MSE from :func:`_sq_err_sum`'s parts (the plain MSE when a part is empty)."""
+        (sa, na), (sr, nr) = parts["attack"], parts["rest"]
+        if not na or not nr:
+            return (sa + sr) / max(na + nr, 1)
+        return self.share * sa / na + (1.0 - self.share) * sr / nr
 
 
 def fit_bc(
@@ -90,6 +120,7 @@ def fit_bc(
     generator: torch.Generator | None = None,
     progress: bool = True,
     chunk_rows: int = 16384,
+    attack: AttackFrames | None = None,
 ) -> BCResult:
     """Fit ``policy`` (in place) to the expert actions; see the module docstring.
 
@@ -100,6 +131,11 @@ def fit_bc(
     Each minibatch is evaluated in chunks of about ``chunk_rows`` neighbour rows with the
     gradient accumulated (the same gradient as one pass over the minibatch, with the
     activations of a chunk kept in cache: ~2.7x faster on CPU for 33 x 32 agents).
+
+    ``attack`` (``bc.attack_share``): each minibatch's loss is ``share * MSE(attack frames) +
+    (1 - share) * MSE(the others)`` (the plain MSE for a minibatch holding one kind), and
+    early stopping follows the same stratified validation MSE; ``val_mse`` stays the plain one,
+    ``val_attack_mse`` / ``val_rest_mse`` are logged beside it.
     """
     if x.shape[-1] != policy.in_features + 1:
         raise ValueError(
@@ -144,27 +180,47 @@ def fit_bc(
             n_valid = int(valid.sum())
             if n_valid == 0:
                 continue
+            if attack is not None:  # per-frame weights of the two strata (the plain mean if one is empty)
+                w_att = w_rest = 1.0 / n_valid
+                att = attack.frames(x[b], mask[b]) & valid
+                n_att = int(att.sum())
+                if 0 < n_att < n_valid:
+                    w_att, w_rest = attack.share / n_att, (1.0 - attack.share) / (n_valid - n_att)
             opt.zero_grad(set_to_none=True)
             for c in window_chunks(b, per_chunk):  # gradient of the minibatch mean, chunk by chunk
                 xb, mb = x[c], mask[c]
                 target, valid = target_actions(xb, mb, agent_mask[c])
                 pred = policy(xb[..., :-1], mb, deterministic=True)
-                err = ((pred - target)[valid] ** 2).sum()
-                (err / n_valid).backward()
+                sq = (pred - target) ** 2
+                if attack is None:
+                    err = sq[valid].sum()
+                    (err / n_valid).backward()
+                else:
+                    att = attack.frames(xb, mb)
+                    ea, er = sq[valid & att].sum(), sq[valid & ~att].sum()
+                    (ea * w_att + er * w_rest).backward()
+                    err = ea + er
                 se += float(err.detach())
             opt.step()
             n += n_valid
         policy.eval()
         train_mse = se / max(n, 1)
-        vs, vn = _sq_err_sum(policy, x, mask, agent_mask, eval_idx, per_chunk)
-        val_mse = vs / max(vn, 1)
-        row = {"epoch": epoch, "train_mse": train_mse, "val_mse": val_mse}
+        row = {"epoch": epoch, "train_mse": train_mse}
+        if attack is None:
+            vs, vn = _sq_err_sum(policy, x, mask, agent_mask, eval_idx, per_chunk)
+            row["val_mse"] = crit = vs / max(vn, 1)
+        else:
+            parts = _sq_err_sum(policy, x, mask, agent_mask, eval_idx, per_chunk, attack)
+            (sa, na), (sr, nr) = parts["attack"], parts["rest"]
+            row.update(val_mse=(sa + sr) / max(na + nr, 1), val_attack_mse=sa / max(na, 1),
+                       val_rest_mse=sr / max(nr, 1))
+            crit = attack.mix(parts)
+        val_mse = row["val_mse"]
         history.append(row)
         if tracker is not None:
-            tracker.log_metrics({f"bc/{role}/train_mse": train_mse,
-                                 f"bc/{role}/val_mse": val_mse}, step=epoch)
-        if val_mse < best - 1e-12:
-            best, best_epoch, since = val_mse, epoch, 0
+            tracker.log_metrics({f"bc/{role}/{k}": v for k, v in row.items() if k != "epoch"}, step=epoch)
+        if crit < best - 1e-12:
+            best, best_epoch, since = crit, epoch, 0
             best_state = copy.deepcopy(policy.state_dict())
         else:
             since += 1
@@ -193,6 +249,23 @@ def role_epochs(max_epochs, role: str) -> int:
     return int(per_role(max_epochs, role, 500))
 
 
+def attack_frames(bc_cfg, role: str, ds) -> AttackFrames | None:
+    """The :class:`AttackFrames` of ``bc.attack_share`` (one number or per role) and
+    ``bc.attack_radius`` for ``role``, None when unset; errors name the field."""
+    share = per_role(bc_cfg.get("attack_share"), role, None)
+    if share is None:
+        return None
+    radius = float(bc_cfg.get("attack_radius", 8.0))
+    if not 0.0 <= float(share) <= 1.0:
+        raise ValueError(f"bc.attack_share = {share!r} for {role}: expected a number in [0, 1]")
+    if not radius > 0:
+        raise ValueError(f"bc.attack_radius = {radius!r}: expected a number > 0 (arena units)")
+    if int(ds.n_predators) != 1:
+        raise ValueError(f"bc.attack_share needs a predator-prey expert with one predator "
+                         f"(this one has {int(ds.n_predators)}); set bc.attack_share: null")
+    return AttackFrames(float(share), radius, float(ds.scaling["dist_scale"]), role)
+
+
 def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
              progress: bool = True, fingerprint: dict | None = None) -> BCPolicies:
     """BC-pretrain one policy per role of ``ds`` (config groups ``policy`` and ``bc``) and
@@ -217,7 +290,8 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
         res = fit_bc(policy, t.x, t.mask, t.agent_mask, ds.split["train"], ds.split.get("val"),
                      lr=float(cfg.bc.lr), batch_size=int(cfg.bc.batch_size),
                      max_epochs=role_epochs(cfg.bc.max_epochs, role), patience=int(cfg.bc.patience),
-                     role=role, tracker=tracker, generator=gen, progress=progress)
+                     role=role, tracker=tracker, generator=gen, progress=progress,
+                     attack=attack_frames(cfg.bc, role, ds))
         out[role] = policy
         out.results[role] = res
     summary = {r: {k: v for k, v in vars(res).items() if k != "history"}
