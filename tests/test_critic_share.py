@@ -170,5 +170,15 @@ def test_bc_share_reaches_the_ppo_update_and_errors_name_the_field(make_cfg):
     assert ma["ppo/predator/bc"] == pytest.approx(mb["ppo/predator/bc"])
     with pytest.raises(ValueError, match=r"bc_share = 2.0: expected a number in \[0, 1\]"):
         job.build(make_cfg(*PP, "trainer.stratify.bc_share=2.0"), torch.device("cpu"))
-    with pytest.raises(ValueError, match="bc_share = 0.5 weights the BC term of trainer=ppo|bptt"):
-        job.build(make_cfg(PP[0], "trainer=es", "trainer.stratify.bc_share=0.5"), torch.device("cpu"))
+
+
+def test_bc_share_reaches_the_es_bc_term(make_cfg):
+    """``train.bc_weight`` (ES: fitness - w x BC MSE) takes the same stratified mean: with
+    share 1 it is the members' error on the attack frames alone."""
+    ov = (PP[0], "trainer=es", "lever=bc_kept")
+    a = job.build(make_cfg(*ov, "trainer.stratify.bc_share={prey:1.0}"), torch.device("cpu"))
+    b = job.build(make_cfg(*ov), torch.device("cpu"))
+    ma, _ = a.generation_step()
+    mb, _ = b.generation_step()
+    assert ma["es/prey/bc_mse"] != pytest.approx(mb["es/prey/bc_mse"])
+    assert ma["es/predator/bc_mse"] == pytest.approx(mb["es/predator/bc_mse"])

@@ -223,11 +223,9 @@ class GailTrainer:
                 raise ValueError(f"trainer.stratify.fitness_share={self.fitness_share} {why}")
         # trainer.stratify.critic_share: each critic's loss stratified over attack transitions
         self.critic_share = self._role_share("critic_share", snode.get("critic_share"), int(ds.n_predators))
-        # trainer.stratify.bc_share: the gradient trainers' BC term stratified over attack frames
+        # trainer.stratify.bc_share: the kept BC terms (trainer.bc_weight, train.bc_weight)
+        # stratified over attack frames
         self.bc_share = self._role_share("bc_share", snode.get("bc_share"), int(ds.n_predators))
-        if self.bc_share and not self.grad_roles:
-            raise ValueError(f"trainer.stratify.bc_share = {snode.get('bc_share')!r} weights the BC term "
-                             "of trainer=ppo|bptt (trainer.bc_weight); this run has no role on them")
         # what runs are tagged with: "ppo", or "ppo(predator)+es(prey)" for per-role trainers
         self.trainer_label = (self.trainer_name if not (self.grad_roles and self.es_roles) else
                               f"{self.trainer_name}({'+'.join(self.grad_roles)})+es({'+'.join(self.es_roles)})")
@@ -634,7 +632,13 @@ class GailTrainer:
 
     def population_bc_mse(self, role: str, params: tuple, idx: torch.Tensor) -> torch.Tensor:
         """BC mean squared error ``[P]`` of every population member (:func:`grad_update.population_bc_mse`)."""
-        return grad_update.population_bc_mse(self.policies[role], params, self.ds.roles[role], idx, self.device)
+        from ppgail.train.bc import AttackFrames
+
+        share = self.bc_share.get(role)  # trainer.stratify.bc_share
+        att = (None if share is None else
+               AttackFrames(share, self.attack_radius, float(self.arena.dist_scale), role))
+        return grad_update.population_bc_mse(self.policies[role], params, self.ds.roles[role], idx,
+                                             self.device, att)
 
     # -- one generation ------------------------------------------------------------------
     def generation_step(self, evaluator=None) -> tuple[dict, dict]:

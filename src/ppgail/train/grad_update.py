@@ -64,10 +64,12 @@ def make_updater(tr):
                   lambda: cls(tr.arena, tr.policies, tr.reward_fn(), init_fn, tcfg, g, bc_fn))
 
 
-def population_bc_mse(policy, params: tuple, t, idx: torch.Tensor, device) -> torch.Tensor:
+def population_bc_mse(policy, params: tuple, t, idx: torch.Tensor, device, attack=None) -> torch.Tensor:
     """BC mean squared error ``[P]`` of every population member's deterministic action
     (``params = (pin [P, D], an [P, D])``) against the expert action on the first frame of
-    the expert windows ``idx`` of role tensors ``t``."""
+    the expert windows ``idx`` of role tensors ``t``. ``attack`` (a
+    :class:`ppgail.train.bc.AttackFrames`, ``trainer.stratify.bc_share``): the stratified mean
+    over attack frames and the others (the plain mean when the batch holds one kind)."""
     from ppgail.train.bc import target_actions
 
     idx = idx.to(t.x.device)
@@ -79,5 +81,12 @@ def population_bc_mse(policy, params: tuple, t, idx: torch.Tensor, device) -> to
     ms = m.unsqueeze(0).expand(p, *m.shape)
     with torch.no_grad():
         pred = policy.population_forward(params[0], params[1], xs, ms, deterministic=True)
+    se = ((pred - target.unsqueeze(0)) ** 2).flatten(1)
+    if attack is not None:
+        att = attack.frames(x[..., :-1], m) & valid
+        a, r = att.flatten().float(), (valid & ~att).flatten().float()
+        if a.sum() > 0 and r.sum() > 0:
+            return (attack.share * (se * a).sum(1) / a.sum()
+                    + (1.0 - attack.share) * (se * r).sum(1) / r.sum())
     v = valid.unsqueeze(0).float()
-    return (((pred - target.unsqueeze(0)) ** 2) * v).flatten(1).sum(1) / v.sum().clamp_min(1.0)
+    return (se * v.flatten(1)).sum(1) / v.sum().clamp_min(1.0)
