@@ -89,3 +89,14 @@ def test_bad_settings_name_the_field(make_cfg, prey):
     cfg.bc.attack_radius = 8.0
     with pytest.raises(ValueError, match="bc.attack_share needs a predator-prey expert with one predator"):
         attack_frames(cfg.bc, "prey", only_prey)
+
+
+def test_the_bc_stage_reports_the_strata(make_cfg):
+    from ppgail.stages import bc as bc_stage
+
+    res = bc_stage.run(make_cfg(*PP, "bc.max_epochs={predator:2,prey:2}", "bc.attack_share={prey:0.75}"))
+    s = res.summary["prey"]
+    assert s["best_stratified_val_mse"] == pytest.approx(
+        0.75 * s["best_val_attack_mse"] + 0.25 * s["best_val_rest_mse"])
+    assert s["best_val_mse"] != pytest.approx(s["best_stratified_val_mse"])  # the plain one
+    assert "best_val_attack_mse" not in res.summary["predator"]

@@ -48,16 +48,23 @@ def run(cfg: DictConfig) -> BCStageResult:
         policies = train_bc(cfg, ds, device=device, tracker=tracker,
                             fingerprint=expected(cfg, "bc").to_dict())
         summary = {
-            role: {"best_val_mse": r.best_val_mse, "baseline_mse": r.baseline_mse,
+            role: {"best_val_mse": r.best_row.get("val_mse", r.best_val_mse), "baseline_mse": r.baseline_mse,
                    "train_mean_action": r.train_mean_action, "best_epoch": r.best_epoch,
-                   "epochs": r.epochs}
+                   "epochs": r.epochs,
+                   **({} if "val_attack_mse" not in r.best_row else {   # bc.attack_share
+                       "best_val_attack_mse": r.best_row["val_attack_mse"],
+                       "best_val_rest_mse": r.best_row["val_rest_mse"],
+                       "best_stratified_val_mse": r.best_val_mse})}
             for role, r in policies.results.items()
         }
         tracker.log_dict(summary, "bc_summary.json")
         tracker.log_artifact(cfg.paths.bc, artifact_path="bc")
     for role, s in summary.items():
-        log.info("BC %s: val MSE %.5f (constant-action baseline %.5f) after %d epochs, best %d",
-                 role, s["best_val_mse"], s["baseline_mse"], s["epochs"], s["best_epoch"])
+        strata = ("" if "best_val_attack_mse" not in s else
+                  f"; attack frames {s['best_val_attack_mse']:.5f}, others {s['best_val_rest_mse']:.5f}, "
+                  f"stratified (bc.attack_share, the early-stop criterion) {s['best_stratified_val_mse']:.5f}")
+        log.info("BC %s: val MSE %.5f (constant-action baseline %.5f%s) after %d epochs, best %d",
+                 role, s["best_val_mse"], s["baseline_mse"], strata, s["epochs"], s["best_epoch"])
     return BCStageResult(path=Path(cfg.paths.bc), policies=dict(policies), summary=summary)
 
 

@@ -45,6 +45,12 @@ class BCResult:
     epochs: int
     history: list[dict[str, float]] = field(default_factory=list)
 
+    @property
+    def best_row(self) -> dict[str, float]:
+        """The history row of the best epoch: ``val_mse`` (plain) and, with ``bc.attack_share``
+        (where ``best_val_mse`` is the stratified criterion), ``val_attack_mse`` / ``val_rest_mse``."""
+        return next((r for r in self.history if r["epoch"] == self.best_epoch), {})
+
 
 def target_actions(x: torch.Tensor, mask: torch.Tensor,
                    agent_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
