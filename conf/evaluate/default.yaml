@@ -7,7 +7,7 @@ run_id: null
 checkpoint: null
 
 evaluate:
-  sections: null            # subset of [long_horizon, compare, policy_maps, prediction, leadership, clusters, movies]; null = all
+  sections: null            # subset of [long_horizon, flee, compare, policy_maps, prediction, leadership, clusters, movies]; null = all
   which: best               # best (by Sinkhorn) or last checkpoint of a GAIL run dir
   episodes: 16              # expert windows whose frame 0 starts the comparison rollouts (§6.1)
   compare_steps: null       # steps of the comparison rollouts; null = train.pert_steps
@@ -47,6 +47,8 @@ evaluate:
   contact_quantile: 0.05
   feature_k: 3              # same-role neighbours in the encoder-free transition features
   feature_headings: false   # add each neighbour's / partner's heading relative to the focal one (sees alignment)
+  flee_radii: [3.0, 8.0]    # arena units: the flee section's radii (prey turning away from a predator this close)
+  flee_windows: 256         # validation windows the flee section reads
   feature_points: 2000      # points per side of each feature Sinkhorn / energy evaluation
   feature_repeats: 10       # half splits of the initial states (mean ± sd; the band)
   role_swap: false          # also roll out last.pt's prey with the BC predator and last.pt's predator

@@ -48,6 +48,7 @@ from omegaconf import DictConfig
 from ppgail.analysis import (
     clusters,
     compare,
+    flee,
     leadership,
     long_horizon,
     movies,
@@ -67,7 +68,7 @@ from ppgail.seeding import generator
 from ppgail.sim.arena import Arena
 
 __all__ = ["EvaluateError", "EvaluateResult", "latest_gail_run", "locate", "run"]
-SECTIONS = (long_horizon, compare, policy_maps, prediction, leadership, clusters, movies)
+SECTIONS = (long_horizon, flee, compare, policy_maps, prediction, leadership, clusters, movies)
 
 
 def selected_sections(cfg) -> tuple:

@@ -1,0 +1,99 @@
+"""Which way each policy turns where the chase is decided, on the expert's own validation frames.
+
+The long-horizon escape alignment (``ppgail.metrics.intergroup``) is a property of a whole
+rollout: a tight school that the predator follows from behind is "escaping" although no prey
+turns away (docs/results.md, session 14). This section asks each policy the per-frame question
+on the expert's states, where the expert's answer is known:
+
+* **prey turn away**: on frames where the focal prey's predator row (row 0) is present and
+  closer than ``r`` arena units, the share of frames on which the deterministic action turns
+  away from the predator, ``sign(a - 0.5) == -sign(dy)`` (``dy``: the predator's lateral offset
+  in the focal frame, +y = left; ``a > 0.5`` turns left, ``ppgail.data.features``). The Couzin
+  prey turn straight away inside their threat radius (8), so the expert's own share is high;
+* **predator turns toward**: on frames where some prey is closer than ``r``, the share on
+  which the predator turns toward its nearest present prey, ``sign(a - 0.5) == sign(dy)``.
+
+Frames without a turn (``a == 0.5``) or with the target dead ahead (``dy == 0``) count as
+not turning the expert's way. The expert's share is read from the dataset's action channel on
+the same frames. ``evaluate.flee_radii`` (arena units) sets the radii.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+import torch
+
+from ppgail.analysis.report import markdown_table
+from ppgail.train.bc import target_actions, window_chunks
+
+
+def _frames(x: torch.Tensor, mask: torch.Tensor, role: str, radius: float, dist_scale: float):
+    """``(near [B, T, A], dy [B, T, A])``: the frames with the target (prey: the predator row;
+    predator: the nearest present row) closer than ``radius``, and the target's lateral offset."""
+    if role == "prey":
+        dx, dy, m = x[..., 0, 1], x[..., 0, 2], mask[..., 0]
+        rng = torch.hypot(dx, dy) * dist_scale
+        return (rng < radius) & m, dy
+    rng = torch.hypot(x[..., 0], x[..., 1]).masked_fill(~mask, float("inf"))
+    k = rng.argmin(-1, keepdim=True)
+    dy = x[..., 1].gather(-1, k)[..., 0]
+    return rng.gather(-1, k)[..., 0] * dist_scale < radius, dy
+
+
+def turn_rates(policies: dict, ds, idx: torch.Tensor, radii, per_chunk: int = 16) -> pd.DataFrame:
+    """One row per (source, role, radius): ``frames`` (the number of frames near the target)
+    and ``share`` (turning the expert's way: away from the predator for prey, toward the nearest
+    prey for the predator). ``policies``: ``{source: {role: policy}}``; the source ``expert``
+    (the dataset's actions) is added first."""
+    if int(ds.n_predators) != 1:
+        raise ValueError("the flee section needs a predator-prey expert with one predator "
+                         f"(this one has {int(ds.n_predators)})")
+    scale = float(ds.scaling["dist_scale"])
+    counts: dict[tuple, list[int]] = {}
+    for role in ("predator", "prey"):
+        t = ds.roles[role]
+        sign = -1.0 if role == "prey" else 1.0
+        for b in window_chunks(idx.to(t.x.device), per_chunk):
+            x, m = t.x[b], t.mask[b]
+            target, valid = target_actions(x, m, t.agent_mask[b])
+            acts = {"expert": target}
+            with torch.no_grad():
+                for src, pols in policies.items():
+                    acts[src] = pols[role](x[..., :-1], m, deterministic=True)
+            for r in radii:
+                near, dy = _frames(x, m, role, float(r), scale)
+                near = near & valid
+                want = torch.sign(dy) * sign
+                for src, a in acts.items():
+                    c = counts.setdefault((src, role, float(r)), [0, 0])
+                    c[0] += int(near.sum())
+                    c[1] += int(((torch.sign(a - 0.5) == want) & (want != 0) & near).sum())
+    rows = [{"source": s, "role": role, "radius": r, "frames": n,
+             "share": (k / n) if n else float("nan")} for (s, role, r), (n, k) in counts.items()]
+    return pd.DataFrame(rows)
+
+
+def report(ctx, out) -> None:
+    """Section "Turning where the chase is decided": :func:`turn_rates` of the expert, BC, the
+    GAIL policies and random ones on the validation windows."""
+    ds = ctx.ds
+    if int(ds.n_predators) != 1:
+        out.skipped["flee"] = "needs a predator-prey expert with one predator"
+        return
+    idx = ctx.windows(int(ctx.cfg.evaluate.get("flee_windows", 256)), "flee")
+    radii = [float(r) for r in ctx.cfg.evaluate.get("flee_radii", [3.0, 8.0])]
+    keep = [s for s in ("bc", "gail_best", "gail_last", "random") if s in ctx.sources]
+    tab = turn_rates({s: ctx.sources[s] for s in keep}, ds, idx, radii)
+    out.csv(tab, "flee.csv")
+    for row in tab.itertuples():
+        out.log({f"eval_final/flee/{row.source}/{row.role}/share_r{row.radius:g}": row.share})
+    wide = tab.pivot_table(index=["role", "radius", "frames"], columns="source", values="share",
+                           sort=False)
+    wide = wide[["expert", *keep]].reset_index()
+    out.section(
+        "Turning where the chase is decided",
+        f"{idx.numel()} validation windows. Share of frames on which the deterministic action turns "
+        "the expert's way: prey away from the predator, when it is within `radius` arena units; "
+        "the predator toward its nearest prey, when one is within `radius`. `expert`: the "
+        "dataset's own actions on the same frames. ([csv](flee.csv))\n\n"
+        + markdown_table(wide))
