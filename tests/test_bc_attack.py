@@ -65,17 +65,18 @@ def test_early_stopping_follows_the_stratified_validation_mse(prey):
 
 
 def test_the_fingerprint_holds_the_lever_only_when_it_is_on(make_cfg):
-    off = expected(make_cfg(*PP), "bc")
+    off = expected(make_cfg(*PP, "bc.attack_share=null"), "bc")
     assert not any(k.startswith("bc.attack") for k in off.items)
-    assert expected(make_cfg(*PP, "bc.attack_radius=3.0"), "bc").digest == off.digest  # unused when off
-    on = expected(make_cfg(*PP, "bc.attack_share={prey:0.5}"), "bc")
+    assert expected(make_cfg(*PP, "bc.attack_share=null", "bc.attack_radius=3.0"),
+                    "bc").digest == off.digest  # unused when off
+    on = expected(make_cfg(*PP), "bc")  # the predator-prey default: {prey: 0.5}
     assert on.digest != off.digest and "bc.attack_share.prey" in on.items
     assert expected(make_cfg(*PP, "bc.attack_share={prey:0.5}", "bc.attack_radius=3.0"), "bc").digest != on.digest
 
 
 def test_bad_settings_name_the_field(make_cfg, prey):
     ds, _ = prey
-    cfg = make_cfg(*PP)
+    cfg = make_cfg(*PP, "bc.attack_share=null")
     assert attack_frames(cfg.bc, "prey", ds) is None
     cfg.bc.attack_share = {"prey": 0.5}
     assert attack_frames(cfg.bc, "predator", ds) is None and attack_frames(cfg.bc, "prey", ds).share == 0.5
@@ -100,3 +101,16 @@ def test_the_bc_stage_reports_the_strata(make_cfg):
         0.75 * s["best_val_attack_mse"] + 0.25 * s["best_val_rest_mse"])
     assert s["best_val_mse"] != pytest.approx(s["best_stratified_val_mse"])  # the plain one
     assert "best_val_attack_mse" not in res.summary["predator"]
+
+
+def test_the_predator_prey_default_stratifies_bc_and_the_thesis_does_not():
+    from ppgail.config import compose
+
+    c = compose(["expert=couzin_predator_prey"])
+    assert dict(c.bc.attack_share) == {"prey": 0.5}
+    assert dict(c.trainer.stratify.bc_share) == {"prey": 0.5}          # the kept BC term follows
+    c = compose(["expert=couzin_predator_prey", "bc.attack_share=null"])
+    assert c.trainer.stratify.bc_share is None
+    for ov in (["experiment=thesis_couzin_predator_prey"], ["expert=couzin_prey"]):
+        c = compose(ov)
+        assert c.bc.attack_share is None and c.trainer.stratify.bc_share is None

@@ -163,7 +163,7 @@ def test_bc_share_one_fits_only_the_attack_frames(make_cfg):
 def test_bc_share_reaches_the_ppo_update_and_errors_name_the_field(make_cfg):
     a = job.build(make_cfg(*PP, "trainer.bc_weight=1.0", "trainer.stratify.bc_share={prey:1.0}"),
                   torch.device("cpu"))
-    b = job.build(make_cfg(*PP, "trainer.bc_weight=1.0"), torch.device("cpu"))
+    b = job.build(make_cfg(*PP, "trainer.bc_weight=1.0", "trainer.stratify.bc_share=null"), torch.device("cpu"))
     assert a.bc_share == {"prey": 1.0} and b.bc_share == {}
     ma, mb = a.updater.step(), b.updater.step()
     assert ma["ppo/prey/bc"] != pytest.approx(mb["ppo/prey/bc"])
@@ -177,7 +177,7 @@ def test_bc_share_reaches_the_es_bc_term(make_cfg):
     share 1 it is the members' error on the attack frames alone."""
     ov = (PP[0], "trainer=es", "lever=bc_kept")
     a = job.build(make_cfg(*ov, "trainer.stratify.bc_share={prey:1.0}"), torch.device("cpu"))
-    b = job.build(make_cfg(*ov), torch.device("cpu"))
+    b = job.build(make_cfg(*ov, "trainer.stratify.bc_share=null"), torch.device("cpu"))
     ma, _ = a.generation_step()
     mb, _ = b.generation_step()
     assert ma["es/prey/bc_mse"] != pytest.approx(mb["es/prey/bc_mse"])

@@ -5,3 +5,9 @@
 defaults:
   - default
 max_epochs: {predator: 500, prey: 30}
+# Half of the prey's loss on the frames with the predator within attack_radius (8, the Couzin
+# flee zone; 11 % of the frames): with the plain MSE the prey turn away from a close predator
+# on 42-51 % of the expert's frames (chance), with this on 80-92 % (expert 84-92 %), and the
+# school's spacing and order come near the expert's (docs/results.md, session 14). The kept
+# BC term of GAIL follows it (trainer.stratify.bc_share: ${bc.attack_share}).
+attack_share: {prey: 0.5}

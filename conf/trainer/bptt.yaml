@@ -9,4 +9,4 @@ lr: 1.0e-3
 max_grad_norm: 1.0
 bc_weight: 0.0
 roles: null              # roles this trainer updates, e.g. [predator]; ES (the es group) updates the others. null: every role
-stratify: {attack_share: null, fitness_share: null, critic_share: null, bc_share: null, radius: 8.0}   # attack: predator within radius (arena units) of a prey
+stratify: {attack_share: null, fitness_share: null, critic_share: null, bc_share: '${bc.attack_share}', radius: 8.0}   # attack: predator within radius (arena units) of a prey

@@ -2,4 +2,4 @@
 # (ppgail.train.es; its own settings are the `es` group). docs/trainers.md
 name: es
 label: es                # what run names call this option
-stratify: {attack_share: null, fitness_share: null, critic_share: null, bc_share: null, radius: 8.0}   # attack: predator within radius (arena units) of a prey   # null = today's ds.sample (attack_weight oversampling)
+stratify: {attack_share: null, fitness_share: null, critic_share: null, bc_share: '${bc.attack_share}', radius: 8.0}   # attack: predator within radius (arena units) of a prey   # null = today's ds.sample (attack_weight oversampling)

@@ -20,4 +20,4 @@ max_grad_norm: 0.5
 normalize_advantage: true
 bc_weight: 0.0           # > 0: BC loss on expert windows kept during training
 roles: null              # roles this trainer updates, e.g. [predator]; ES (the es group) updates the others. null: every role
-stratify: {attack_share: null, fitness_share: null, critic_share: null, bc_share: null, radius: 8.0}   # attack: predator within radius (arena units) of a prey
+stratify: {attack_share: null, fitness_share: null, critic_share: null, bc_share: '${bc.attack_share}', radius: 8.0}   # attack: predator within radius (arena units) of a prey
