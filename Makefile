@@ -35,8 +35,9 @@ $(STAMP): pyproject.toml
 train: $(STAMP)  ## the main job: co-evolutionary GAIL (default: Couzin prey-only, <=15 min on 2 cores)
 	$(BIN)/python train.py $(ARGS)
 
-test: $(STAMP)  ## the whole test suite (fast by construction)
-	$(BIN)/python -m pytest tests $(ARGS)
+TEST_WORKERS ?= 2
+test: $(STAMP)  ## the whole test suite (fast by construction; TEST_WORKERS=1 runs it in one process)
+	$(BIN)/python -m pytest tests $(if $(filter-out 1,$(TEST_WORKERS)),-n $(TEST_WORKERS)) $(ARGS)
 
 ui: $(STAMP)  ## browse every run: MLflow UI on http://$(HOST):$(PORT)
 	$(BIN)/mlflow server --host $(HOST) --port $(PORT) \
