@@ -36,10 +36,12 @@ of each transition; what changes is where the critic spends its capacity: with `
 and 10 % threatened prey transitions, each of them weighs 9 times more than a prey far
 from the predator.
 
-``trainer.stratify.bc_share`` does the same for the gradient trainers' BC term
-(``trainer.bc_weight``): the squared action error on expert frames becomes ``s * mean(attack
-frames) + (1 - s) * mean(the others)``, so the anchor to the expert's actions can sit on the
-threatened prey while the rest of the school is left to the critic.
+``trainer.stratify.bc_share`` does the same for the BC terms kept during GAIL
+(``trainer.bc_weight`` of PPO / BPTT, ``train.bc_weight`` of ES), and ``bc.attack_share`` for
+BC pretraining: the squared action error on expert frames becomes ``s * mean(attack frames) +
+(1 - s) * mean(the others)`` (:func:`window_attack_frames`), so the anchor to the expert's
+actions sits on the threatened prey as much as on the rest of the school. By default
+``bc_share`` follows ``bc.attack_share``.
 """
 
 from __future__ import annotations
