@@ -46,7 +46,7 @@ def test_evaluate_writes_summary_and_figures(root, trained):
     for name in ("compare.png", "compare.csv", "maps_predator.png", "maps_prey.png",
                  "maps_prey_predator.png", "prediction_prey.png", "prediction_fan.png",
                  "prediction_gail_prey.csv", "leadership.png", "leadership_gail.mp4",
-                 "clusters_scree.png", "movie.mp4", "flee.csv"):
+                 "clusters_scree.png", "movie.mp4", "flee.csv", "flee.png"):
         assert name in links, f"summary.md does not link {name}"
     for name in links:
         assert (res.out_dir / name).stat().st_size > 0, name

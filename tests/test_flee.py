@@ -52,3 +52,15 @@ def test_a_prey_only_expert_is_refused(make_cfg):
     only = job.build(make_cfg("expert=couzin_prey"), torch.device("cpu")).ds
     with pytest.raises(ValueError, match="flee section needs a predator-prey expert"):
         turn_rates({}, only, only.split["val"], (3.0,))
+
+
+def test_the_figure_has_a_panel_per_role_and_radius_with_the_shares(ds):
+    from ppgail.analysis.flee import plot_rates
+
+    pols = {"bc": {"prey": Rule("prey", -1), "predator": Rule("predator", 1)}}
+    tab = turn_rates(pols, ds, ds.split["val"], radii=(3.0, 8.0))
+    fig = plot_rates(tab)
+    assert len(fig.axes) == 4
+    for ax in fig.axes:
+        heights = sorted(round(p.get_height(), 6) for p in ax.patches)
+        assert len(heights) == 2 and heights[-1] == pytest.approx(1.0, abs=0.02)  # the rule policy

@@ -24,6 +24,7 @@ import pandas as pd
 import torch
 
 from ppgail.analysis.report import markdown_table
+from ppgail.analysis.style import source_color, use_style
 from ppgail.train.bc import target_actions, window_chunks
 
 
@@ -73,6 +74,27 @@ def turn_rates(policies: dict, ds, idx: torch.Tensor, radii, per_chunk: int = 16
     return pd.DataFrame(rows)
 
 
+def plot_rates(tab: pd.DataFrame):
+    """Bars of :func:`turn_rates` per source, one panel per (role, radius), with the share a
+    policy that ignores the target would reach (0.5) dashed."""
+    import matplotlib.pyplot as plt
+
+    use_style()
+    panels = list(tab[["role", "radius"]].drop_duplicates().itertuples(index=False))
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.4), squeeze=False)
+    for ax, (role, radius) in zip(axes[0], panels, strict=True):
+        t = tab[(tab.role == role) & (tab.radius == radius)]
+        ax.bar(t.source, t.share, color=[source_color(str(s).split("_")[0]) for s in t.source])
+        ax.axhline(0.5, ls="--", lw=1, color="0.4")
+        ax.set_ylim(0, 1)
+        what = "turns away from the predator" if role == "prey" else "turns toward the nearest prey"
+        ax.set_title(f"{role} {what}\n(within {radius:g} units)", fontsize=10)
+        ax.tick_params(axis="x", rotation=35)
+    axes[0][0].set_ylabel("share of frames")
+    fig.tight_layout()
+    return fig
+
+
 def report(ctx, out) -> None:
     """Section "Turning where the chase is decided": :func:`turn_rates` of the expert, BC, the
     GAIL policies and random ones on the validation windows."""
@@ -85,6 +107,7 @@ def report(ctx, out) -> None:
     keep = [s for s in ("bc", "gail_best", "gail_last", "random") if s in ctx.sources]
     tab = turn_rates({s: ctx.sources[s] for s in keep}, ds, idx, radii)
     out.csv(tab, "flee.csv")
+    out.fig(plot_rates(tab), "flee.png")
     for row in tab.itertuples():
         out.log({f"eval_final/flee/{row.source}/{row.role}/share_r{row.radius:g}": row.share})
     wide = tab.pivot_table(index=["role", "radius", "frames"], columns="source", values="share",
@@ -95,5 +118,6 @@ def report(ctx, out) -> None:
         f"{idx.numel()} validation windows. Share of frames on which the deterministic action turns "
         "the expert's way: prey away from the predator, when it is within `radius` arena units; "
         "the predator toward its nearest prey, when one is within `radius`. `expert`: the "
-        "dataset's own actions on the same frames. ([csv](flee.csv))\n\n"
-        + markdown_table(wide))
+        "dataset's own actions on the same frames; a policy that ignores the target turns its way "
+        "on about half. ([csv](flee.csv))\n\n"
+        + markdown_table(wide) + "\n![flee](flee.png)\n")
