@@ -26,19 +26,18 @@ import torch
 from ppgail.analysis.report import markdown_table
 from ppgail.analysis.style import source_color, use_style
 from ppgail.train.bc import target_actions, window_chunks
+from ppgail.train.stratify import window_attack_frames
 
 
 def _frames(x: torch.Tensor, mask: torch.Tensor, role: str, radius: float, dist_scale: float):
-    """``(near [B, T, A], dy [B, T, A])``: the frames with the target (prey: the predator row;
-    predator: the nearest present row) closer than ``radius``, and the target's lateral offset."""
+    """``(near [B, T, A], dy [B, T, A])``: the attack frames of ``role`` within ``radius``
+    (:func:`ppgail.train.stratify.window_attack_frames`) and the target's lateral offset (prey:
+    the predator row; predator: the nearest present row)."""
+    near = window_attack_frames(x, mask, role, 1, radius, dist_scale)
     if role == "prey":
-        dx, dy, m = x[..., 0, 1], x[..., 0, 2], mask[..., 0]
-        rng = torch.hypot(dx, dy) * dist_scale
-        return (rng < radius) & m, dy
+        return near, x[..., 0, 2]
     rng = torch.hypot(x[..., 0], x[..., 1]).masked_fill(~mask, float("inf"))
-    k = rng.argmin(-1, keepdim=True)
-    dy = x[..., 1].gather(-1, k)[..., 0]
-    return rng.gather(-1, k)[..., 0] * dist_scale < radius, dy
+    return near, x[..., 1].gather(-1, rng.argmin(-1, keepdim=True))[..., 0]
 
 
 def turn_rates(policies: dict, ds, idx: torch.Tensor, radii, per_chunk: int = 16) -> pd.DataFrame:
