@@ -96,18 +96,27 @@ def masked_mean(v: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
     return (v * m).sum() / m.sum().clamp_min(1.0)
 
 
+def stratum_weights(valid: torch.Tensor, attack: torch.Tensor, share: float) -> torch.Tensor | None:
+    """Per-entry weights (summing to 1) of the stratified mean ``share * mean(attack) +
+    (1 - share) * mean(rest)`` over the True entries of ``valid``; None when one stratum is
+    empty (the caller then takes the plain mean). ``trainer.stratify.critic_share`` /
+    ``bc_share``, ``bc.attack_share``."""
+    a, r = valid & attack, valid & ~attack
+    na, nr = a.sum(), r.sum()
+    if not bool(na) or not bool(nr):
+        return None
+    return a.float() * (float(share) / na) + r.float() * ((1.0 - float(share)) / nr)
+
+
 def stratified_masked_mean(v: torch.Tensor, mask: torch.Tensor | None, attack: torch.Tensor | None,
                            share: float | None) -> torch.Tensor:
     """``share * mean(v[attack]) + (1 - share) * mean(v[rest])`` over the True entries of
-    ``mask`` (``trainer.stratify.critic_share``); the plain :func:`masked_mean` when ``share``
-    is None or one stratum is empty in this batch."""
+    ``mask`` (:func:`stratum_weights`); the plain :func:`masked_mean` when ``share`` is None or
+    one stratum is empty in this batch."""
     if share is None or attack is None:
         return masked_mean(v, mask)
-    valid = torch.ones_like(attack) if mask is None else mask
-    a, r = valid & attack, valid & ~attack
-    if not bool(a.any()) or not bool(r.any()):
-        return masked_mean(v, mask)
-    return float(share) * masked_mean(v, a) + (1.0 - float(share)) * masked_mean(v, r)
+    w = stratum_weights(torch.ones_like(attack) if mask is None else mask, attack, share)
+    return masked_mean(v, mask) if w is None else (v * w.to(v.dtype)).sum()
 
 
 def gradient_penalty(

@@ -186,26 +186,24 @@ def fit_bc(
             n_valid = int(valid.sum())
             if n_valid == 0:
                 continue
-            if attack is not None:  # per-frame weights of the two strata (the plain mean if one is empty)
-                w_att = w_rest = 1.0 / n_valid
-                att = attack.frames(x[b], mask[b]) & valid
-                n_att = int(att.sum())
-                if 0 < n_att < n_valid:
-                    w_att, w_rest = attack.share / n_att, (1.0 - attack.share) / (n_valid - n_att)
+            weights = None  # bc.attack_share: per-frame weights of the minibatch's stratified mean
+            if attack is not None:
+                from ppgail.models.critic import stratum_weights
+
+                weights = stratum_weights(valid, attack.frames(x[b], mask[b]), attack.share)
             opt.zero_grad(set_to_none=True)
-            for c in window_chunks(b, per_chunk):  # gradient of the minibatch mean, chunk by chunk
+            chunks = window_chunks(b, per_chunk)
+            w_chunks = (None,) * len(chunks) if weights is None else window_chunks(weights, per_chunk)
+            for c, wc in zip(chunks, w_chunks, strict=True):  # the minibatch's gradient, chunk by chunk
                 xb, mb = x[c], mask[c]
                 target, valid = target_actions(xb, mb, agent_mask[c])
                 pred = policy(xb[..., :-1], mb, deterministic=True)
                 sq = (pred - target) ** 2
-                if attack is None:
-                    err = sq[valid].sum()
+                err = sq[valid].sum()
+                if wc is None:
                     (err / n_valid).backward()
                 else:
-                    att = attack.frames(xb, mb)
-                    ea, er = sq[valid & att].sum(), sq[valid & ~att].sum()
-                    (ea * w_att + er * w_rest).backward()
-                    err = ea + er
+                    (sq * wc.to(sq.dtype)).sum().backward()
                 se += float(err.detach())
             opt.step()
             n += n_valid

@@ -83,10 +83,10 @@ def population_bc_mse(policy, params: tuple, t, idx: torch.Tensor, device, attac
         pred = policy.population_forward(params[0], params[1], xs, ms, deterministic=True)
     se = ((pred - target.unsqueeze(0)) ** 2).flatten(1)
     if attack is not None:
-        att = attack.frames(x[..., :-1], m) & valid
-        a, r = att.flatten().float(), (valid & ~att).flatten().float()
-        if a.sum() > 0 and r.sum() > 0:
-            return (attack.share * (se * a).sum(1) / a.sum()
-                    + (1.0 - attack.share) * (se * r).sum(1) / r.sum())
+        from ppgail.models.critic import stratum_weights
+
+        w = stratum_weights(valid, attack.frames(x[..., :-1], m), attack.share)
+        if w is not None:
+            return (se * w.flatten().to(se.dtype)).sum(1)
     v = valid.unsqueeze(0).float()
     return (se * v.flatten(1)).sum(1) / v.sum().clamp_min(1.0)
