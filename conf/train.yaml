@@ -64,6 +64,8 @@ train:
     freeze_ratio: null       # stop a role once its long ratio to the band is <= this (1.0 = inside); null = never
     freeze_after: 2          # ... on this many evaluations in a row
     freeze_roles: null       # the roles that may be stopped; null = every role
+    turn_radius: 8.0         # long/<role>/turn_share: frames with the target within this (arena units) ...
+    turn_windows: 128        # ... on this many fixed training windows (the evaluate stage's flee section); 0 = off
   final_batches: 10          # held-out verdicts: fresh validation batches per checkpoint (mean +/- sd)
   mmd_bandwidth: null        # RBF bandwidth; null = median heuristic
   sinkhorn_blur: 0.05        # geomloss blur (entropic regularisation scale)

@@ -39,6 +39,12 @@ def test_best_pt_is_selected_on_the_long_horizon_curve_and_rescores(tmp_path):
         assert all(per_role[g] <= ratio[g] + 1e-12 for g in ratio)  # the worst role is the key
         assert 0.0 <= s.final[f"final/long_sustained/{r}/feat_sinkhorn"] <= 1.0
     assert list(_history(cfg, s.run_id, "long/expert/pursuit_alignment_mean")) == [0]
+    # which way each role turns near its target, on fixed training windows (flee.turn_rates)
+    expert_turn = _history(cfg, s.run_id, "long/expert/prey/turn_share")
+    assert list(expert_turn) == [0] and expert_turn[0] > 0.7  # the Couzin prey flee
+    for r in ("predator", "prey"):
+        turn = _history(cfg, s.run_id, f"long/{r}/turn_share")
+        assert sorted(turn) == sorted(ratio) and all(0.0 <= v <= 1.0 for v in turn.values())
     best = run_state.load(run_state.run_dir(cfg) / "best.pt")["state"]
     assert best["values"]["long/feat_sinkhorn_band_ratio"] == pytest.approx(ratio[s.best_generation])
     tr = job.build(cfg, torch.device("cpu"))
@@ -70,6 +76,9 @@ def test_long_eval_config_errors_name_the_field(make_cfg):
     with pytest.raises(ValueError, match=r"freeze_roles among this run's roles \['prey'\] \(unknown: \['predator'\]\)"):
         job.run(make_cfg("train.long_eval.every=1", "train.long_eval.freeze_ratio=1.0",
                          "train.long_eval.freeze_roles=[predator]", "train.num_generations=1"))
+    with pytest.raises(ValueError, match=r"turn_radius > 0 .*turn_windows >= 0 .*turn_radius=-1.0"):
+        job.run(make_cfg("train.long_eval.every=1", "train.long_eval.turn_radius=-1",
+                         "train.num_generations=1"))
     with pytest.raises(ValueError, match="episodes >= 4"):
         job.run(make_cfg("train.long_eval.every=1", "train.long_eval.episodes=2",
                          "train.num_generations=1"))

@@ -24,6 +24,7 @@ CURVES = (
     ("contact_rate", "contact rate"),
     ("nearest_prey_distance_mean", "predator-nearest-prey distance"),
     ("polarization", "prey polarization"),
+    ("prey/turn_share", "prey turning away from a near predator"),
     ("prey/feat_sinkhorn_band_ratio", "prey feat. Sinkhorn / band edge"),
     ("predator/feat_sinkhorn_band_ratio", "predator feat. Sinkhorn / band edge"),
 )

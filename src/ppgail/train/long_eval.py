@@ -20,6 +20,13 @@ module measures the judge's quantity during training, so that ``best.pt`` can be
   and the worst role's ``long/feat_sinkhorn_band_ratio``;
 * the swarm metrics and inter-group summary of the same rollouts, ``long/<metric>``, beside the
   reference's values logged once as ``long/expert/<metric>``;
+* which way each role turns where the chase is decided (:func:`ppgail.analysis.flee.turn_rates`,
+  the evaluate stage's ``flee`` section): on ``train.long_eval.turn_windows`` fixed TRAINING
+  windows, the share of frames with the target within ``train.long_eval.turn_radius`` on which
+  the deterministic action turns the expert's way (prey away from the predator, the predator
+  toward its nearest prey), ``long/<role>/turn_share``, beside the dataset's own share
+  ``long/expert/<role>/turn_share``. The rollout metrics can't see it: a tight school chased
+  from behind "escapes" without a prey turning away (docs/results.md, session 14);
 * optionally a stop per role (``train.long_eval.freeze_ratio``): a role whose ratio is
   ``<= freeze_ratio`` on ``freeze_after`` evaluations in a row keeps the weights just evaluated
   for the rest of the run (:meth:`LongHorizon.to_freeze`, :meth:`ppgail.train.gail.GailTrainer.freeze`). On three
@@ -88,8 +95,15 @@ class LongHorizon:
                     f"long-horizon ratio: it needs train.long_eval.every > 0 (got {self.every}), "
                     f"freeze_ratio > 0, freeze_after >= 1 (got {self.freeze_after}) and "
                     f"freeze_roles among this run's roles {list(roles)} (unknown: {bad})")
+        self.turn_radius = float(node.get("turn_radius", 8.0))
+        self.turn_windows = int(node.get("turn_windows", 128))
+        if self.turn_radius <= 0 or self.turn_windows < 0:
+            raise ValueError("train.long_eval needs turn_radius > 0 (arena units) and "
+                             f"turn_windows >= 0 (0 = off); got turn_radius={self.turn_radius}, "
+                             f"turn_windows={self.turn_windows}")
         self.std, self.radius, self.contact = standardiser, radius, contact
         self._ref = None
+        self._turn_idx = None
 
     @property
     def enabled(self) -> bool:
@@ -151,7 +165,28 @@ class LongHorizon:
         """The reference's own ``long/expert/<metric>`` (logged once, for the curves)."""
         _, st, _, _, _ = self.reference()
         s = summary(st, int(self.t.ds.n_predators), self.radius, self.contact)
-        return {f"long/expert/{k}": v for k, v in s.items()}
+        out = {f"long/expert/{k}": v for k, v in s.items()}
+        out.update(self.turn_shares({}, "expert"))
+        return out
+
+    def turn_shares(self, policies: dict, source: str) -> dict:
+        """``long/<role>/turn_share`` of ``policies`` (``source="policy"``) or the dataset's own
+        ``long/expert/<role>/turn_share`` (``source="expert"``) on the fixed training windows;
+        ``{}`` when off (``turn_windows=0``) or without exactly one predator."""
+        ds = self.t.ds
+        if self.turn_windows == 0 or int(ds.n_predators) != 1:
+            return {}
+        from ppgail.analysis.flee import turn_rates
+
+        if self._turn_idx is None:
+            pool = ds.split["train"].cpu()
+            g = generator(int(self.t.cfg.seed), "long/turn")
+            self._turn_idx = pool[torch.randperm(pool.numel(), generator=g)[:self.turn_windows]]
+        tab = turn_rates({"policy": policies} if policies else {}, ds, self._turn_idx,
+                         [self.turn_radius])
+        pre = "long/expert/" if source == "expert" else "long/"
+        return {f"{pre}{r.role}/turn_share": float(r.share)
+                for r in tab[tab.source == source].itertuples()}
 
     def evaluate(self, policies: dict, gen: int) -> dict:
         """``long/*`` of ``policies`` at generation ``gen`` (module docstring)."""
@@ -177,6 +212,7 @@ class LongHorizon:
             worst = max(worst, ratio)
         if len(tab):
             out[f"long/{DISTANCE}_band_ratio"] = worst
+        out.update(self.turn_shares(policies, "policy"))
         return out
 
 
