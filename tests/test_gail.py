@@ -210,6 +210,20 @@ def test_a_per_role_bc_weight_keeps_the_bc_loss_of_that_role_only(make_cfg):
     assert m["es/prey/reward_mean"] < -1000 * 0.9 * m["es/prey/bc_mse"]
 
 
+def test_the_spread_of_each_fitness_term_is_logged_and_the_bc_term_scales_with_its_weight(make_cfg):
+    # es/<role>/critic_fitness_std and bc_fitness_std: which term ranks the members. Generation
+    # 0's population and BC batch do not depend on the weight, so the BC term's spread is linear
+    # in it and the critic's part is unchanged.
+    ms = []
+    for w in (1, 10):
+        tr = job.build(make_cfg(f"train.bc_weight={w}", "stabiliser=[]", "es.num_perturbations=4"),
+                       torch.device("cpu"))
+        ms.append(tr.generation_step(None)[0])
+    assert ms[0]["es/prey/bc_fitness_std"] > 0 and ms[0]["es/prey/critic_fitness_std"] > 0
+    assert ms[1]["es/prey/bc_fitness_std"] == pytest.approx(10 * ms[0]["es/prey/bc_fitness_std"], rel=1e-5)
+    assert ms[1]["es/prey/critic_fitness_std"] == pytest.approx(ms[0]["es/prey/critic_fitness_std"], rel=1e-6)
+
+
 def _bc_mse(tr):
     idx = tr.ds.split["train"]
     params = (tr.policies["prey"].get_flat("pin")[None], tr.policies["prey"].get_flat("an")[None])

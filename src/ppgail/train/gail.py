@@ -614,9 +614,12 @@ class GailTrainer:
                 fit = fit + self.school.weight * school
             if r in self.null_fitness:  # null control: what ES does with no signal (a random walk)
                 fit = torch.randn(fit.shape, generator=self.g_cpu).to(fit)
+            # which term ranks the members: the spread of the critic's part and of the BC term
+            metrics[f"es/{r}/critic_fitness_std"] = float(fit[member_idx[r]].std())
             if bc_w[r] > 0:  # the BC loss kept during training (issue "Learn the chase", lever 5)
                 mse = self.population_bc_mse(r, params[r], bc_idx)
                 metrics[f"es/{r}/bc_mse"] = float(mse[member_idx[r]].mean())
+                metrics[f"es/{r}/bc_fitness_std"] = float((bc_w[r] * mse[member_idx[r]]).std())
                 fit = fit - bc_w[r] * mse
             finite(f"{r} ES reward", fit[member_idx[r]], gen)
             self.es, infos = es_mod.tell_population(self.es, pop, {r: fit}, clip=clip, roles=(r,))
