@@ -114,7 +114,8 @@ def test_critic_share_errors_name_the_field(make_cfg):
     with pytest.raises(ValueError, match="critic_share = 0.5 needs a predator-prey expert"):
         job.build(make_cfg("expert=couzin_prey", "trainer.stratify.critic_share=0.5"), torch.device("cpu"))
     with pytest.raises(ValueError, match="critic_share = 0.5 does not combine with discriminator=joint"):
-        job.build(make_cfg(PP[0], "trainer=es", "discriminator=joint", "trainer.stratify.critic_share=0.5"),
+        job.build(make_cfg(PP[0], "trainer=es", "discriminator=joint", "critic.input=embedding",
+                           "trainer.stratify.critic_share=0.5"),
                   torch.device("cpu"))
 
 

@@ -69,7 +69,7 @@ def test_fitness_share_errors_name_the_field(make_cfg):
         job.build(make_cfg("expert=couzin_prey", "trainer.stratify.fitness_share=0.5"),
                   torch.device("cpu"))
     with pytest.raises(ValueError, match="fitness_share=0.5 does not combine with discriminator=joint"):
-        job.build(make_cfg(*PP, "discriminator=joint", "trainer.stratify.fitness_share=0.5"),
+        job.build(make_cfg(*PP, "discriminator=joint", "critic.input=embedding", "trainer.stratify.fitness_share=0.5"),
                   torch.device("cpu"))
     with pytest.raises(ValueError, match="fitness_share=0.5 needs a role on ES"):
         job.build(make_cfg(PP[0], "trainer=ppo", "trainer.stratify.fitness_share=0.5"),

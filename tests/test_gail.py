@@ -94,7 +94,7 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(make_cfg):
 
 def test_predator_prey_joint_shaped_bc_ema(make_cfg):
     cfg = make_cfg(
-        "expert=couzin_predator_prey", "trainer=es", "discriminator=joint", "reward=shaped",
+        "expert=couzin_predator_prey", "trainer=es", "discriminator=joint", "critic.input=embedding", "reward=shaped",
         "stabiliser=[bc_pretrain,ema,es_clip]", "stabiliser.ema.start=1", "stabiliser.ema.every=1",
         "train.num_generations=3",
     )
@@ -117,7 +117,7 @@ def test_predator_prey_joint_shaped_bc_ema(make_cfg):
     assert not torch.equal(tr.emas["prey"].ema_model.get_flat("pin"), tr.policies["prey"].get_flat("pin"))
     # control: with sigma > 0 but a zero ES learning rate the policies stay where they were, so
     # the change above is the ES update, not perturbation noise left in the weights
-    still = make_cfg("expert=couzin_predator_prey", "trainer=es", "discriminator=joint", "reward=shaped",
+    still = make_cfg("expert=couzin_predator_prey", "trainer=es", "discriminator=joint", "critic.input=embedding", "reward=shaped",
                      "stabiliser=[es_clip]", "es.prey.lr=0", "es.predator.lr=0")
     tr0 = job.build(still, torch.device("cpu"))
     start = {r: tr0.policies[r].get_flat("pin").clone() for r in tr0.roles}
@@ -202,7 +202,7 @@ def test_critic_balance_skips_steps_while_the_gap_is_above_max_gap(make_cfg):
 
 def test_a_per_role_bc_weight_keeps_the_bc_loss_of_that_role_only(make_cfg):
     # train.bc_weight={prey: w}: the prey's fitness has the BC term, the predator's not
-    cfg = make_cfg("expert=couzin_predator_prey", "lever=none", "bc=default",
+    cfg = make_cfg("expert=couzin_predator_prey", "trainer=ppo_predator", "lever=none", "bc=default",
                    "train.bc_weight={prey:1000}", "stabiliser=[]", "es.num_perturbations=2")
     tr = job.build(cfg, torch.device("cpu"))
     m, _ = tr.generation_step(None)

@@ -85,11 +85,16 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     assert (t4.lever_name, t4.train.bc_weight, t4.bc.max_epochs) == ("none", 0.0, 500)
     assert "bc_pretrain" not in active_stabilisers(t4)
     chase = compose(["expert=couzin_predator_prey"])
-    assert (chase.lever_name, chase.train.bc_weight) == ("bc_kept", 10.0)
+    assert (chase.lever_name, chase.train.bc_weight) == ("chase", 10.0)
     assert "bc_pretrain" in active_stabilisers(chase)
     assert dict(chase.bc.max_epochs) == {"predator": 500, "prey": 30}
-    # PPO for the predator beside ES for the prey; the thesis experiment keeps ES for both
-    assert (chase.trainer.name, list(chase.trainer.roles), chase.trainer.bc_weight) == ("ppo", ["predator"], 1.0)
+    # PPO for both roles (session 15); the thesis experiment keeps ES for both
+    assert (chase.trainer.name, chase.trainer.get("roles"), chase.trainer.bc_weight) == ("ppo", None, 1.0)
+    assert dict(chase.trainer.max_transitions) == {"prey": 8192} and chase.trainer.world_steps == 192
+    assert (chase.train.init_steps, chase.train.init_episodes, chase.train.time_budget_s) == (200, 4, 1200)
+    assert chase.train.long_eval.every == 10 and dict(chase.critic.input) == {"predator": "features", "prey": "embedding"}
+    old = compose(["expert=couzin_predator_prey", "trainer=ppo_predator", "lever=bc_kept"])
+    assert list(old.trainer.roles) == ["predator"] and old.train.init_steps == 50
     assert t4.trainer.name == "es" and t4.trainer.get("roles") is None
     assert compose(["expert=couzin_predator_prey", "lever=none"]).train.bc_weight == 0.0
     assert dict(t4.critic.predator) == {"lr": 2e-4, "lambda_gp": 10.0, "noise": 0.005, "balance": 2}

@@ -157,7 +157,7 @@ def test_per_role_critic_input_is_tagged_in_mlflow(tmp_path):
 
 
 @pytest.mark.parametrize("bad, match", [
-    (["discriminator=joint", "trainer=ppo"], "trainer=ppo does not combine with discriminator=joint"),
+    (["discriminator=joint", "trainer=ppo", "critic.input=embedding"], "trainer=ppo does not combine with discriminator=joint"),
     (["discriminator=joint", "critic.input=features"], "critic.input=features does not combine with discriminator=joint"),
     (["trainer=bptt", "env.boundary=periodic"], "periodic"),
 ])
@@ -252,8 +252,10 @@ def test_attack_stratified_critic_batches_stratify_the_policy_windows_too(make_c
     # attack_share 1: every policy window the critics see is an attack window, as the expert's are
     from ppgail.train.stratify import window_attack_mask
 
-    tr = job.build(make_cfg("expert=couzin_predator_prey", "trainer.stratify.attack_share=1.0",
-                            "trainer.stratify.radius=2", *replay), torch.device("cpu"))
+    # the pre-session-15 default (ES prey, 16 start states): its rollout has both kinds of window
+    tr = job.build(make_cfg("expert=couzin_predator_prey", "trainer=ppo_predator", "lever=bc_kept",
+                            "trainer.stratify.attack_share=1.0", "trainer.stratify.radius=2", *replay),
+                   torch.device("cpu"))
     col = tr.collect_policy()
     w = col.windows["predator"]
     att = window_attack_mask(w.x, w.mask, 2.0, tr.arena.dist_scale)

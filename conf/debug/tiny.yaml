@@ -7,6 +7,8 @@ expert:
   max_steps: 40
 train:
   num_generations: 3
+  time_budget_s: null     # lever=chase (the predator-prey default) sets 1200 s
+  long_eval: {every: 0}   # ... and the in-run 200-step judge, longer than tiny episodes
   performance_eval: 1
   checkpoint_every: 2
   init_steps: 5
@@ -20,6 +22,8 @@ windows:
   stride: 1
 es:
   num_perturbations: 4
+trainer:
+  world_steps: null       # lever=chase: 192 (tiny episodes are 40 steps)
 encoder:
   epochs: 2
   embed_dim: 8

@@ -6,9 +6,9 @@ defaults:
   - override /reward: mean                  # prey/pred_update_mode: mean (lambda = None)
   - override /discriminator: per_role
   - override /stabiliser: [ema, es_clip, disc_noise, param_decay]   # pretrain: False
-  - override /lever: none                   # the thesis has no chase lever (the expert's default is bc_kept)
+  - override /lever: none                   # the thesis has no chase lever (the expert's default is chase)
   - override /bc: default                   # nor per-role BC epochs
-  - override /trainer: es                   # Algorithm 1 for both roles (the expert's default is ppo_predator)
+  - override /trainer: es                   # Algorithm 1 for both roles (the expert's default is ppo)
 
 expert:
   max_steps: 500                            # max_steps

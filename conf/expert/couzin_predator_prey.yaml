@@ -7,15 +7,15 @@
 # fleeing prey at a roughly constant distance).
 defaults:
   - override /env@_global_.env: couzin
-  # The chase default (docs/results.md "The chase, BC trained to convergence"): BC with the
-  # predator trained to convergence, then ES-GAIL started from it with the BC loss kept.
-  # `lever=none` gives ES from random policies (the thesis' setting, random-level chase).
-  - override /lever@_global_.lever: bc_kept
+  # The chase default (docs/results.md "PPO prey keep the flee", session 15): BC with the
+  # predator trained to convergence and half of the prey's loss on the frames near the
+  # predator (bc: per_role), then GAIL from it with the BC loss kept, PPO for both roles
+  # (lever=chase: the prey's PPO epochs on 8192 transitions, critics on 200-step rollouts,
+  # 1200 s). `trainer=ppo_predator` gives ES for the prey (the default until session 14),
+  # `trainer=es` ES for both roles (the thesis), `lever=none` ES/PPO from random policies.
+  - override /lever@_global_.lever: chase
   - override /bc@_global_.bc: per_role
-  # PPO for the predator, ES for the prey (docs/results.md "The predator's drift is a random
-  # walk"): ES moves the predator like its null control and closes in on the prey; PPO keeps
-  # contact at the expert's level. `trainer=es` gives ES for both roles (the thesis).
-  - override /trainer@_global_.trainer: ppo_predator
+  - override /trainer@_global_.trainer: ppo
 name: couzin_predator_prey
 source: couzin
 n_prey: 32
