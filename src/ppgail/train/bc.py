@@ -31,9 +31,11 @@ import torch
 from tqdm.auto import tqdm
 
 from ppgail.config import per_role
+from ppgail.models.critic import stratum_weights
 from ppgail.models.policy import ModularPolicy
 from ppgail.seeding import build_module
 from ppgail.seeding import generator as named_generator
+from ppgail.train.stratify import window_attack_frames
 
 
 @dataclass
@@ -98,8 +100,6 @@ class AttackFrames:
     role: str
 
     def frames(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        from ppgail.train.stratify import window_attack_frames
-
         return window_attack_frames(x, mask, self.role, 1, self.radius, self.dist_scale)
 
     def mix(self, parts: dict) -> float:
@@ -188,8 +188,6 @@ def fit_bc(
                 continue
             weights = None  # bc.attack_share: per-frame weights of the minibatch's stratified mean
             if attack is not None:
-                from ppgail.models.critic import stratum_weights
-
                 weights = stratum_weights(valid, attack.frames(x[b], mask[b]), attack.share)
             opt.zero_grad(set_to_none=True)
             chunks = window_chunks(b, per_chunk)

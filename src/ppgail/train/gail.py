@@ -71,6 +71,7 @@ from ppgail.train import es as es_mod
 from ppgail.train import grad_update, relational
 from ppgail.train import rewards as rw
 from ppgail.train import stabilisers as stab
+from ppgail.train.bc import AttackFrames
 from ppgail.train.gradcommon import trained_roles
 from ppgail.train.replay import CriticReplay, policy_batch
 from ppgail.train.stratify import (
@@ -635,8 +636,6 @@ class GailTrainer:
 
     def population_bc_mse(self, role: str, params: tuple, idx: torch.Tensor) -> torch.Tensor:
         """BC mean squared error ``[P]`` of every population member (:func:`grad_update.population_bc_mse`)."""
-        from ppgail.train.bc import AttackFrames
-
         share = self.bc_share.get(role)  # trainer.stratify.bc_share
         att = (None if share is None else
                AttackFrames(share, self.attack_radius, float(self.arena.dist_scale), role))

@@ -7,6 +7,7 @@ from __future__ import annotations
 import torch
 
 from ppgail.config import role_weights
+from ppgail.models.critic import stratum_weights
 from ppgail.seeding import generator, seeded
 from ppgail.sim.rollout import initial_state
 from ppgail.train import relational
@@ -83,8 +84,6 @@ def population_bc_mse(policy, params: tuple, t, idx: torch.Tensor, device, attac
         pred = policy.population_forward(params[0], params[1], xs, ms, deterministic=True)
     se = ((pred - target.unsqueeze(0)) ** 2).flatten(1)
     if attack is not None:
-        from ppgail.models.critic import stratum_weights
-
         w = stratum_weights(valid, attack.frames(x[..., :-1], m), attack.share)
         if w is not None:
             return (se * w.flatten().to(se.dtype)).sum(1)
