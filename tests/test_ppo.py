@@ -46,8 +46,8 @@ def test_ppo_learns_to_turn_left_and_not_without_update(noise):
 def test_ppo_batch_shapes_and_logprob_match_policy():
     arena, pols, tr = make()
     win, acts = tr.collect()
-    a, logp = acts["prey"]
-    assert a.shape == (24, 12, 4) and logp.shape == (24, 12, 4)
+    a, logp, kept = acts["prey"]
+    assert a.shape == (24, 12, 4) and logp.shape == (24, 12, 4) and kept.shape == (24, 12, 4)
     assert win["prey"].x.shape == (24, 13, 4, 4, 5)
     r, v = turn_left_reward(win)["prey"]
     td = tr._tensordict("prey", win["prey"], a, logp, r, v)
@@ -56,6 +56,8 @@ def test_ppo_batch_shapes_and_logprob_match_policy():
     loc, scale = pols["prey"].distribution(td["x"], td["mask"])
     lp = torch.distributions.Normal(loc, scale).log_prob(td["action"][..., 0])
     torch.testing.assert_close(lp, td["sample_log_prob"][..., 0])
+    # the scale kept per transition is the one the action was sampled with
+    torch.testing.assert_close(kept.transpose(1, 2).flatten(0, 1), scale)
     tr.gae["prey"](td)
     assert td["advantage"].shape == (96, 12, 1) and torch.isfinite(td["advantage"]).all()
 
@@ -148,7 +150,8 @@ def test_trainer_config_group_composes(make_cfg, name):
         assert BPTTConfig.from_cfg(cfg.trainer).bptt_steps == 10
 
 
-def test_ppo_bc_loss_pulls_towards_expert_actions():
+@pytest.mark.parametrize("loss", ["mse", "nll"])
+def test_ppo_bc_loss_pulls_towards_expert_actions(loss):
     from trainer_helpers import constant_expert
 
     from ppgail.train.bptt import expert_bc_fn
@@ -163,11 +166,15 @@ def test_ppo_bc_loss_pulls_towards_expert_actions():
     tr = PPOTrainer(arena, pols, zero, init_fn(arena),
                     {**CFG, "worlds": 4, "horizon": 4, "epochs": 4, "minibatch": 32, "bc_weight": 1.0,
                      "lr": 3e-2},
-                    torch.Generator().manual_seed(0), bc_fn=expert_bc_fn(ds, 16))
+                    torch.Generator().manual_seed(0), bc_fn=expert_bc_fn(ds, 16, loss=loss))
     first = tr.step()["ppo/prey/bc"]
     for _ in range(8):
         last = tr.step()["ppo/prey/bc"]
-    assert last < 0.5 * first
+    print(f"{loss}: BC term {first:.4f} -> {last:.4f}")
+    if loss == "mse":
+        assert last < 0.5 * first
+    else:  # the log-likelihood of the constant expert action rises (NLL may go below 0)
+        assert last < first - 1.0
 
 
 def test_ppo_world_steps_keeps_worlds_alive_until_their_lifetime_ends():
@@ -246,6 +253,15 @@ def test_ppo_logs_how_far_each_step_moves_the_policy():
     assert s["ppo/prey/clip_fraction"] == 0.0 and abs(s["ppo/prey/kl_approx"]) < 1e-6
 
 
+def test_ppo_logs_the_action_scale_the_rollout_sampled_with():
+    _, pols, tr = make(lr=0.0)
+    base = tr.step()["ppo/prey/action_scale"]
+    with torch.no_grad():  # raise every neighbour's sigma: the pooled scale must follow
+        pols["prey"].pin.linears[-1].bias[1] += 2.0
+    louder = tr.step()["ppo/prey/action_scale"]
+    assert 0.0 < base < louder, (base, louder)
+
+
 def test_ppo_per_role_learning_rate_moves_only_the_roles_given_one():
     _, pols, tr = make(lr={"predator": 0.0, "prey": 1e-2})
     pred0 = torch.nn.utils.parameters_to_vector(pols["predator"].parameters()).clone()
@@ -291,3 +307,20 @@ def test_ppo_with_a_target_kl_still_learns():
 def test_ppo_target_kl_bad_values_name_the_key(bad):
     with pytest.raises(ValueError, match="trainer.target_kl"):
         PPOConfig.from_cfg({"target_kl": bad})
+
+
+def test_ppo_entropy_bonus_per_role_keeps_the_noise_up():
+    """trainer.entropy_coef per role: the prey's bonus keeps their action noise above the
+    run without it (the turn-left reward otherwise narrows it); bad values name the key."""
+    scales = {}
+    for name, ent in (("off", 0.0), ("prey", {"prey": 0.5})):
+        _, _, tr = make(entropy_coef=ent)
+        for _ in range(5):
+            s = tr.step()
+        scales[name] = s["ppo/prey/action_scale"]
+        assert (s["ppo/prey/loss_entropy"] != 0.0) == (name == "prey")
+        assert s["ppo/predator/loss_entropy"] == 0.0
+    assert scales["prey"] > 1.2 * scales["off"], scales
+    for bad in (-0.1, {"prey": "x"}, True):
+        with pytest.raises(ValueError, match="trainer.entropy_coef"):
+            PPOConfig.from_cfg({"entropy_coef": bad})

@@ -8,3 +8,9 @@ patience: 10              # epochs without a better validation MSE (thesis §5.3
 attack_share: null        # share of the loss on attack frames (predator within attack_radius of the
                           # focal prey): one number or per role, e.g. {prey: 0.5}; null = plain MSE
 attack_radius: 8.0        # arena units (the Couzin prey's flee zone)
+loss: mse                 # mse (thesis) | nll: minus the log-likelihood of the expert's action under the
+                          # policy's own law (mean, noise, attention together; censored at the turn limit)
+fit_noise: false          # true: after the MSE fit, fit the action noise (PIN's sigma row only) to the
+                          # expert's actions by censored maximum likelihood (ppgail.train.bc_noise); the
+                          # thesis fits the mean only and leaves the noise untrained
+noise_frames: 20000       # focal frames of each split that noise fit uses

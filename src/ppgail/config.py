@@ -144,6 +144,11 @@ def validate_config(cfg: DictConfig) -> None:
         _check(cfg, key, lambda v: per_role_ok(v, lambda e: float(e) >= 0),
                "a number >= 0, or one per role ({predator: a, prey: b})")
     _check(cfg, "bc.patience", lambda v: _int(v) >= 1, pos_int)
+    _check(cfg, "bc.fit_noise", lambda v: isinstance(v, bool), "true or false")
+    _check(cfg, "bc.loss", lambda v: v in ("mse", "nll"),
+           "mse (the thesis: the deterministic action's squared error) or nll (the policy's "
+           "censored log-likelihood, ppgail.train.bc.frame_loss)")
+    _check(cfg, "bc.noise_frames", lambda v: _int(v) >= 1, pos_int)
     for key in ("encoder.lr", "bc.lr"):
         _check(cfg, key, lambda v: float(v) > 0, pos)
     _check(cfg, "video.overlay.scale", lambda v: float(v) > 0,

@@ -35,6 +35,7 @@ from omegaconf import DictConfig, OmegaConf
 RESOLVER = "ppgail.fp"
 KINDS = ("tracks", "tensors", "encoder", "bc")
 BC_ATTACK_KEYS = ("bc.attack_share", "bc.attack_radius")
+BC_NOISE_KEYS = ("bc.fit_noise", "bc.noise_frames")
 # keys of the expert node that are file paths (inputs are hashed by content instead) or only
 # weight the loaders (they do not change the tracks)
 _EXPERT_PATHS = ("tracks", "attacks_csv")
@@ -187,7 +188,11 @@ def expected(cfg: DictConfig, kind: str) -> Fingerprint:
     if kind == "bc":
         # bc.attack_share off reproduces the plain BC bit for bit: the lever's keys then stay
         # out, so BC artefacts made before it existed keep their fingerprints
-        off = [] if OmegaConf.select(cfg, "bc.attack_share") is not None else BC_ATTACK_KEYS
+        off = [] if OmegaConf.select(cfg, "bc.attack_share") is not None else list(BC_ATTACK_KEYS)
+        if not OmegaConf.select(cfg, "bc.fit_noise", default=False):  # likewise bc.fit_noise
+            off += list(BC_NOISE_KEYS)
+        if OmegaConf.select(cfg, "bc.loss", default="mse") == "mse":  # and bc.loss
+            off.append("bc.loss")
         return for_keys(cfg, kind, ("policy", "bc", "seed"),
                         {"tensors": expected(cfg, "tensors").digest}, off)
     raise ValueError(f"unknown artefact kind {kind!r}; expected one of {KINDS}")

@@ -35,6 +35,7 @@ from ppgail.models.critic import stratum_weights
 from ppgail.models.policy import ModularPolicy
 from ppgail.seeding import build_module
 from ppgail.seeding import generator as named_generator
+from ppgail.train.bc_noise import censored_log_likelihood, fit_noise
 from ppgail.train.stratify import window_attack_frames
 
 
@@ -64,21 +65,41 @@ def target_actions(x: torch.Tensor, mask: torch.Tensor,
     return torch.nan_to_num(target), valid
 
 
+BC_LOSSES = ("mse", "nll")
+
+
+def frame_loss(policy, x: torch.Tensor, mask: torch.Tensor, target: torch.Tensor,
+               loss: str = "mse") -> torch.Tensor:
+    """Per-frame BC loss ``[B, T, A]`` of ``policy`` on states ``x`` (no action channel):
+    ``mse`` (the thesis) the squared error of the deterministic action; ``nll`` minus the
+    log-likelihood of the expert action under the policy's own action law, censored at the
+    bounds (:func:`ppgail.train.bc_noise.censored_log_likelihood`): mean, noise and attention
+    are fitted together, so a state where the expert turns at the limit gets a mean at the
+    limit rather than the average of both turns."""
+    if loss == "mse":
+        return (policy(x, mask, deterministic=True) - target) ** 2
+    if loss == "nll":
+        loc, scale = policy.distribution(x, mask)
+        return -censored_log_likelihood(loc, scale, target)
+    raise ValueError(f"bc.loss must be one of {list(BC_LOSSES)}, got {loss!r}")
+
+
 def window_chunks(b: torch.Tensor, per_chunk: int):
     """Window indices ``b`` in chunks of ``per_chunk`` (views)."""
     return b.split(per_chunk) if len(b) > per_chunk else (b,)
 
 
-def _sq_err_sum(policy, x, mask, agent_mask, idx, per_chunk, attack=None) -> tuple[float, int] | dict:
-    """Sum of squared errors and count over windows ``idx`` (no grad); with ``attack`` (an
-    :class:`AttackFrames`) the sums and counts of the attack frames and the others."""
+def _sq_err_sum(policy, x, mask, agent_mask, idx, per_chunk, attack=None,
+                loss: str = "mse") -> tuple[float, int] | dict:
+    """Sum of the per-frame ``loss`` (squared errors by default) and count over windows
+    ``idx`` (no grad); with ``attack`` (an :class:`AttackFrames`) the sums and counts of the
+    attack frames and the others."""
     total, count = [0.0, 0.0], [0, 0]
     with torch.no_grad():
         for b in window_chunks(idx, per_chunk):
             xb, mb = x[b], mask[b]
             target, valid = target_actions(xb, mb, agent_mask[b])
-            pred = policy(xb[..., :-1], mb, deterministic=True)
-            se = (pred - target) ** 2
+            se = frame_loss(policy, xb[..., :-1], mb, target, loss)
             att = attack.frames(xb, mb) if attack is not None else torch.zeros_like(valid)
             for k, part in enumerate((valid & att, valid & ~att)):
                 total[k] += float(se[part].sum())
@@ -127,6 +148,7 @@ def fit_bc(
     progress: bool = True,
     chunk_rows: int = 16384,
     attack: AttackFrames | None = None,
+    loss: str = "mse",
 ) -> BCResult:
     """Fit ``policy`` (in place) to the expert actions; see the module docstring.
 
@@ -142,7 +164,13 @@ def fit_bc(
     (1 - share) * MSE(the others)`` (the plain MSE for a minibatch holding one kind), and
     early stopping follows the same stratified validation MSE; ``val_mse`` stays the plain one,
     ``val_attack_mse`` / ``val_rest_mse`` are logged beside it.
+
+    ``loss`` (``bc.loss``): ``mse`` (the thesis) or ``nll`` (:func:`frame_loss`); with ``nll``
+    the minibatch loss, the early-stopping criterion and ``best_val_mse`` are the (stratified)
+    negative log-likelihood, and ``val_mse`` stays the deterministic action's MSE.
     """
+    if loss not in BC_LOSSES:
+        raise ValueError(f"bc.loss must be one of {list(BC_LOSSES)}, got {loss!r}")
     if x.shape[-1] != policy.in_features + 1:
         raise ValueError(
             f"BC expects the dataset tensor [B, T, A, N, {policy.in_features}+1] (state "
@@ -195,8 +223,8 @@ def fit_bc(
             for c, wc in zip(chunks, w_chunks, strict=True):  # the minibatch's gradient, chunk by chunk
                 xb, mb = x[c], mask[c]
                 target, valid = target_actions(xb, mb, agent_mask[c])
-                pred = policy(xb[..., :-1], mb, deterministic=True)
-                sq = (pred - target) ** 2
+                sq = frame_loss(policy, xb[..., :-1], mb, target, loss)
+                sq = torch.where(valid, sq, torch.zeros((), dtype=sq.dtype, device=sq.device))
                 err = sq[valid].sum()
                 if wc is None:
                     (err / n_valid).backward()
@@ -207,7 +235,7 @@ def fit_bc(
             n += n_valid
         policy.eval()
         train_mse = se / max(n, 1)
-        row = {"epoch": epoch, "train_mse": train_mse}
+        row = {"epoch": epoch, ("train_mse" if loss == "mse" else f"train_{loss}"): train_mse}
         if attack is None:
             vs, vn = _sq_err_sum(policy, x, mask, agent_mask, eval_idx, per_chunk)
             row["val_mse"] = crit = vs / max(vn, 1)
@@ -217,6 +245,14 @@ def fit_bc(
             row.update(val_mse=(sa + sr) / max(na + nr, 1), val_attack_mse=sa / max(na, 1),
                        val_rest_mse=sr / max(nr, 1))
             crit = attack.mix(parts)
+        if loss != "mse":  # bc.loss=nll: stop on the (stratified) validation NLL
+            if attack is None:
+                ls, ln = _sq_err_sum(policy, x, mask, agent_mask, eval_idx, per_chunk, loss=loss)
+                row["val_nll"] = crit = ls / max(ln, 1)
+            else:
+                crit = attack.mix(_sq_err_sum(policy, x, mask, agent_mask, eval_idx, per_chunk,
+                                              attack, loss))
+                row["val_nll"] = crit
         val_mse = row["val_mse"]
         history.append(row)
         if tracker is not None:
@@ -283,6 +319,7 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
     device = torch.device(device) if device is not None else ds.device
     out = BCPolicies()
     out.results = {}
+    noise: dict[str, dict] = {}
     for role, t in ds.roles.items():
         gen = named_generator(int(cfg.seed), f"bc/{role}", "cpu")
         n_in = int(t.x.shape[-1]) - 1
@@ -293,11 +330,21 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
                      lr=float(cfg.bc.lr), batch_size=int(cfg.bc.batch_size),
                      max_epochs=role_epochs(cfg.bc.max_epochs, role), patience=int(cfg.bc.patience),
                      role=role, tracker=tracker, generator=gen, progress=progress,
-                     attack=attack_frames(cfg.bc, role, ds))
+                     attack=attack_frames(cfg.bc, role, ds), loss=str(cfg.bc.get("loss", "mse")))
         out[role] = policy
         out.results[role] = res
+        if bool(cfg.bc.get("fit_noise", False)):  # the noise row only (ppgail.train.bc_noise)
+            nf = fit_noise(policy, t.x, t.mask, t.agent_mask, ds.split["train"], ds.split.get("val"),
+                           int(cfg.bc.get("noise_frames", 20000)),
+                           named_generator(int(cfg.seed), f"bc/{role}/noise", "cpu"))
+            noise[role] = vars(nf)
+            if tracker is not None:
+                tracker.log_metrics({f"bc/{role}/noise_{k}": float(v) for k, v in vars(nf).items()},
+                                    step=max(res.epochs - 1, 0))
     summary = {r: {k: v for k, v in vars(res).items() if k != "history"}
                for r, res in out.results.items()}
+    for r, nf in noise.items():
+        summary[r]["noise"] = nf
     extra = {"bc": summary}
     if fingerprint is None:  # the job's own config built it (ppgail.data.fingerprint)
         from ppgail.data.fingerprint import expected

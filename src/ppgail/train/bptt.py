@@ -98,16 +98,17 @@ def check_differentiable(arena: Arena) -> None:
 
 
 def expert_bc_fn(ds, batch: int, split: str = "train", share: dict | None = None,
-                 radius: float = 8.0, dist_scale: float = 1.0) -> BCFn:
-    """``fn(policies, generator) -> {role: loss}``: the BC mean squared error of the
-    deterministic actions of ``policies`` against the expert's on ``batch`` windows of
-    ``split`` drawn with ``ds.sample`` (the loss of :mod:`ppgail.train.bc`). Used by
+                 radius: float = 8.0, dist_scale: float = 1.0, loss: str = "mse") -> BCFn:
+    """``fn(policies, generator) -> {role: loss}``: the BC loss of ``policies`` against the
+    expert's actions on ``batch`` windows of ``split`` drawn with ``ds.sample`` (the loss of
+    :mod:`ppgail.train.bc`, ``bc.loss``: the deterministic actions' mean squared error, or
+    with ``loss="nll"`` the censored negative log-likelihood, :func:`ppgail.train.bc.frame_loss`). Used by
     :class:`BPTTTrainer` and :class:`ppgail.train.ppo.PPOTrainer` for ``trainer.bc_weight``.
     ``share``: ``{role: s}`` of ``trainer.stratify.bc_share``; that role's error is the
     stratified mean over attack frames (predator within ``radius`` arena units,
     :func:`ppgail.train.stratify.window_attack_frames`) and the others."""
     from ppgail.models.critic import stratified_masked_mean
-    from ppgail.train.bc import target_actions
+    from ppgail.train.bc import frame_loss, target_actions
     from ppgail.train.stratify import window_attack_frames
 
     share = dict(share or {})
@@ -119,8 +120,7 @@ def expert_bc_fn(ds, batch: int, split: str = "train", share: dict | None = None
             t = ds.roles[r]
             x, m, am = t.x[idx], t.mask[idx], t.agent_mask[idx]
             target, valid = target_actions(x, m, am)
-            pred = pol(x[..., :-1], m, deterministic=True)
-            err = (pred - target) ** 2
+            err = frame_loss(pol, x[..., :-1], m, target, loss)
             if not valid.any():
                 out[r] = err.sum() * 0.0
             elif r in share:

@@ -47,7 +47,8 @@ def make_updater(tr):
     tcfg = tr.cfg.trainer
     bc_w = role_weights(tcfg.get("bc_weight"), tr.roles, "trainer.bc_weight")
     bc_fn = (expert_bc_fn(tr.ds, int(tcfg.get("bc_batch", 16)), share=tr.bc_share,
-                          radius=tr.attack_radius, dist_scale=tr.arena.dist_scale)
+                          radius=tr.attack_radius, dist_scale=tr.arena.dist_scale,
+                          loss=str(tr.cfg.bc.get("loss", "mse")))
              if any(bc_w[r] > 0 for r in tr.grad_roles) else None)
 
     def init_fn(n: int, _g):

@@ -75,7 +75,7 @@ class PPOConfig:
     gamma: float = 0.99
     lmbda: float = 0.95
     lr: float | dict = 3e-4   # one rate, or {predator: a, prey: b}
-    entropy_coef: float = 0.0
+    entropy_coef: float | dict = 0.0   # one coefficient, or {predator: a, prey: b}
     value_coef: float = 0.5
     value_hidden: tuple[int, ...] = (32, 32)
     max_grad_norm: float = 0.5
@@ -106,6 +106,10 @@ class PPOConfig:
         if not per_role_ok(c.lr, lambda v: isinstance(v, (int, float)) and v >= 0):
             raise ValueError(f"trainer.lr = {c.lr!r}: expected a number >= 0, or one per role "
                              "({predator: a, prey: b})")
+        if not per_role_ok(c.entropy_coef, lambda v: isinstance(v, (int, float))
+                           and not isinstance(v, bool) and v >= 0):
+            raise ValueError(f"trainer.entropy_coef = {c.entropy_coef!r}: expected a number >= 0, "
+                             "or one per role ({predator: a, prey: b})")
         for k in ("gamma", "lmbda"):
             if not 0.0 <= float(getattr(c, k)) <= 1.0:
                 raise ValueError(f"trainer.{k} must be in [0, 1], got {getattr(c, k)}")
@@ -212,9 +216,10 @@ class PPOTrainer:
                 in_keys=["loc", "scale"], distribution_class=torch.distributions.Normal,
                 return_log_prob=True)
             critic = ValueOperator(value, in_keys=["x", "mask"])
+            ent = float(per_role(c.entropy_coef, r, 0.0))
             loss = ClipPPOLoss(actor, critic, clip_epsilon=float(c.clip),
-                               entropy_bonus=float(c.entropy_coef) > 0,
-                               entropy_coeff=float(c.entropy_coef), critic_coeff=float(c.value_coef),
+                               entropy_bonus=ent > 0,
+                               entropy_coeff=ent, critic_coeff=float(c.value_coef),
                                loss_critic_type="l2", normalize_advantage=bool(c.normalize_advantage),
                                functional=False)
             loss.set_keys(sample_log_prob="sample_log_prob")
@@ -233,7 +238,7 @@ class PPOTrainer:
         if c.world_steps is not None:
             state = self._live_worlds(state)
         buf = FrameBuffer(self.roles)
-        acts = {r: ([], []) for r in self.roles}
+        acts = {r: ([], [], []) for r in self.roles}
         with torch.no_grad():
             obs = arena.observe(state)
             buf.add(obs)
@@ -242,6 +247,7 @@ class PPOTrainer:
                 for r, (a, loc, scale) in parts.items():
                     acts[r][0].append(a)
                     acts[r][1].append(torch.distributions.Normal(loc, scale).log_prob(a))
+                    acts[r][2].append(scale)
                 state = arena.step(state, action)
                 obs = arena.observe(state)
                 buf.add(obs)
@@ -249,7 +255,7 @@ class PPOTrainer:
             self.worlds["state"] = state
             self.worlds["left"] = self.worlds["left"] - 1
         win = buf.windows()
-        return win, {r: (torch.stack(a, 1), torch.stack(lp, 1)) for r, (a, lp) in acts.items()}
+        return win, {r: tuple(torch.stack(t, 1) for t in v) for r, v in acts.items()}
 
     def _live_worlds(self, fresh):
         """``trainer.world_steps``: the worlds that live on, the others replaced by ``fresh``
@@ -361,13 +367,15 @@ class PPOTrainer:
         batches, stats = {}, {}
         for r in active:
             reward, valid = rewards[r]
-            a, logp = acts[r]
+            a, logp, scale = acts[r]
             if reward.shape != a.shape or valid.shape != a.shape:
                 raise ValueError(f"reward_fn must give {r} reward and valid of shape "
                                  f"{tuple(a.shape)} [worlds, horizon, agents], got "
                                  f"{tuple(reward.shape)} and {tuple(valid.shape)}")
             check_finite(f"{r} reward", reward[valid], self.iteration)
             stats[f"ppo/{r}/reward"] = float(reward[valid].mean()) if valid.any() else float("nan")
+            # the std of the pre-sigmoid action the rollout sampled from (how noisy the role acts)
+            stats[f"ppo/{r}/action_scale"] = float(scale[valid].mean()) if valid.any() else float("nan")
             batches[r] = self._tensordict(r, win[r], a, logp, reward, valid.bool())
         stats.update(self.update(batches))
         self.iteration += 1

@@ -1,0 +1,161 @@
+"""Fit the BC policy's action noise to the expert's (``bc.fit_noise``, issue "Learn the chase").
+
+The thesis' BC (§4.5, :mod:`ppgail.train.bc`) fits the *deterministic* action
+``sigmoid(sum_i w_i mu_i)`` by MSE; the noise ``sigma_i = softplus(s_i) + sigma_min`` of eq. 6
+gets no target and stays wherever the shared PIN layers happen to put it. Every rollout after
+BC samples from that noise (GAIL's rollouts, the long-horizon judge), and over 200 steps the
+noise sets how ordered and how tight the school is.
+
+This fits only the noise. With the mean, the attention and every hidden layer fixed, the
+pre-sigmoid action of a focal agent is ``a ~ N(loc, scale)`` (:func:`ppgail.models.policy.gaussian`,
+either ``policy.noise`` mode) with ``loc`` fixed and ``scale`` a function of the one output row
+of PIN's last layer that makes ``s_i`` (its weights and bias, ``hidden[-1] + 1`` numbers).
+That row is set to the maximum-likelihood fit of the expert's actions:
+
+* an expert action ``t`` strictly inside ``(eps, 1 - eps)`` has the density of
+  ``logit(t)`` under ``N(loc, scale)`` (the sigmoid's Jacobian does not depend on the
+  parameters, so it is left out);
+* an action at a bound (the Couzin turn is clipped at ``env.max_turn``, so the expert's actions
+  pile up at exactly 0 and 1) is *censored*: its likelihood is the Gaussian's mass beyond
+  ``logit(1 - eps)`` (or below ``logit(eps)``), the Tobit model (Tobin 1958).
+
+The mean's row and every other weight are untouched, bit for bit, so the BC's deterministic
+actions, and its MSE, stay exactly as fitted. The fit runs full batch with L-BFGS on
+``bc.noise_frames`` focal frames drawn from the training split, and reports the mean
+log-likelihood of the validation split before and after.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from ppgail.models.mlp import MLP
+from ppgail.models.policy import ModularPolicy, gaussian
+
+# An expert action within EPS of 0 or 1 counts as at the bound (censored): a turn within 2 % of
+# env.max_turn. The policy's sigmoid never reaches the bound, so this says how close counts as
+# "at the limit"; 0.01 keeps that at turns a fish can't tell from the limit (logit 4.6), where a
+# bound at 1e-4 (logit 9.2) would make the fit widen the noise until the other bound fills too.
+EPS = 0.01
+
+
+@dataclass
+class NoiseFit:
+    """What :func:`fit_noise` did: mean validation log-likelihood and mean action scale
+    before and after, and the number of frames fitted on."""
+
+    val_ll_before: float
+    val_ll_after: float
+    scale_before: float
+    scale_after: float
+    frames: int
+
+
+def censored_log_likelihood(loc: torch.Tensor, scale: torch.Tensor, target: torch.Tensor,
+                            eps: float = EPS) -> torch.Tensor:
+    """Per-frame log-likelihood of expert actions ``target`` in [0, 1] under
+    ``sigmoid(N(loc, scale))``, censored at the bounds (module docstring); same shape."""
+    hi = torch.logit(torch.tensor(1.0 - eps, dtype=loc.dtype, device=loc.device))
+    at_hi, at_lo = target >= 1.0 - eps, target <= eps
+    z = torch.logit(target.clamp(eps, 1.0 - eps))
+    inside = torch.distributions.Normal(loc, scale).log_prob(z)
+    upper = torch.special.log_ndtr((loc - hi) / scale)   # P(a >= logit(1 - eps))
+    lower = torch.special.log_ndtr((-hi - loc) / scale)  # P(a <= logit(eps))
+    return torch.where(at_hi, upper, torch.where(at_lo, lower, inside))
+
+
+@dataclass
+class _Frames:
+    """Fixed parts of the action law on a set of focal frames (``[F, N, ...]``)."""
+
+    hidden: torch.Tensor  # PIN's last hidden activations per neighbour [F, N, H]
+    mu: torch.Tensor      # per-neighbour means [F, N]
+    logits: torch.Tensor  # AN logits [F, N]
+    mask: torch.Tensor    # present neighbours [F, N]
+    target: torch.Tensor  # expert action [F]
+
+
+def _last_hidden(mlp: MLP, x: torch.Tensor) -> torch.Tensor:
+    h = x
+    for lin in mlp.linears[:-1]:
+        h = MLP.layer(h, lin, relu=True)
+    return h
+
+
+def _frames(policy: ModularPolicy, x, mask, agent_mask, idx, n_frames: int,
+            generator: torch.Generator | None) -> _Frames:
+    from ppgail.train.bc import target_actions  # bc imports this module
+
+    target, valid = target_actions(x[idx], mask[idx], agent_mask[idx])
+    where = valid.nonzero()  # [K, 3]: window (within idx), frame, agent
+    if len(where) > n_frames:
+        pick = torch.randperm(len(where), generator=generator)[:n_frames]
+        where = where[pick.to(where.device)]
+    w, t, a = where.unbind(-1)
+    xs = x[idx[w], t, a][..., :-1]  # [F, N, C]
+    ms = mask[idx[w], t, a]
+    xs = xs.masked_fill(~ms[..., None], 0.0)
+    with torch.no_grad():
+        hidden = _last_hidden(policy.pin, xs)
+        mu = policy.pin(xs)[..., 0]
+        logits = policy.an(xs)[..., 0]
+    return _Frames(hidden, mu, logits, ms, target[w, t, a])
+
+
+def _law(policy: ModularPolicy, f: _Frames, weight: torch.Tensor, bias: torch.Tensor):
+    sigma_raw = f.hidden @ weight + bias
+    loc, scale, _ = gaussian(f.mu, sigma_raw, f.logits, f.mask, policy.sigma_min, policy.noise)
+    return loc, scale
+
+
+def fit_noise(policy: ModularPolicy, x: torch.Tensor, mask: torch.Tensor, agent_mask: torch.Tensor,
+              train_idx: torch.Tensor, val_idx: torch.Tensor | None, n_frames: int = 20000,
+              generator: torch.Generator | None = None, max_iter: int = 200,
+              eps: float = EPS) -> NoiseFit:
+    """Fit the noise row of ``policy`` (in place) to the expert actions (module docstring).
+
+    ``x [B, T, A, N, F+1]`` is the dataset tensor (state channels + action last), as for
+    :func:`ppgail.train.bc.fit_bc`. Only ``policy.pin.linears[-1]``'s row 1 changes.
+    ``eps``: how near a bound an expert action counts as at it (:data:`EPS`)."""
+    if int(n_frames) < 1:
+        raise ValueError(f"bc.noise_frames must be an integer >= 1, got {n_frames!r}")
+    last = policy.pin.linears[-1]
+    dev = last.weight.device
+    x, mask, agent_mask = x.to(dev), mask.to(dev), agent_mask.to(dev)
+    train = _frames(policy, x, mask, agent_mask, train_idx.to(dev), int(n_frames), generator)
+    if len(train.target) == 0:
+        raise ValueError("bc.fit_noise: the training split has no present focal agent")
+    val = train if val_idx is None or len(val_idx) == 0 else _frames(
+        policy, x, mask, agent_mask, val_idx.to(dev), int(n_frames), generator)
+    weight = last.weight[1].detach().clone().requires_grad_(True)
+    bias = last.bias[1].detach().clone().requires_grad_(True)
+
+    def val_stats() -> tuple[float, float]:
+        with torch.no_grad():
+            loc, scale = _law(policy, val, weight, bias)
+            return (float(censored_log_likelihood(loc, scale, val.target, eps).mean()),
+                    float(scale.mean()))
+
+    ll0, s0 = val_stats()
+    opt = torch.optim.LBFGS([weight, bias], lr=1.0, max_iter=int(max_iter),
+                            line_search_fn="strong_wolfe")
+
+    def closure():
+        opt.zero_grad(set_to_none=True)
+        loc, scale = _law(policy, train, weight, bias)
+        loss = -censored_log_likelihood(loc, scale, train.target, eps).mean()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    if not (torch.isfinite(weight).all() and torch.isfinite(bias)):
+        raise FloatingPointError("bc.fit_noise: the noise fit diverged (non-finite weights)")
+    ll1, s1 = val_stats()
+    if ll1 < ll0:  # never leave the policy less likely than BC left it
+        return NoiseFit(ll0, ll0, s0, s0, len(train.target))
+    with torch.no_grad():
+        last.weight[1].copy_(weight)
+        last.bias[1].copy_(bias)
+    return NoiseFit(ll0, ll1, s0, s1, len(train.target))
