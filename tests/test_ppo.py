@@ -324,3 +324,50 @@ def test_ppo_entropy_bonus_per_role_keeps_the_noise_up():
     for bad in (-0.1, {"prey": "x"}, True):
         with pytest.raises(ValueError, match="trainer.entropy_coef"):
             PPOConfig.from_cfg({"entropy_coef": bad})
+
+
+def test_ppo_anchor_kl_holds_the_policy_near_where_it_started():
+    """trainer.anchor_kl: against the turn-left reward, the anchored prey move less and keep
+    their starting noise; the weight 0 default is bit-identical to no anchor."""
+    moved, scale = {}, {}
+    for name, w in (("free", 0.0), ("anchored", {"prey": 5.0})):
+        arena, pols, tr = make(anchor_kl=w)
+        p0 = flat_params(pols).clone()
+        before = mean_action(arena, pols)
+        first = tr.step()
+        for _ in range(5):
+            s = tr.step()
+        moved[name] = mean_action(arena, pols) - before
+        scale[name] = (first["ppo/prey/action_scale"], s["ppo/prey/action_scale"])
+        assert ("ppo/prey/anchor_kl" in s) == (name == "anchored")
+        if name == "anchored":
+            assert s["ppo/prey/anchor_kl"] > 0.0 and "ppo/predator/anchor_kl" not in s
+            assert not torch.equal(flat_params(pols), p0)  # it still learns
+    print(f"mean-action change {moved}, action scale first/last {scale}")
+    assert moved["free"] > 0.08 and moved["anchored"] < 0.5 * moved["free"], moved
+    s_free, s_anch = scale["free"][1] / scale["free"][0], scale["anchored"][1] / scale["anchored"][0]
+    assert abs(s_anch - 1.0) < abs(s_free - 1.0), scale
+    # weight 0 is the plain trainer, bit for bit
+    _, pa, ta = make(anchor_kl=0.0)
+    _, pb, tb = make()
+    for _ in range(2):
+        ta.step(), tb.step()
+    assert torch.equal(flat_params(pa), flat_params(pb))
+    for bad in (-1.0, {"prey": "x"}, True):
+        with pytest.raises(ValueError, match="trainer.anchor_kl"):
+            PPOConfig.from_cfg({"anchor_kl": bad})
+
+
+def test_ppo_resume_keeps_the_anchor():
+    _, pols, tr = make(anchor_kl={"prey": 1.0})
+    start = copy.deepcopy(tr.anchors["prey"].state_dict())
+    tr.step()
+    state = copy.deepcopy(tr.state_dict())
+    arena_b, pols_b, tr_b = make(anchor_kl={"prey": 1.0}, seed=3)
+    for r in pols:  # the resumed run is built around the trained weights, not the start
+        pols_b[r].load_state_dict(pols[r].state_dict())
+    tr_b = PPOTrainer(arena_b, pols_b, turn_left_reward, init_fn(arena_b),
+                      {**CFG, "anchor_kl": {"prey": 1.0}}, torch.Generator().manual_seed(3))
+    tr_b.load_state_dict(state)
+    for k, v in start.items():
+        assert torch.equal(tr_b.anchors["prey"].state_dict()[k], v)

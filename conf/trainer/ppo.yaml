@@ -13,7 +13,8 @@ clip: 0.2                # PPO ratio clip epsilon
 gamma: 0.99
 lmbda: 0.95              # GAE lambda
 lr: 3.0e-4               # Adam, policy and value net of a role together; or per role {predator: a, prey: b}
-entropy_coef: 0.0
+entropy_coef: 0.0        # entropy bonus; or per role {predator: a, prey: b}
+anchor_kl: 0.0           # per role: weight of KL(pi || the starting policy) on the minibatch's states, e.g. {prey: 1.0}
 value_coef: 0.5
 value_hidden: [32, 32]   # value net: attention-pooled neighbour embedding [0], head [1:]
 max_grad_norm: 0.5

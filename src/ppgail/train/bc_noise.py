@@ -20,7 +20,9 @@ That row is set to the maximum-likelihood fit of the expert's actions:
   ``logit(1 - eps)`` (or below ``logit(eps)``), the Tobit model (Tobin 1958).
 
 The mean's row and every other weight are untouched, bit for bit, so the BC's deterministic
-actions, and its MSE, stay exactly as fitted. The fit runs full batch with L-BFGS on
+actions, and its MSE, stay exactly as fitted. On the Couzin predator-prey expert, whose turns
+are at the limit on 81 % of the prey's frames, the fit explains them with noise (scales of
+10-40) and the sampled prey turn at random; see docs/training.md before using it. The fit runs full batch with L-BFGS on
 ``bc.noise_frames`` focal frames drawn from the training split, and reports the mean
 log-likelihood of the validation split before and after.
 """
@@ -36,8 +38,8 @@ from ppgail.models.policy import ModularPolicy, gaussian
 
 # An expert action within EPS of 0 or 1 counts as at the bound (censored): a turn within 2 % of
 # env.max_turn. The policy's sigmoid never reaches the bound, so this says how close counts as
-# "at the limit"; 0.01 keeps that at turns a fish can't tell from the limit (logit 4.6), where a
-# bound at 1e-4 (logit 9.2) would make the fit widen the noise until the other bound fills too.
+# "at the limit" (logit 4.6). On the Couzin predator-prey expert a bound at 1e-4 (logit 9.2)
+# fitted mean scales of 38-40, this one 9.5-16.5 (session 16, docs/results.md).
 EPS = 0.01
 
 

@@ -32,13 +32,21 @@ One iteration (:meth:`PPOTrainer.step`):
    A non-finite reward, loss or gradient raises
    :class:`~ppgail.train.gradcommon.NonFiniteError` naming the quantity. With
    ``trainer.bc_weight > 0`` each minibatch loss adds that weight times the BC error on
-   expert windows (:func:`ppgail.train.bptt.expert_bc_fn`).
+   expert windows (:func:`ppgail.train.bptt.expert_bc_fn`). With ``trainer.anchor_kl > 0``
+   it adds that weight times ``KL(pi(.|s) || pi_0(.|s))``, the analytic KL of the two
+   Gaussians of the pre-sigmoid action, averaged over the minibatch's states, where ``pi_0``
+   is the role's policy when the trainer was built (the BC policy with ``bc_pretrain``),
+   frozen. The BC term anchors the mean action on expert states; the KL anchors the whole
+   action law, noise included, on the states the policies visit (the KL-to-reference
+   penalty of KL-regularised RL). Without it PPO narrows the prey's noise all run long
+   (``ppo/<role>/action_scale``, docs/results.md session 16).
 
 ``torchrl`` is imported lazily (about 1.5 s), only when a :class:`PPOTrainer` is built.
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -85,6 +93,7 @@ class PPOConfig:
     world_steps: int | None = None  # lifetime bound of a world across iterations (None: horizon)
     max_transitions: int | dict | None = None  # per role: random subset the PPO epochs use
     target_kl: float | dict | None = None  # per role: stop the epochs past 1.5 x this KL
+    anchor_kl: float | dict = 0.0  # per role: weight of KL(pi || pi_start) on the minibatch's states
 
     @classmethod
     def from_cfg(cls, node) -> PPOConfig:
@@ -123,6 +132,10 @@ class PPOConfig:
                     isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0)):
                 raise ValueError(f"trainer.target_kl = {c.target_kl!r}: expected a number > 0, "
                                  "one per role ({predator: a, prey: b}), or null")
+        if not per_role_ok(c.anchor_kl, lambda v: isinstance(v, (int, float))
+                           and not isinstance(v, bool) and v >= 0):
+            raise ValueError(f"trainer.anchor_kl = {c.anchor_kl!r}: expected a number >= 0, "
+                             "or one per role ({predator: a, prey: b})")
         if len(c.value_hidden) < 1:
             raise ValueError("trainer.value_hidden needs at least one width")
         if c.world_steps is not None:
@@ -208,8 +221,12 @@ class PPOTrainer:
         self.last_windows: list = []  # {role: Windows [W, H+1, ...]} of the last step
         self.worlds = None  # trainer.world_steps: the live worlds and their iterations left
         self.values, self.losses, self.gae, self.opts = {}, {}, {}, {}
+        self.anchor_w = role_weights(c.anchor_kl, self.roles, "trainer.anchor_kl")
+        self.anchors = {}  # trainer.anchor_kl: the frozen starting policies
         for r in self.train_roles:
             pol = policies[r]
+            if self.anchor_w[r] > 0:
+                self.anchors[r] = copy.deepcopy(pol).requires_grad_(False).eval()
             value = ValueNet(pol.in_features, c.value_hidden).to(arena.device)
             actor = ProbabilisticActor(
                 TensorDictModule(_Gaussian(pol), in_keys=["x", "mask"], out_keys=["loc", "scale"]),
@@ -333,6 +350,10 @@ class PPOTrainer:
                         stats[f"ppo/{r}/kl_at_stop"] = float(out["kl_approx"])
                         break
                     loss = sum(out[k] for k in sums if k in out.keys())
+                    if r in self.anchors:
+                        kl = self._anchor_kl(r, flat[perm[s:s + mb]])
+                        loss = loss + self.anchor_w[r] * kl
+                        sums["anchor_kl"] = sums.get("anchor_kl", 0.0) + float(kl.detach())
                     if self.bc_w[r] > 0:
                         bc = self.bc_fn({r: self.policies[r]}, self.g)[r]
                         loss = loss + self.bc_w[r] * bc
@@ -356,6 +377,14 @@ class PPOTrainer:
                 stats[f"ppo/{r}/stopped_early"] = float(stopped)
             stats[f"ppo/{r}/value_target"] = float(flat["value_target"].mean())
         return stats
+
+    def _anchor_kl(self, role: str, td) -> torch.Tensor:
+        """Mean ``KL(pi || pi_0)`` over the states of minibatch ``td`` (``trainer.anchor_kl``)."""
+        loc, scale = self.policies[role].distribution(td["x"], td["mask"])
+        with torch.no_grad():
+            loc0, scale0 = self.anchors[role].distribution(td["x"], td["mask"])
+        normal = torch.distributions.Normal
+        return torch.distributions.kl_divergence(normal(loc, scale), normal(loc0, scale0)).mean()
 
     def step(self) -> dict[str, float]:
         """One iteration: collect, reward, GAE, PPO epochs. Returns scalar stats."""
@@ -388,6 +417,8 @@ class PPOTrainer:
         """Value nets, optimisers, generator state and iteration (the policies are the
         caller's and are checkpointed with it)."""
         out = optim_state(self.iteration, self.opts, self.g, values=self.values)
+        if self.anchors:  # trainer.anchor_kl: a resumed run keeps the policies it started from
+            out["anchors"] = {r: p.state_dict() for r, p in self.anchors.items()}
         if self.worlds is not None:  # trainer.world_steps: the live worlds resume where they were
             st = self.worlds["state"]
             out["worlds"] = {"pos": st.pos, "heading": st.heading, "present": st.present,
@@ -396,6 +427,9 @@ class PPOTrainer:
 
     def load_state_dict(self, s: dict) -> None:
         self.iteration = load_optim_state(s, self.train_roles, self.opts, self.g, "PPO", values=self.values)
+        for r, sd in (s.get("anchors") or {}).items():
+            if r in self.anchors:
+                self.anchors[r].load_state_dict(sd)
         w = s.get("worlds")
         self.worlds = None if w is None else {
             "state": ArenaState(w["pos"], w["heading"], w["present"]), "left": w["left"]}
