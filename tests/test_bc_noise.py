@@ -101,6 +101,14 @@ def test_bc_stage_fits_the_noise_and_fingerprints_it(make_cfg):
     """The bc stage with bc.fit_noise: the saved policies carry the fitted noise, its report,
     and a fingerprint of their own; off, the fingerprint is the one BC had before the option."""
     from ppgail.data.fingerprint import expected
+    from ppgail.stages import bc as bc_stage
+    from ppgail.train.bc import load_bc
+
+    cfg = make_cfg("bc.max_epochs=2", "bc.fit_noise=true", "bc.noise_frames=500")
+    res = bc_stage.run(cfg)
+    nf = res.summary["prey"]["noise"]
+    assert nf["frames"] == 500 and nf["val_ll_after"] >= nf["val_ll_before"]
+    assert load_bc(res.path)["prey"].pin.linears[-1].bias[1] == res.policies["prey"].pin.linears[-1].bias[1]
 
     off = make_cfg()
     on = make_cfg("bc.fit_noise=true", "bc.noise_frames=500")

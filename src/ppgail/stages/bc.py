@@ -54,7 +54,9 @@ def run(cfg: DictConfig) -> BCStageResult:
                    **({} if "val_attack_mse" not in r.best_row else {   # bc.attack_share
                        "best_val_attack_mse": r.best_row["val_attack_mse"],
                        "best_val_rest_mse": r.best_row["val_rest_mse"],
-                       "best_stratified_val_mse": r.best_val_mse})}
+                       "best_stratified_val_mse": r.best_val_mse}),
+                   **({} if "val_nll" not in r.best_row else {"best_val_nll": r.best_row["val_nll"]}),
+                   **({} if role not in policies.noise else {"noise": policies.noise[role]})}
             for role, r in policies.results.items()
         }
         tracker.log_dict(summary, "bc_summary.json")
@@ -65,6 +67,11 @@ def run(cfg: DictConfig) -> BCStageResult:
                   f"stratified (bc.attack_share, the early-stop criterion) {s['best_stratified_val_mse']:.5f}")
         log.info("BC %s: val MSE %.5f (constant-action baseline %.5f%s) after %d epochs, best %d",
                  role, s["best_val_mse"], s["baseline_mse"], strata, s["epochs"], s["best_epoch"])
+        if "noise" in s:
+            n = s["noise"]
+            log.info("BC %s noise (bc.fit_noise): mean action scale %.3f -> %.3f, validation "
+                     "log-likelihood %.4f -> %.4f on %d frames", role, n["scale_before"],
+                     n["scale_after"], n["val_ll_before"], n["val_ll_after"], n["frames"])
     return BCStageResult(path=Path(cfg.paths.bc), policies=dict(policies), summary=summary)
 
 

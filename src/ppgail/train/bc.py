@@ -275,9 +275,11 @@ def fit_bc(
 
 
 class BCPolicies(dict):
-    """``{role: ModularPolicy}`` with the per-role :class:`BCResult` in ``.results``."""
+    """``{role: ModularPolicy}`` with the per-role :class:`BCResult` in ``.results`` and, with
+    ``bc.fit_noise``, the per-role :class:`ppgail.train.bc_noise.NoiseFit` fields in ``.noise``."""
 
     results: dict[str, BCResult]
+    noise: dict[str, dict]
 
 
 def role_epochs(max_epochs, role: str) -> int:
@@ -319,7 +321,7 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
     device = torch.device(device) if device is not None else ds.device
     out = BCPolicies()
     out.results = {}
-    noise: dict[str, dict] = {}
+    out.noise = noise = {}
     for role, t in ds.roles.items():
         gen = named_generator(int(cfg.seed), f"bc/{role}", "cpu")
         n_in = int(t.x.shape[-1]) - 1
