@@ -74,8 +74,8 @@ def frame_loss(policy, x: torch.Tensor, mask: torch.Tensor, target: torch.Tensor
     ``mse`` (the thesis) the squared error of the deterministic action; ``nll`` minus the
     log-likelihood of the expert action under the policy's own action law, censored at the
     bounds (:func:`ppgail.train.bc_noise.censored_log_likelihood`): mean, noise and attention
-    are fitted together, so a state where the expert turns at the limit gets a mean at the
-    limit rather than the average of both turns."""
+    are fitted together. On the Couzin predator-prey expert it explains the prey's turns at
+    the limit with a large noise, and the sampled prey turn at random (docs/training.md)."""
     if loss == "mse":
         return (policy(x, mask, deterministic=True) - target) ** 2
     if loss == "nll":

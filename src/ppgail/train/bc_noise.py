@@ -3,8 +3,8 @@
 The thesis' BC (§4.5, :mod:`ppgail.train.bc`) fits the *deterministic* action
 ``sigmoid(sum_i w_i mu_i)`` by MSE; the noise ``sigma_i = softplus(s_i) + sigma_min`` of eq. 6
 gets no target and stays wherever the shared PIN layers happen to put it. Every rollout after
-BC samples from that noise (GAIL's rollouts, the long-horizon judge), and over 200 steps the
-noise sets how ordered and how tight the school is.
+BC samples from that noise (GAIL's rollouts, the long-horizon judge); over 200 steps noisier
+prey school more loosely (docs/results.md, session 16).
 
 This fits only the noise. With the mean, the attention and every hidden layer fixed, the
 pre-sigmoid action of a focal agent is ``a ~ N(loc, scale)`` (:func:`ppgail.models.policy.gaussian`,
@@ -22,9 +22,11 @@ That row is set to the maximum-likelihood fit of the expert's actions:
 The mean's row and every other weight are untouched, bit for bit, so the BC's deterministic
 actions, and its MSE, stay exactly as fitted. On the Couzin predator-prey expert, whose turns
 are at the limit on 81 % of the prey's frames, the fit explains them with noise (scales of
-10-40) and the sampled prey turn at random; see docs/training.md before using it. The fit runs full batch with L-BFGS on
-``bc.noise_frames`` focal frames drawn from the training split, and reports the mean
-log-likelihood of the validation split before and after.
+10-40) and the sampled prey turn at random; see docs/training.md before using it.
+
+The fit runs full batch with L-BFGS on ``bc.noise_frames`` focal frames drawn from the
+training split, and reports the mean log-likelihood of the validation split before and after
+(a fit that would lower it is not applied).
 """
 
 from __future__ import annotations
