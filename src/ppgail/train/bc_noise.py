@@ -103,7 +103,7 @@ def _frames(policy: ModularPolicy, x, mask, agent_mask, idx, n_frames: int,
     xs = xs.masked_fill(~ms[..., None], 0.0)
     with torch.no_grad():
         hidden = _last_hidden(policy.pin, xs)
-        mu = policy.pin(xs)[..., 0]
+        mu = MLP.layer(hidden, policy.pin.linears[-1], relu=False)[..., 0]  # PIN's output, once
         logits = policy.an(xs)[..., 0]
     return _Frames(hidden, mu, logits, ms, target[w, t, a])
 

@@ -344,14 +344,15 @@ class PPOTrainer:
                     break
                 perm = torch.randperm(n, generator=self.g, device=self.g.device).to(flat.device)
                 for s in range(0, n - mb + 1, mb):
-                    out = self.losses[r](flat[perm[s:s + mb]])
+                    batch = flat[perm[s:s + mb]]
+                    out = self.losses[r](batch)
                     if kl_stop is not None and float(out["kl_approx"]) > 1.5 * float(kl_stop):
                         stopped = True  # this minibatch's step is not taken
                         stats[f"ppo/{r}/kl_at_stop"] = float(out["kl_approx"])
                         break
                     loss = sum(out[k] for k in sums if k in out.keys())
                     if r in self.anchors:
-                        kl = self._anchor_kl(r, flat[perm[s:s + mb]])
+                        kl = self._anchor_kl(r, batch)
                         loss = loss + self.anchor_w[r] * kl
                         sums["anchor_kl"] = sums.get("anchor_kl", 0.0) + float(kl.detach())
                     if self.bc_w[r] > 0:
