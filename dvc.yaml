@@ -195,11 +195,16 @@ stages:
       - src/ppgail/models
       - src/ppgail/train
       - src/ppgail/data
+      - src/ppgail/analysis/__init__.py
+      - src/ppgail/analysis/bc_curves.py
+      - src/ppgail/analysis/style.py
     params:
       - conf/policy/default.yaml:
       - conf/bc/default.yaml:
     outs:
       - data/bc/video.pt
+      - data/bc/video_history.csv
+      - data/bc/video_curves.png
   gail:
     cmd: python train.py experiment=demo_video
     deps:

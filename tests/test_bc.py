@@ -66,8 +66,21 @@ def test_absent_focal_agents_are_excluded_and_early_stopping_stops():
     assert a.baseline_mse == b.baseline_mse and a.train_mean_action == b.train_mean_action
     assert a.best_val_mse == pytest.approx(b.best_val_mse)
     assert a.epochs == 4  # lr 0: no improvement after epoch 0, patience 3
+    assert a.converged and b.converged  # early stopping fired
     with pytest.raises(ValueError, match=r"state channels \+ action"):
         fit_bc(ModularPolicy(5, (8, 4, 4)), x, mask, agent_mask, torch.arange(4), None)
+
+
+def test_bc_stopped_by_the_epoch_cap_is_flagged_and_warned(caplog):
+    x, mask, agent_mask = _nearest_neighbour_expert(b=16)
+    torch.manual_seed(0)
+    with caplog.at_level("WARNING", logger="ppgail.train.bc"):
+        res = fit_bc(ModularPolicy(4, (8, 4, 4)), x, mask, agent_mask, torch.arange(12),
+                     torch.arange(12, 16), lr=1e-2, batch_size=4, max_epochs=3, patience=10,
+                     role="prey", progress=False)
+    assert res.epochs == 3 and not res.converged
+    assert "BC prey stopped at bc.max_epochs=3 before early stopping" in caplog.text
+    assert f"best epoch {res.best_epoch + 1} of 3" in caplog.text
 
 
 def test_bc_stage_on_the_expert_dataset(make_cfg):
@@ -83,6 +96,15 @@ def test_bc_stage_on_the_expert_dataset(make_cfg):
     assert res.summary["predator"]["epochs"] == 3 and res.summary["prey"]["epochs"] == 2
     for s in res.summary.values():
         assert math.isfinite(s["best_val_mse"]) and s["baseline_mse"] > 0
+        assert s["converged"] is False  # 2-3 epochs, patience 10: stopped by the cap
+    # the learning curves, named after the BC file, beside the dataset's reports
+    import pandas as pd
+
+    assert res.curves["figure"].name == res.path.stem + "_curves.png"
+    assert res.curves["figure"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    hist = pd.read_csv(res.curves["history"])
+    assert hist.groupby("role")["epoch"].max().to_dict() == {"predator": 3, "prey": 2}
+    assert hist["val_mse"].notna().all()
     ds = load_dataset(cfg.paths.tensors, "cpu")
     pols = load_bc(res.path, ds=ds)
     assert pols["prey"].in_features == 5 and pols["predator"].in_features == 4

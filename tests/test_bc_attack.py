@@ -101,6 +101,11 @@ def test_the_bc_stage_reports_the_strata(make_cfg):
         0.75 * s["best_val_attack_mse"] + 0.25 * s["best_val_rest_mse"])
     assert s["best_val_mse"] != pytest.approx(s["best_stratified_val_mse"])  # the plain one
     assert "best_val_attack_mse" not in res.summary["predator"]
+    import pandas as pd  # the strata's curves are in the history the figure draws
+
+    hist = pd.read_csv(res.curves["history"])
+    assert hist.loc[hist.role == "prey", ["val_attack_mse", "val_rest_mse"]].notna().all().all()
+    assert hist.loc[hist.role == "predator", "val_attack_mse"].isna().all()
 
 
 def test_the_predator_prey_default_stratifies_bc_and_the_thesis_does_not():

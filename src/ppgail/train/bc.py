@@ -24,6 +24,7 @@ without any present neighbour is skipped (the policy's action is then fixed at 0
 from __future__ import annotations
 
 import copy
+import logging
 import math
 from dataclasses import dataclass, field
 
@@ -38,6 +39,8 @@ from ppgail.seeding import generator as named_generator
 from ppgail.train.bc_noise import censored_log_likelihood, fit_noise
 from ppgail.train.stratify import window_attack_frames
 
+log = logging.getLogger(__name__)
+
 
 @dataclass
 class BCResult:
@@ -47,6 +50,7 @@ class BCResult:
     best_epoch: int
     epochs: int
     history: list[dict[str, float]] = field(default_factory=list)
+    converged: bool = True    # early stopping fired; False: stopped at bc.max_epochs, still improving
 
     @property
     def best_row(self) -> dict[str, float]:
@@ -265,13 +269,19 @@ def fit_bc(
         bar.set_postfix(train=f"{train_mse:.4f}", val=f"{val_mse:.4f}", base=f"{baseline:.4f}")
         if since >= int(patience):
             break
+    converged = since >= int(patience)
+    if not converged:
+        log.warning("BC %s stopped at bc.max_epochs=%d before early stopping (patience %d): its "
+                    "validation criterion was still falling (best epoch %d of %d). The policy is "
+                    "under-trained; raise bc.max_epochs (docs/training.md).", role, int(max_epochs),
+                    int(patience), best_epoch + 1, epoch + 1)
     policy.load_state_dict(best_state)
     policy.eval()
     if tracker is not None:
         tracker.log_metrics({f"bc/{role}/baseline_mse": baseline,
                              f"bc/{role}/best_val_mse": best}, step=max(epoch, 0))
     return BCResult(best_val_mse=best, baseline_mse=baseline, train_mean_action=mean_action,
-                    best_epoch=best_epoch, epochs=epoch + 1, history=history)
+                    best_epoch=best_epoch, epochs=epoch + 1, history=history, converged=converged)
 
 
 class BCPolicies(dict):
