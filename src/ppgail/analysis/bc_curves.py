@@ -1,4 +1,4 @@
-"""BC learning curves, one panel per role (the bc stage writes it as ``bc_curves.png``).
+"""BC learning curves, one panel per role (the bc stage writes ``<bc stem>_curves.png``).
 
 Training and validation loss per epoch, the constant-action baseline dashed and the best epoch
 (whose weights BC keeps) dotted. With ``bc.attack_share`` the validation MSE of the attack

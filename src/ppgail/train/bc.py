@@ -272,9 +272,9 @@ def fit_bc(
     converged = since >= int(patience)
     if not converged:
         log.warning("BC %s stopped at bc.max_epochs=%d before early stopping (patience %d): its "
-                    "validation criterion was still falling (best epoch %d of %d). The policy is "
-                    "under-trained; raise bc.max_epochs (docs/training.md).", role, int(max_epochs),
-                    int(patience), best_epoch + 1, epoch + 1)
+                    "validation criterion was still falling (best epoch %d of %d). A larger "
+                    "bc.max_epochs trains it to convergence (docs/training.md).", role,
+                    int(max_epochs), int(patience), best_epoch + 1, epoch + 1)
     policy.load_state_dict(best_state)
     policy.eval()
     if tracker is not None:
