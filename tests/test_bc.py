@@ -97,7 +97,7 @@ def test_bc_stage_on_the_expert_dataset(make_cfg):
     for s in res.summary.values():
         assert math.isfinite(s["best_val_mse"]) and s["baseline_mse"] > 0
         assert s["converged"] is False  # 2-3 epochs, patience 10: stopped by the cap
-    # the learning curves, named after the BC file, beside the dataset's reports
+    # the learning curves, named after the BC file, beside it
     import pandas as pd
 
     assert res.curves["figure"].name == res.path.stem + "_curves.png"

@@ -1,7 +1,7 @@
 # BC with per-role epochs (the default of expert=couzin_predator_prey): the lone predator's
 # epochs cost about 1/30 of the 32 prey's, so it trains to convergence (early stopping,
 # ~90 epochs, ~1.5 min); the prey stop at 30 epochs (~7 min on one core), still improving
-# (the stage warns). With attack_share the prey learn the flee at epochs 15-25, at first at
+# (the stage warns). With attack_share the prey learn the flee at epochs 15-30, at first at
 # the school frames' cost; 80 epochs fit both kinds of frames better on four seeds, but their
 # school moves away from the expert's and GAIL from them chased worse on the tuning seed
 # (docs/results.md, session 17).
