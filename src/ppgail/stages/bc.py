@@ -11,7 +11,8 @@ loads it). MLflow run (stage ``bc``):
 ``bc/<role>/train_mse``, ``bc/<role>/val_mse`` per epoch, ``bc/<role>/baseline_mse``
 (constant mean action), ``bc/<role>/best_val_mse``, and ``bc_summary.json``; the learning
 curves (:mod:`ppgail.analysis.bc_curves`) beside it as ``<bc stem>_curves.png`` and
-``<bc stem>_history.csv``. A role stopped by ``bc.max_epochs`` before early stopping is logged
+``<bc stem>_history.csv`` (epochs counted from 1 there and in the log; ``best_epoch`` of the
+summary and the MLflow steps count from 0). A role stopped by ``bc.max_epochs`` before early stopping is logged
 as a warning and marked ``converged: false`` in the summary.
 """
 
@@ -72,8 +73,8 @@ def run(cfg: DictConfig) -> BCStageResult:
         strata = ("" if "best_val_attack_mse" not in s else
                   f"; attack frames {s['best_val_attack_mse']:.5f}, others {s['best_val_rest_mse']:.5f}, "
                   f"stratified (bc.attack_share, the early-stop criterion) {s['best_stratified_val_mse']:.5f}")
-        log.info("BC %s: val MSE %.5f (constant-action baseline %.5f%s) after %d epochs, best %d",
-                 role, s["best_val_mse"], s["baseline_mse"], strata, s["epochs"], s["best_epoch"])
+        log.info("BC %s: val MSE %.5f (constant-action baseline %.5f%s) after %d epochs, best epoch %d",
+                 role, s["best_val_mse"], s["baseline_mse"], strata, s["epochs"], s["best_epoch"] + 1)
         if "noise" in s:
             n = s["noise"]
             log.info("BC %s noise (bc.fit_noise): mean action scale %.3f -> %.3f, validation "
