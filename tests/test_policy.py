@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from ppgail.models.mlp import batched_layers, bias_relu_
-from ppgail.models.policy import ModularPolicy, aggregate
+from ppgail.models.policy import R_MIN, ModularPolicy, aggregate, polar_channels
 
 HIDDEN = (16, 8, 4)
 
@@ -42,10 +42,11 @@ def test_shapes_range_and_attention_with_masks():
     assert torch.all(wp[~mp] == 0)
 
 
+@pytest.mark.parametrize("inputs", ["raw", "polar"])
 @pytest.mark.parametrize("deterministic", [True, False])
-def test_masked_neighbours_do_not_change_the_action_bit_for_bit(deterministic):
+def test_masked_neighbours_do_not_change_the_action_bit_for_bit(deterministic, inputs):
     torch.manual_seed(0)
-    pol = ModularPolicy(5, HIDDEN)
+    pol = ModularPolicy(5, HIDDEN, inputs=inputs)
     x, mask = _inputs()
     x2 = x.clone()
     x2[~mask] = torch.randn(int((~mask).sum()), 5) * 100  # garbage in masked rows
@@ -69,8 +70,9 @@ def test_masked_neighbours_do_not_change_the_action_bit_for_bit(deterministic):
     assert torch.equal(res[0], res[1])
 
 
-def test_garbage_in_masked_rows_cannot_reach_the_gradients():
-    pol = ModularPolicy(5, HIDDEN)
+@pytest.mark.parametrize("inputs", ["raw", "polar"])
+def test_garbage_in_masked_rows_cannot_reach_the_gradients(inputs):
+    pol = ModularPolicy(5, HIDDEN, inputs=inputs)
     x, mask = _inputs()
     x[~mask] = float("nan")
     pol(x, mask, deterministic=True).sum().backward()
@@ -111,10 +113,11 @@ def test_aggregation_is_equation_7():
     torch.testing.assert_close(a2[0], torch.sigmoid((e / e.sum() * a_i[0, :2]).sum()))
 
 
+@pytest.mark.parametrize("inputs", ["raw", "polar"])
 @pytest.mark.parametrize("block", [None, 1, 2, 64])
-def test_population_equals_separate_forward_passes(block):
+def test_population_equals_separate_forward_passes(block, inputs):
     torch.manual_seed(0)
-    pol = ModularPolicy(5, HIDDEN)
+    pol = ModularPolicy(5, HIDDEN, inputs=inputs)
     p = 5
     pin, an = _population(pol, p)
     x, mask = _inputs(shape=(3, 4), n=7, p=p)
@@ -124,7 +127,7 @@ def test_population_equals_separate_forward_passes(block):
         sto, att = pol.population_forward(pin, an, x, mask, noise=noise, block=block,
                                           return_attention=True)
     for k in range(p):
-        q = ModularPolicy(5, HIDDEN)
+        q = ModularPolicy(5, HIDDEN, inputs=inputs)
         q.set_flat("pin", pin[k])
         q.set_flat("an", an[k])
         with torch.no_grad():
@@ -212,3 +215,84 @@ def test_cuda_population_matches_cpu():
     gpu = pol.cuda().population_forward(pin.cuda(), an.cuda(), x.cuda(), mask.cuda(),
                                         deterministic=True)
     torch.testing.assert_close(gpu.cpu(), cpu, rtol=1e-4, atol=1e-5)
+
+
+def test_polar_channels_are_log_range_and_unit_bearing():
+    # prey rows: flag, dx, dy, vx, vy -> + log r, dx / r, dy / r
+    x = torch.tensor([[1.0, 0.03, -0.04, 0.5, 0.0], [0.0, 0.0, 0.0, 0.1, 0.2]])
+    out = polar_channels(x, 1)
+    assert out.shape == (2, 8) and torch.equal(out[:, :5], x)
+    torch.testing.assert_close(out[0, 5:], torch.tensor([torch.log(torch.tensor(0.05)), 0.6, -0.8]))
+    # a neighbour on the focal's position: r floored, bearing 0, never NaN
+    torch.testing.assert_close(out[1, 5:], torch.tensor([torch.log(torch.tensor(R_MIN)), 0.0, 0.0]))
+    # the predator's rows have no flag: (dx, dy) are channels 0, 1
+    pol = ModularPolicy(4, HIDDEN, inputs="polar")
+    assert pol.xy_offset == 0 and pol.pin.in_features == 7 and pol.in_features == 4
+
+
+def test_polar_inputs_widen_only_the_networks():
+    """``inputs=polar`` changes what the networks see (so the flat size), not the state
+    tensors: the input check and the ValueNet's width stay the state channels."""
+    raw, polar = ModularPolicy(5, HIDDEN), ModularPolicy(5, HIDDEN, inputs="polar")
+    assert polar.flat_dim("pin") - raw.flat_dim("pin") == 3 * HIDDEN[0]
+    assert polar.flat_dim("an") - raw.flat_dim("an") == 3 * HIDDEN[0]
+    x, mask = _inputs()
+    seen = polar.net_input(x, mask)
+    torch.testing.assert_close(seen[..., 6:].norm(dim=-1)[mask], torch.ones(int(mask.sum())))
+    assert torch.all(seen[~mask] == 0)
+    with pytest.raises(ValueError, match=r"must be \[\.\.\., N, 5\]"):
+        polar(torch.zeros(2, 6, 8), None)
+
+
+def test_inputs_from_cfg_checkpoint_kwargs_and_bad_value():
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.create({"hidden": list(HIDDEN), "sigma_min": 1e-3, "inputs": "polar"})
+    pol = ModularPolicy.from_cfg(cfg, 5)
+    assert pol.inputs == "polar" and pol.init_kwargs()["inputs"] == "polar"
+    again = ModularPolicy(**pol.init_kwargs())
+    again.load_state_dict(pol.state_dict())
+    x, mask = _inputs()
+    assert torch.equal(again(x, mask, deterministic=True), pol(x, mask, deterministic=True))
+    # a checkpoint written before the option has no "inputs": the thesis' raw rows
+    old = {k: v for k, v in pol.init_kwargs().items() if k != "inputs"}
+    assert ModularPolicy(**old).inputs == "raw"
+    with pytest.raises(ValueError, match=r"policy.inputs must be one of \['raw', 'polar'\], got 'cartesian'"):
+        ModularPolicy.from_cfg(OmegaConf.merge(cfg, {"inputs": "cartesian"}), 5)
+    with pytest.raises(ValueError, match="polar needs the"):
+        ModularPolicy(2, HIDDEN, inputs="polar")
+
+
+def _repulsion(n, g):
+    """Four neighbours within 0.06 of the focal (3 units of a 50 x 50 arena, in the features'
+    arena-diagonal unit); the focal turns away from the nearest one, as a Couzin prey in
+    its repulsion zone does."""
+    d = (torch.rand(n, 4, 2, generator=g) * 2 - 1) * 0.06
+    x = torch.cat([d, torch.rand(n, 4, 2, generator=g) * 2 - 1], -1)
+    near = d[torch.arange(n), d.norm(dim=-1).argmin(-1)]
+    return x, torch.where(near[:, 1] > 0, 0.1, 0.9)  # neighbour on the left -> turn right
+
+
+def _fit(inputs, steps=300):
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(1)
+    pol = ModularPolicy(4, HIDDEN, inputs=inputs)
+    opt = torch.optim.Adam(pol.parameters(), 3e-3)
+    (x, y), (xv, yv) = _repulsion(2048, g), _repulsion(1024, g)
+    for _ in range(steps):
+        b = torch.randint(0, 2048, (128,), generator=g)
+        loss = ((pol(x[b], None, deterministic=True) - y[b]) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        return float(((pol(xv, None, deterministic=True) - yv) ** 2).mean())
+
+
+def test_polar_inputs_learn_the_turn_away_from_a_close_neighbour():
+    """The reason for ``policy.inputs=polar``: at the scale of a repulsion zone the raw
+    ``(dx, dy)`` rows leave the side of the nearest neighbour unresolved in 300 steps (MSE
+    at the constant baseline of 0.16), the polar rows learn it."""
+    polar, raw = _fit("polar"), _fit("raw")
+    assert polar < 0.05, polar
+    assert polar < raw / 3, (polar, raw)

@@ -5,3 +5,5 @@ sigma_min: 1.0e-3         # small constant added after softplus
 # ~2 x L2). Ignored on CUDA (one block). See benchmarks/README.md "Policy forward".
 block_bytes: 4194304
 noise: per_neighbour     # per_neighbour (eq. 6-7, thesis) | pooled (one Gaussian after the attention pooling)
+inputs: raw              # raw (eq. 2-4, thesis) | polar: log r and the unit bearing of each neighbour appended
+                         # (ppgail.models.policy.polar_channels; docs/training.md)

@@ -101,6 +101,7 @@ def policy_map(
     p0 = next(policy.parameters())
     grid = torch.linspace(-extent, extent, n_grid, dtype=p0.dtype, device=p0.device)
     x = map_features(grid, grid, n_dirs, dist_scale, speed, flag)
+    x = policy.net_input(x, None)  # what PIN and AN see (policy.inputs)
     mu = policy.pin(x)[..., 0]
     logit = policy.an(x)[..., 0]
     turn = torch.rad2deg(turn_from_action(torch.sigmoid(mu), max_turn)).mean(-1)

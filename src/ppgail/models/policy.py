@@ -19,6 +19,14 @@ For a focal agent with neighbours ``i = 1..N`` (features ``x_i``, eq. 2-4):
   pooling, ``N(sum w_i mu_i, (sum w_i sigma_i)^2)``. :meth:`ModularPolicy.distribution` gives
   this Gaussian's ``(loc, scale)`` in either mode (log-probs for PPO, reparameterised
   samples for BPTT; :func:`gaussian`).
+* ``policy.inputs`` (issue 12): ``raw`` (the thesis) feeds PIN and AN the state channels of
+  eq. 2-4 as they are. ``polar`` appends, per neighbour, ``log r`` and the unit bearing
+  ``(dx / r, dy / r)`` of the relative position (``r = |(dx, dy)|`` in the features' own
+  distance unit, :func:`polar_channels`). The Couzin rules act on exactly these: zones are
+  thresholds on ``r`` and every rule points along a unit vector; with the distances divided by
+  the arena diagonal a repulsion zone of 2 units is ``r < 0.03``, a scale at which a ReLU MLP of
+  ``(dx, dy)`` hardly resolves the direction ``d / r`` (docs/results.md, session 18). The state
+  tensors, the encoder and the critics are unchanged; only the policy's first layers widen.
 
 Two evaluation paths with the same aggregation (:func:`aggregate`):
 
@@ -48,6 +56,23 @@ DEFAULT_BLOCK_BYTES = 4 * 2**20  # working set per cache block on CPU (about L2 
 
 
 NOISE_MODES = ("per_neighbour", "pooled")
+INPUT_MODES = ("raw", "polar")
+POLAR_CHANNELS = 3  # log r, dx / r, dy / r
+R_MIN = 1e-4  # floor of r in polar_channels (a normalised distance; 0.007 units in a 50 x 50 arena)
+
+
+def check_input_mode(mode: str, name: str = "policy.inputs") -> str:
+    if mode not in INPUT_MODES:
+        raise ValueError(f"{name} must be one of {list(INPUT_MODES)}, got {mode!r}")
+    return mode
+
+
+def polar_channels(x: torch.Tensor, offset: int) -> torch.Tensor:
+    """``x [..., F]`` with ``(log r, dx / r, dy / r)`` appended, where ``(dx, dy)`` are the
+    channels ``offset, offset + 1`` (eq. 2) and ``r`` is floored at :data:`R_MIN`."""
+    d = x[..., offset:offset + 2]
+    r = torch.linalg.vector_norm(d, dim=-1, keepdim=True).clamp_min(R_MIN)
+    return torch.cat([x, torch.log(r), d / r], dim=-1)
 
 
 def check_noise_mode(mode: str, name: str = "policy.noise") -> str:
@@ -162,6 +187,8 @@ class ModularPolicy(nn.Module):
         block_bytes: CPU cache-block size of :meth:`population_forward`.
         noise: ``"per_neighbour"`` (eq. 6-7, the thesis) or ``"pooled"`` (one Gaussian
             after the attention pooling, :func:`gaussian`), in both forward paths.
+        inputs: ``"raw"`` (the thesis) or ``"polar"`` (:func:`polar_channels` appended to
+            every neighbour row before PIN and AN), in every forward path.
     """
 
     def __init__(
@@ -171,9 +198,11 @@ class ModularPolicy(nn.Module):
         sigma_min: float = 1e-3,
         block_bytes: int = DEFAULT_BLOCK_BYTES,
         noise: str = "per_neighbour",
+        inputs: str = "raw",
     ):
         super().__init__()
         self.noise = check_noise_mode(noise)
+        self.inputs = check_input_mode(inputs)
         hidden = tuple(int(h) for h in hidden)
         if len(hidden) == 0 or any(h <= 0 for h in hidden):
             raise ValueError(f"policy hidden widths must be positive, got {hidden}")
@@ -183,26 +212,33 @@ class ModularPolicy(nn.Module):
         self.hidden = hidden
         self.sigma_min = float(sigma_min)
         self.block_bytes = int(block_bytes)
-        self.pin = MLP(self.in_features, hidden, 2)
-        self.an = MLP(self.in_features, hidden, 1)
+        if self.inputs == "polar" and self.in_features < 4:
+            raise ValueError(f"policy.inputs=polar needs the (dx, dy, vx, vy) channels, "
+                             f"got {self.in_features} state channels")
+        # (dx, dy) follow the predator flag of a prey row (ppgail.data.features)
+        self.xy_offset = self.in_features - 4
+        n_in = self.in_features + (POLAR_CHANNELS if self.inputs == "polar" else 0)
+        self.pin = MLP(n_in, hidden, 2)
+        self.an = MLP(n_in, hidden, 1)
 
     # -- construction / checkpoint -------------------------------------------------------
     def init_kwargs(self) -> dict:
         """Constructor arguments (stored in checkpoints)."""
         return {"in_features": self.in_features, "hidden": list(self.hidden),
                 "sigma_min": self.sigma_min, "block_bytes": self.block_bytes,
-                "noise": self.noise}
+                "noise": self.noise, "inputs": self.inputs}
 
     @classmethod
     def from_cfg(cls, policy_cfg, in_features: int) -> ModularPolicy:
         """From the ``policy`` config group (``hidden``, ``sigma_min``, optional
-        ``block_bytes`` and ``noise``)."""
+        ``block_bytes``, ``noise`` and ``inputs``)."""
         return cls(
             in_features,
             hidden=tuple(policy_cfg.hidden),
             sigma_min=float(policy_cfg.sigma_min),
             block_bytes=int(policy_cfg.get("block_bytes", DEFAULT_BLOCK_BYTES)),
             noise=check_noise_mode(str(policy_cfg.get("noise", "per_neighbour"))),
+            inputs=check_input_mode(str(policy_cfg.get("inputs", "raw"))),
         )
 
     # -- flat views (ES perturbs PIN and AN separately) -----------------------------------
@@ -254,6 +290,13 @@ class ModularPolicy(nn.Module):
         if mask is not None and mask.dtype != torch.bool:
             raise ValueError(f"mask must be bool (True = neighbour present), got {mask.dtype}")
 
+    def net_input(self, x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+        """The rows PIN and AN see: the polar channels appended (``inputs=polar``), and a
+        masked row all zero, so its content cannot reach the output or the gradients."""
+        fill = (lambda t: t.masked_fill(~mask[..., None], 0.0)) if mask is not None else (lambda t: t)
+        x = fill(x)  # first, so no NaN of a masked row reaches log r
+        return fill(polar_channels(x, self.xy_offset)) if self.inputs == "polar" else x
+
     def forward(
         self,
         x: torch.Tensor,
@@ -265,8 +308,7 @@ class ModularPolicy(nn.Module):
     ):
         """``x [..., N, F]``, ``mask [..., N]`` -> action ``[...]`` in [0, 1] (, attention)."""
         self._check(x, mask, lead=0)
-        if mask is not None:  # masked rows -> 0, so their content cannot reach the gradients
-            x = x.masked_fill(~mask[..., None], 0.0)
+        x = self.net_input(x, mask)
         pin = self.pin(x)
         logits = self.an(x)[..., 0]
         return aggregate(pin[..., 0], pin[..., 1], logits, mask, self.sigma_min,
@@ -278,8 +320,7 @@ class ModularPolicy(nn.Module):
         has the same law as :meth:`forward` in either noise mode, so ``Normal(loc, scale)``
         gives exact log-probabilities (PPO) and reparameterised samples (BPTT)."""
         self._check(x, mask, lead=0)
-        if mask is not None:
-            x = x.masked_fill(~mask[..., None], 0.0)
+        x = self.net_input(x, mask)
         pin = self.pin(x)
         loc, scale, _ = gaussian(pin[..., 0], pin[..., 1], self.an(x)[..., 0], mask,
                                  self.sigma_min, self.noise)
@@ -289,7 +330,7 @@ class ModularPolicy(nn.Module):
         """Population members per cache block for ``rows`` rows per member."""
         if device.type != "cpu":
             return 1 << 30
-        widths = [self.in_features, *self.hidden]
+        widths = [self.pin.in_features, *self.hidden]
         per_row = max(a + b for a, b in zip(widths[:-1], widths[1:], strict=True)) * 4
         return max(1, self.block_bytes // max(1, rows * per_row))
 
@@ -318,6 +359,8 @@ class ModularPolicy(nn.Module):
             action ``[P, ...]`` in [0, 1] (and attention ``[P, ..., N]``).
         """
         self._check(x, mask, lead=1)
+        if self.inputs == "polar":
+            x = polar_channels(x, self.xy_offset)
         p, feat = x.shape[0], x.shape[-1]
         lead_shape = x.shape[:-1]
         rows = x[0, ..., 0].numel()

@@ -100,7 +100,7 @@ def _frames(policy: ModularPolicy, x, mask, agent_mask, idx, n_frames: int,
     w, t, a = where.unbind(-1)
     xs = x[idx[w], t, a][..., :-1]  # [F, N, C]
     ms = mask[idx[w], t, a]
-    xs = xs.masked_fill(~ms[..., None], 0.0)
+    xs = policy.net_input(xs, ms)  # what PIN and AN see (policy.inputs)
     with torch.no_grad():
         hidden = _last_hidden(policy.pin, xs)
         mu = MLP.layer(hidden, policy.pin.linears[-1], relu=False)[..., 0]  # PIN's output, once
