@@ -89,6 +89,14 @@ def test_evaluate_writes_summary_and_figures(root, trained):
     assert set(feat.distance) == {"feat_sinkhorn", "feat_energy"}
     assert set(feat.role) == {"predator", "prey"} and (feat.repeats == 3).all()
     assert res.metrics["final/long/horizon"] == 20
+    # per channel: every source and channel, the reference at 0 against itself
+    marg = pd.read_csv(res.out_dir / "long_horizon_marginals.csv")
+    assert set(marg.source) == set(lt.source)
+    assert set(marg[marg.role == "predator"].feature) >= {"speed", "turn", "prey_dist"}
+    assert (marg[marg.source == "expert"].w1 == 0).all() and (marg.w1 >= 0).all()
+    for name in ("long_marginals.png", "long_turns.png", "long_horizon_marginals.csv"):
+        assert name in links, f"summary.md does not link {name}"
+    assert "- gail_last: predator `" in text
     for k in ("final/long/gail_best/pursuit_alignment_mean", "final/long/random/contact_rate",
               "final/long/expert/prey/feat_sinkhorn_mean",
               "final/long/gail_last/predator/feat_energy_in_band"):

@@ -26,7 +26,10 @@ feature distances (:mod:`ppgail.metrics.transition_features`, standardised on th
 train split) compare a random half of the reference episodes with the complementary half
 of each source's episodes (same initial states, same sizes), ``evaluate.feature_repeats``
 times; ``expert`` is the reference half against the other reference half (the band),
-``in_band`` means the source's mean is within the band's mean + 2 sd.
+``in_band`` means the source's mean is within the band's mean + 2 sd. Per feature channel,
+:mod:`ppgail.analysis.marginals` says where each source is furthest off (1-D Wasserstein of
+the standardised channel against the whole reference; ``long_horizon_marginals.csv``, a heat
+map and the turn histograms).
 """
 
 from __future__ import annotations
@@ -259,6 +262,7 @@ def write_source_tracks(path, st: dict, source: str, ctx, windows: list[int], st
 def report(ctx, out) -> None:
     """Section "Long-horizon comparison" of ``summary.md`` (module docstring)."""
     from ppgail.analysis import long_horizon_plots as plots
+    from ppgail.analysis import marginals
     from ppgail.analysis.report import markdown_table
     from ppgail.sim.rollout import initial_state
 
@@ -289,8 +293,10 @@ def report(ctx, out) -> None:
     stdz = fit_standardiser(ds, int(ev.feature_k), bool(ev.get("feature_headings", False)))
     feat = feature_table(states, "expert", stdz, int(ev.feature_repeats), int(ev.feature_points),
                          ctx.generator("long_horizon/features", "cpu"))
+    per_source = {s: stdz.features(st) for s, st in states.items()}
+    marg = marginals.marginal_table(per_source, stdz)
     for df, name in ((tab, "long_horizon.csv"), (summ, "long_horizon_summary.csv"),
-                     (feat, "long_horizon_features.csv")):
+                     (feat, "long_horizon_features.csv"), (marg, "long_horizon_marginals.csv")):
         out.csv(df, name)
     m = {"final/long/horizon": float(steps), "final/long/threat_radius": radius,
          "final/long/contact_distance": contact}
@@ -312,6 +318,14 @@ def report(ctx, out) -> None:
     if npred and gail:
         out.fig(plots.pursuit_panels(series, ("expert", gail), ctx.units), "long_pursuit.png")
         links.insert(0, "![pursuit](long_pursuit.png)")
+    out.fig(marginals.heatmap(marg), "long_marginals.png")
+    out.fig(marginals.turn_histograms(per_source, stdz, float(ctx.arena.max_turn)), "long_turns.png")
+    off = []
+    for src in (s for s in states if s != "expert"):
+        worst = marginals.largest(marg, src)
+        off.append(f"- {src}: " + "; ".join(
+            f"{role} " + ", ".join(f"`{f}` {w:.2f}" for f, w in top)
+            for role, top in worst.items()))
     files = []
     for s, st in states.items():
         p = write_source_tracks(out.dir / "tracks" / f"{s}.parquet", st, s, ctx,
@@ -338,5 +352,8 @@ def report(ctx, out) -> None:
         "\n\n" + markdown_table(summ[cols], ".3g")
         + "\n\nEncoder-free feature distances (mean over half splits; `expert` = the band; "
         "[csv](long_horizon_features.csv)):\n\n" + markdown_table(feat_show, ".3g")
+        + "\n\nWhere each source is furthest from the expert, per feature channel (1-D "
+        "Wasserstein of the standardised channel, in expert sd; [csv](long_horizon_marginals.csv), "
+        "![marginals](long_marginals.png), ![turns](long_turns.png)):\n\n" + "\n".join(off)
         + "\n\nTracks tables: " + ", ".join(files) + "\n\n" + "\n\n".join(links),
     )
