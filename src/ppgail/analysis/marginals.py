@@ -67,7 +67,7 @@ def largest(table: pd.DataFrame, source: str, n: int = 3) -> dict[str, list[tupl
 
 
 def heatmap(table: pd.DataFrame, ref: str = "expert"):
-    """One heat map per role: channels (rows) x sources (columns), cells ``w1``."""
+    """One heat map per role, stacked: channels (rows) x sources (columns), cells ``w1``."""
     import matplotlib.pyplot as plt
     import seaborn as sns
 
@@ -79,21 +79,37 @@ def heatmap(table: pd.DataFrame, ref: str = "expert"):
     if not roles:
         raise ValueError(f"no source besides the reference {ref!r} to draw")
     sizes = [tab[tab.role == r].feature.nunique() for r in roles]
-    fig, axes = plt.subplots(1, len(roles), figsize=(4.2 + 1.1 * tab.source.nunique() * len(roles),
-                                                     0.9 + 0.38 * max(sizes)), squeeze=False)
+    fig, axes = plt.subplots(len(roles), 1, figsize=(3.0 + 1.2 * tab.source.nunique(),
+                                                     1.6 * len(roles) + 0.36 * sum(sizes)),
+                             squeeze=False, gridspec_kw={"height_ratios": sizes})
     vmax = max(0.5, float(tab.w1.max()))
-    for ax, role in zip(axes[0], roles, strict=True):
+    for ax, role in zip(axes[:, 0], roles, strict=True):
         g = tab[tab.role == role]
         piv = g.pivot(index="feature", columns="source", values="w1").reindex(
-            list(dict.fromkeys(g.feature)))
+            index=list(dict.fromkeys(g.feature)), columns=list(dict.fromkeys(g.source)))
         sns.heatmap(piv, ax=ax, annot=True, fmt=".2f", cmap="rocket_r", vmin=0.0, vmax=vmax,
-                    cbar=ax is axes[0, -1], annot_kws={"fontsize": 7})
+                    cbar=True, annot_kws={"fontsize": 7})
         ax.set_title(f"{role}: 1-D Wasserstein to the {ref} (expert sd)")
         ax.set_xlabel("")
         ax.set_ylabel("")
-        ax.tick_params(axis="x", rotation=35)
-    fig.tight_layout()
+        ax.set_xticks(ax.get_xticks(), ax.get_xticklabels(), rotation=30, ha="right")
+    fig.tight_layout(h_pad=1.5)
     return fig
+
+
+# the variants of a learned source share its colour and differ by line style
+LINES = {"gail_best": ("gail", "-"), "gail_last": ("gail", "--"),
+         "expert_predator_gail_prey": ("#9467bd", "-."),
+         "gail_predator_expert_prey": ("#8c564b", ":"),
+         "bc_predator_gail_prey": ("#17becf", "-."), "gail_predator_bc_prey": ("#bcbd22", ":")}
+
+
+def _line(source: str) -> tuple[str, object]:
+    from ppgail.analysis.style import SOURCE_COLORS, source_color
+
+    colour, ls = LINES.get(source, (source, "-"))
+    return (SOURCE_COLORS[colour] if colour in SOURCE_COLORS else
+            colour if colour.startswith("#") else source_color(colour)), ls
 
 
 def turn_histograms(feats: dict[str, dict[str, torch.Tensor]], standardiser: Standardiser,
@@ -102,7 +118,7 @@ def turn_histograms(feats: dict[str, dict[str, torch.Tensor]], standardiser: Sta
     dotted lines at ``± max_turn`` (radians), where a clipped turner piles up."""
     import matplotlib.pyplot as plt
 
-    from ppgail.analysis.style import source_color, use_style
+    from ppgail.analysis.style import use_style
 
     use_style()
     roles = [r for r in standardiser.mean if r in feats.get(ref, {})]
@@ -119,11 +135,11 @@ def turn_histograms(feats: dict[str, dict[str, torch.Tensor]], standardiser: Sta
             if role not in by or by[role].shape[0] == 0:
                 continue
             deg = np.degrees(by[role][:, j].double().cpu().numpy() * s + m)
-            colour = source_color("gail" if src.startswith("gail") else src)
+            colour, ls = _line(src)
             if src == ref:
                 ax.hist(deg, edges, density=True, color=colour, alpha=0.3, label=src)
             else:
-                ax.hist(deg, edges, density=True, histtype="step", lw=1.4, color=colour,
+                ax.hist(deg, edges, density=True, histtype="step", lw=1.5, ls=ls, color=colour,
                         label=src)
         for v in (-np.degrees(max_turn), np.degrees(max_turn)):
             ax.axvline(v, color="0.4", ls=":", lw=1)
