@@ -93,12 +93,16 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     assert dict(chase.trainer.max_transitions) == {"prey": 8192} and chase.trainer.world_steps == 192
     assert (chase.train.init_steps, chase.train.init_episodes, chase.train.time_budget_s) == (200, 4, 1200)
     assert chase.train.long_eval.every == 10 and dict(chase.critic.input) == {"predator": "features", "prey": "embedding"}
+    # polar neighbour rows for the chase default (session 18); every thesis experiment keeps eq. 2-4
+    assert chase.policy.inputs == "polar"
+    assert compose(["expert=couzin_predator_prey", "lever=none"]).policy.inputs == "raw"
     old = compose(["expert=couzin_predator_prey", "trainer=ppo_predator", "lever=bc_kept"])
     assert list(old.trainer.roles) == ["predator"] and old.train.init_steps == 50
     assert t4.trainer.name == "es" and t4.trainer.get("roles") is None
     assert compose(["expert=couzin_predator_prey", "lever=none"]).train.bc_weight == 0.0
     assert dict(t4.critic.predator) == {"lr": 2e-4, "lambda_gp": 10.0, "noise": 0.005, "balance": 2}
     t5 = compose(["experiment=thesis_video"])
+    assert {t.policy.inputs for t in (t3, t4, t5)} == {"raw"}
     assert (t5.expert.name, t5.train.num_generations, t5.env.width, t5.env.max_turn) == ("video", 4000, 2160.0, 0.314)
     assert t5.critic.predator.lr == 1e-4 and "bc_pretrain" in active_stabilisers(t5)
     for name, missing in (("no_ema", "ema"), ("no_es_clip", "es_clip"), ("no_disc_noise", "disc_noise")):
