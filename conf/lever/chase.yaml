@@ -6,7 +6,8 @@
 # 10 iterations, 1200 s of training. With expert=couzin_predator_prey's trainer=ppo (both roles).
 # Since session 18 the policies read polar neighbour rows (policy.inputs=polar: log r and the
 # unit bearing appended; docs/results.md "Polar neighbour rows"): BC then resolves the repulsion
-# zone, and GAIL's last policies had both feature Sinkhorns in their bands on every seed measured.
+# zone, and GAIL's last policies had both feature Sinkhorns in their bands on three of four
+# seeds; on two of them a loud untrained predator noise cost the chase.
 # ES moves the prey off BC by a random walk (its fitness ranks the members by the BC term, and
 # the rank-normalised, clipped step has a fixed size), losing the flee; PPO's gradient step keeps it.
 lever_name: chase
