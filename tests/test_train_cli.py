@@ -93,9 +93,10 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     assert dict(chase.trainer.max_transitions) == {"prey": 8192} and chase.trainer.world_steps == 192
     assert (chase.train.init_steps, chase.train.init_episodes, chase.train.time_budget_s) == (200, 4, 1200)
     assert chase.train.long_eval.every == 10 and dict(chase.critic.input) == {"predator": "features", "prey": "embedding"}
-    # polar neighbour rows for the chase default (session 18); every thesis experiment keeps eq. 2-4
-    assert chase.policy.inputs == "polar"
-    assert compose(["expert=couzin_predator_prey", "lever=none"]).policy.inputs == "raw"
+    # polar neighbour rows are an option (session 18); the chase default and every thesis
+    # experiment keep the rows of eq. 2-4
+    assert chase.policy.inputs == "raw"
+    assert compose(["expert=couzin_predator_prey", "policy.inputs=polar"]).policy.inputs == "polar"
     old = compose(["expert=couzin_predator_prey", "trainer=ppo_predator", "lever=bc_kept"])
     assert list(old.trainer.roles) == ["predator"] and old.train.init_steps == 50
     assert t4.trainer.name == "es" and t4.trainer.get("roles") is None

@@ -4,10 +4,10 @@
 # their transitions per iteration, critics on 200-step rollouts from 4 starts, PPO worlds that
 # live 192 steps, a predator critic on relational features, the in-run 200-step judge every
 # 10 iterations, 1200 s of training. With expert=couzin_predator_prey's trainer=ppo (both roles).
-# Since session 18 the policies read polar neighbour rows (policy.inputs=polar: log r and the
-# unit bearing appended; docs/results.md "Polar neighbour rows"): BC then resolves the repulsion
-# zone, and GAIL's last policies had both feature Sinkhorns in their bands on three of four
-# seeds; on two of them a loud untrained predator noise cost the chase.
+# Polar neighbour rows (policy.inputs=polar, session 18; docs/results.md "Polar neighbour rows")
+# are an option, not this default: BC then resolves the repulsion zone and GAIL's last policies
+# had both feature Sinkhorns in band on three of five seeds, but on three of five a loud
+# untrained predator noise cost the chase, the fresh held-out seed 4 among them.
 # ES moves the prey off BC by a random walk (its fitness ranks the members by the BC term, and
 # the rank-normalised, clipped step has a fixed size), losing the flee; PPO's gradient step keeps it.
 lever_name: chase
@@ -25,5 +25,3 @@ trainer:
   max_transitions: {prey: 8192}
 critic:
   input: {predator: features, prey: embedding}
-policy:
-  inputs: polar             # the thesis' raw rows: policy.inputs=raw (or lever=none, as thesis_*)
