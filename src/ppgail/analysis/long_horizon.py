@@ -175,19 +175,25 @@ def metric_table(series: dict, ref_key: str = "expert") -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def episode_features(states: dict, standardiser) -> dict[str, list[dict[str, torch.Tensor]]]:
+    """``{source: [{role: standardised features [M, F]} per episode]}`` of states
+    ``{source: {"pos", "heading", "present"}}`` (one entry per initial state)."""
+    return {src: [standardiser.features({k: v[i:i + 1] for k, v in st.items()})
+                  for i in range(st["pos"].shape[0])] for src, st in states.items()}
+
+
 def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points: int,
-                  generator: torch.Generator, band: dict | None = None) -> pd.DataFrame:
+                  generator: torch.Generator, band: dict | None = None,
+                  feats: dict | None = None) -> pd.DataFrame:
     """Rows (source, role, distance): mean/sd over ``repeats`` half splits (module docstring).
     ``band`` (``{(role, distance): upper}``, from an earlier table of the same reference)
-    skips the reference-against-itself rows and judges against those edges instead."""
+    skips the reference-against-itself rows and judges against those edges instead.
+    ``feats``: :func:`episode_features` of ``states`` when the caller has them already."""
     e = states[ref_key]["pos"].shape[0]
     if e < 4:
         raise ValueError(f"the feature band needs >= 4 initial states, got {e} "
                          "(raise evaluate.horizon_episodes)")
-    feats = {}
-    for src, st in states.items():
-        per = [standardiser.features({k: v[i:i + 1] for k, v in st.items()}) for i in range(e)]
-        feats[src] = per
+    feats = episode_features(states, standardiser) if feats is None else feats
     vals: dict = {}
     for _ in range(int(repeats)):
         perm = torch.randperm(e, generator=generator).tolist()
@@ -291,9 +297,11 @@ def report(ctx, out) -> None:
         st["pos"], st["heading"], st["present"], npred, radius, contact)}
         for s, st in states.items()])
     stdz = fit_standardiser(ds, int(ev.feature_k), bool(ev.get("feature_headings", False)))
+    per_episode = episode_features(states, stdz)
     feat = feature_table(states, "expert", stdz, int(ev.feature_repeats), int(ev.feature_points),
-                         ctx.generator("long_horizon/features", "cpu"))
-    per_source = {s: stdz.features(st) for s, st in states.items()}
+                         ctx.generator("long_horizon/features", "cpu"), feats=per_episode)
+    per_source = {s: {r: torch.cat([ep[r] for ep in eps]) for r in eps[0]}
+                  for s, eps in per_episode.items()}
     marg = marginals.marginal_table(per_source, stdz)
     for df, name in ((tab, "long_horizon.csv"), (summ, "long_horizon_summary.csv"),
                      (feat, "long_horizon_features.csv"), (marg, "long_horizon_marginals.csv")):

@@ -16,7 +16,8 @@ def _mean(v: np.ndarray) -> np.ndarray:
         return np.nanmean(np.where(np.isfinite(v), v, np.nan), 0)
 
 
-def _colour(source: str) -> str:
+def colour_of(source: str) -> str:
+    """A source's colour: every ``gail*`` source (best, last, swaps) has GAIL's."""
     return source_color("gail" if source.startswith("gail") else source)
 
 
@@ -36,7 +37,7 @@ def metric_over_time(series: dict, metric: str, units: str, steps: int, ref: str
                     label="expert band (mean ± sd over episodes)")
     styles = {"gail_last": (0, (5, 2)), "random": (0, (1, 1.5))}
     for source, by in series.items():
-        ax.plot(t, _mean(by[metric]), color=_colour(source), lw=2.0 if source == ref else 1.6,
+        ax.plot(t, _mean(by[metric]), color=colour_of(source), lw=2.0 if source == ref else 1.6,
                 ls=styles.get(source, "-"), label=source)
     title, ylabel = label(metric, units)
     ax.set_title(f"{title} ({steps} steps)")
@@ -61,8 +62,8 @@ def pursuit_panels(series: dict, sources: tuple[str, ...], units: str):
             v = series[source][metric]
             t = np.arange(v.shape[1])
             for row in v:
-                ax.plot(t, row, color=_colour(source), lw=0.6, alpha=0.25)
-            ax.plot(t, _mean(v), color=_colour(source), lw=2.2, label=f"{source} (mean)")
+                ax.plot(t, row, color=colour_of(source), lw=0.6, alpha=0.25)
+            ax.plot(t, _mean(v), color=colour_of(source), lw=2.2, label=f"{source} (mean)")
             title, ylabel = label(metric, units)
             ax.set_title(f"{source}: {title}")
             ax.set_xlabel("time step")

@@ -97,19 +97,9 @@ def heatmap(table: pd.DataFrame, ref: str = "expert"):
     return fig
 
 
-# the variants of a learned source share its colour and differ by line style
-LINES = {"gail_best": ("gail", "-"), "gail_last": ("gail", "--"),
-         "expert_predator_gail_prey": ("#9467bd", "-."),
-         "gail_predator_expert_prey": ("#8c564b", ":"),
-         "bc_predator_gail_prey": ("#17becf", "-."), "gail_predator_bc_prey": ("#bcbd22", ":")}
-
-
-def _line(source: str) -> tuple[str, object]:
-    from ppgail.analysis.style import SOURCE_COLORS, source_color
-
-    colour, ls = LINES.get(source, (source, "-"))
-    return (SOURCE_COLORS[colour] if colour in SOURCE_COLORS else
-            colour if colour.startswith("#") else source_color(colour)), ls
+# the variants of one source share its colour (long_horizon_plots' rule) and differ by line style
+LINE_STYLES = {"gail_last": "--", "expert_predator_gail_prey": "-.", "gail_predator_expert_prey": ":",
+               "bc_predator_gail_prey": "-.", "gail_predator_bc_prey": ":"}
 
 
 def turn_histograms(feats: dict[str, dict[str, torch.Tensor]], standardiser: Standardiser,
@@ -118,6 +108,7 @@ def turn_histograms(feats: dict[str, dict[str, torch.Tensor]], standardiser: Sta
     dotted lines at ``± max_turn`` (radians), where a clipped turner piles up."""
     import matplotlib.pyplot as plt
 
+    from ppgail.analysis.long_horizon_plots import colour_of
     from ppgail.analysis.style import use_style
 
     use_style()
@@ -135,12 +126,11 @@ def turn_histograms(feats: dict[str, dict[str, torch.Tensor]], standardiser: Sta
             if role not in by or by[role].shape[0] == 0:
                 continue
             deg = np.degrees(by[role][:, j].double().cpu().numpy() * s + m)
-            colour, ls = _line(src)
             if src == ref:
-                ax.hist(deg, edges, density=True, color=colour, alpha=0.3, label=src)
+                ax.hist(deg, edges, density=True, color=colour_of(src), alpha=0.3, label=src)
             else:
-                ax.hist(deg, edges, density=True, histtype="step", lw=1.5, ls=ls, color=colour,
-                        label=src)
+                ax.hist(deg, edges, density=True, histtype="step", lw=1.5,
+                        ls=LINE_STYLES.get(src, "-"), color=colour_of(src), label=src)
         for v in (-np.degrees(max_turn), np.degrees(max_turn)):
             ax.axvline(v, color="0.4", ls=":", lw=1)
         ax.set_title(f"{role}: turn per step (limit ± {np.degrees(max_turn):.3g}°)")
