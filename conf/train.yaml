@@ -73,6 +73,8 @@ train:
   time_budget_s: null        # stop after this many seconds of training (equal wall-clock ablations); null = no limit
   run_dir: null              # checkpoints; null = ${paths.gail}/<run_name or expert-confighash>
   bc_weight: 0.0            # >0: ES fitness minus bc_weight x BC MSE of each candidate (BC loss kept); or per role {predator: a, prey: b}
+  start_scale: null          # per role, e.g. {predator: 0.5}: the starting (BC) policy's noise row is shifted so its mean
+                             # pre-sigmoid action scale on training frames is this (BC leaves the noise untrained); null = as BC left it
   bc_batch: 16               # expert windows of that BC term per generation
   null_fitness: []           # null control: roles whose ES critic fitness is replaced by N(0,1) noise (BC term kept)
   encoder_epochs: 3          # VICReg epochs of the encoder a GAIL job trains when missing (fingerprinted);

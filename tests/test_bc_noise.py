@@ -170,3 +170,76 @@ def test_bc_loss_errors_and_fingerprint(make_cfg):
         validate_config(make_cfg("bc.loss=mae"))
     assert "bc.loss" not in expected(make_cfg(), "bc").items  # mse keeps BC's old fingerprint
     assert expected(make_cfg("bc.loss=nll"), "bc").items["bc.loss"] == "nll"
+
+
+@pytest.mark.parametrize("noise", ["per_neighbour", "pooled"])
+@pytest.mark.parametrize("target", [0.1, 0.5, 2.0])
+def test_set_scale_reaches_the_target_and_keeps_the_mean(noise, target):
+    """train.start_scale: one bias shift of the noise row gives the chosen mean scale on the
+    frames it was set on; the deterministic actions and the attention stay bit for bit."""
+    from ppgail.train.bc_noise import set_scale
+
+    torch.manual_seed(0)
+    pol = ModularPolicy(4, (16, 8), noise=noise)
+    x, mask, am = _expert_of(pol, 0.3)
+    s = x[..., :-1]
+    with torch.no_grad():
+        mean0 = pol(s, mask, deterministic=True)
+        w0 = pol.pin.linears[-1].weight.clone()
+    before, after = set_scale(pol, x, mask, am, torch.arange(96), target)
+    with torch.no_grad():
+        _, scale = pol.distribution(s, mask)
+    assert after == pytest.approx(target, rel=1e-5)
+    assert scale[am & mask.any(-1)].mean().item() == pytest.approx(target, rel=1e-5)  # all 96 windows' frames
+    assert before != pytest.approx(target, rel=1e-2)  # it did move the noise
+    assert torch.equal(mean0, pol(s, mask, deterministic=True))
+    assert torch.equal(w0, pol.pin.linears[-1].weight)  # only the noise row's bias changed
+
+
+def test_set_scale_errors():
+    from ppgail.train.bc_noise import set_scale
+
+    pol = ModularPolicy(4, (8,), sigma_min=0.2)
+    x, mask, am = _expert_of(pol, 0.5, b=8)
+    with pytest.raises(ValueError, match="positive"):
+        set_scale(pol, x, mask, am, torch.arange(8), 0.0)
+    with pytest.raises(ValueError, match="out of this policy's reach.*sigma_min=0.2"):
+        set_scale(pol, x, mask, am, torch.arange(8), 0.05)  # below the floor sigma_min sets
+    with pytest.raises(ValueError, match="no present focal agent"):
+        set_scale(pol, x, mask, torch.zeros_like(am), torch.arange(8), 0.5)
+
+
+def test_trainer_starts_from_bc_with_the_chosen_predator_noise(make_cfg, capsys):
+    """train.start_scale={predator: s}: the predator starts from BC with mean scale s on the
+    training split; the prey start as BC left them; the GAIL stage logs both scales."""
+    from ppgail.stages import gail as job
+    from ppgail.stages import inputs
+    from ppgail.train.gail import GailTrainer
+
+    cfg = make_cfg("expert=couzin_predator_prey", "stabiliser=[bc_pretrain]", "train.start_scale={predator: 0.37}")
+    ds = inputs.expert_dataset(cfg, "cpu")
+    bc = inputs.bc_policies(cfg, ds, "cpu")
+    tr = GailTrainer(cfg, ds, inputs.encoders(cfg, ds, "cpu"), torch.device("cpu"), bc=bc)
+    assert set(tr.start_scale) == {"predator"} and tr.start_scale["predator"][1] == pytest.approx(0.37, rel=1e-5)
+    t = ds.roles["predator"]
+    idx = ds.split["train"]
+    with torch.no_grad():
+        _, scale = tr.policies["predator"].distribution(t.x[idx][..., :-1], t.mask[idx])
+    valid = t.agent_mask[idx] & t.mask[idx].any(-1)
+    assert scale[valid].mean().item() == pytest.approx(0.37, rel=0.02)  # every training frame, not only the 20000
+    assert torch.equal(tr.policies["prey"].get_flat("pin"), bc["prey"].get_flat("pin"))
+    with pytest.raises(ValueError, match=r"names role\(s\) \['pike'\]"):
+        GailTrainer(make_cfg("expert=couzin_predator_prey", "stabiliser=[bc_pretrain]", "train.start_scale={pike: 0.5}"),
+                    ds, inputs.encoders(cfg, ds, "cpu"), torch.device("cpu"), bc=bc)
+    with pytest.raises(ValueError, match="must be null or per role"):
+        GailTrainer(make_cfg("expert=couzin_predator_prey", "stabiliser=[bc_pretrain]", "train.start_scale=0.5"),
+                    ds, inputs.encoders(cfg, ds, "cpu"), torch.device("cpu"), bc=bc)
+    from ppgail.config import ConfigError, validate_config
+
+    for bad in ("train.start_scale=0.5", "train.start_scale={predator: -1}"):
+        with pytest.raises(ConfigError, match="train.start_scale"):
+            validate_config(make_cfg("expert=couzin_predator_prey", bad))
+    capsys.readouterr()
+    job.run(make_cfg("expert=couzin_predator_prey", "stabiliser=[bc_pretrain]", "train.num_generations=1",
+                     "train.start_scale={predator: 0.37}"))
+    assert "start/predator/noise_scale=0.37," in capsys.readouterr().out  # logged at step 0 with the band

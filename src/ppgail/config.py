@@ -143,6 +143,9 @@ def validate_config(cfg: DictConfig) -> None:
     for key in ("train.bc_weight", "trainer.bc_weight"):
         _check(cfg, key, lambda v: per_role_ok(v, lambda e: float(e) >= 0),
                "a number >= 0, or one per role ({predator: a, prey: b})")
+    _check(cfg, "train.start_scale",
+           lambda v: isinstance(v, Mapping) and all(e is None or float(e) > 0 for e in v.values()),
+           "null, or a positive pre-sigmoid noise scale per role, e.g. {predator: 0.5}")
     _check(cfg, "bc.patience", lambda v: _int(v) >= 1, pos_int)
     _check(cfg, "bc.fit_noise", lambda v: isinstance(v, bool), "true or false")
     _check(cfg, "bc.loss", lambda v: v in ("mse", "nll"),

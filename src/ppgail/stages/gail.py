@@ -202,6 +202,8 @@ def run(cfg: DictConfig, callback=None) -> Summary:
                     base[f"baseline/{r}/{k}_std"] = b.std
             if ev.long.enabled:  # the reference of the long-horizon curves (training states)
                 base.update(ev.long.expert_metrics())
+            for r, (before, after) in trainer.start_scale.items():  # train.start_scale
+                base[f"start/{r}/noise_scale_before"], base[f"start/{r}/noise_scale"] = before, after
             spread = ev.embedding_spread()
             base.update({f"encoder/{r}/embedding_std": v for r, v in spread.items()})
             tracker.log_metrics(base, step=0)

@@ -163,3 +163,51 @@ def fit_noise(policy: ModularPolicy, x: torch.Tensor, mask: torch.Tensor, agent_
         last.weight[1].copy_(weight)
         last.bias[1].copy_(bias)
     return NoiseFit(ll0, ll1, s0, s1, len(train.target))
+
+
+def set_scale(policy: ModularPolicy, x: torch.Tensor, mask: torch.Tensor, agent_mask: torch.Tensor,
+              idx: torch.Tensor, target: float, n_frames: int = 20000,
+              generator: torch.Generator | None = None) -> tuple[float, float]:
+    """Set the policy's noise to a chosen level (``train.start_scale``, in place).
+
+    BC leaves the noise row untrained (module docstring), so the noise a GAIL run starts from
+    is whatever the shared PIN layers happen to put there. On the Couzin chase with polar
+    neighbour rows it ranged over 0.1-1.7 across seeds, and the seeds with a loud predator lost
+    the chase (docs/results.md, session 18). This shifts the bias of PIN's noise row by one
+    constant, so that the mean pre-sigmoid action scale over ``n_frames`` focal frames of the
+    windows ``idx`` equals ``target``. The shift is found with scipy's Brent root finder. The
+    mean's row, the attention and every other weight stay bit for bit, and so do the
+    deterministic actions. The mean scale rises strictly with the shift (softplus), so the
+    root is unique. Returns the mean scale ``(before, after)``."""
+    from scipy.optimize import brentq
+
+    target = float(target)
+    if not target > 0:
+        raise ValueError(f"train.start_scale must be a positive pre-sigmoid scale, got {target!r}")
+    last = policy.pin.linears[-1]
+    dev = last.weight.device
+    x, mask, agent_mask = x.to(dev), mask.to(dev), agent_mask.to(dev)
+    f = _frames(policy, x, mask, agent_mask, idx.to(dev), int(n_frames), generator)
+    if len(f.target) == 0:
+        raise ValueError("train.start_scale: the training split has no present focal agent")
+    weight, bias0 = last.weight[1].detach(), float(last.bias[1].detach())
+
+    def mean_scale(shift: float) -> float:
+        with torch.no_grad():
+            return float(_law(policy, f, weight, torch.tensor(bias0 + shift, dtype=weight.dtype,
+                                                               device=dev))[1].mean())
+
+    before = mean_scale(0.0)
+    lo, hi = -1.0, 1.0
+    while mean_scale(lo) > target and lo > -64:
+        lo *= 2
+    while mean_scale(hi) < target and hi < 64:
+        hi *= 2
+    if not mean_scale(lo) <= target <= mean_scale(hi):
+        raise ValueError(f"train.start_scale={target:g} is out of this policy's reach: a bias shift of "
+                         f"[{lo:g}, {hi:g}] gives mean scales {mean_scale(lo):.4g}-{mean_scale(hi):.4g} "
+                         f"(policy.sigma_min={policy.sigma_min:g} is the floor)")
+    shift = brentq(lambda s: mean_scale(s) - target, lo, hi, xtol=1e-10, rtol=1e-12)
+    with torch.no_grad():
+        last.bias[1] = bias0 + shift
+    return before, mean_scale(shift)
