@@ -89,9 +89,13 @@ def _last_hidden(mlp: MLP, x: torch.Tensor) -> torch.Tensor:
 
 
 def _frames(policy: ModularPolicy, x, mask, agent_mask, idx, n_frames: int,
-            generator: torch.Generator | None) -> _Frames:
+            generator: torch.Generator | None, field: str | None = None) -> _Frames:
+    """Up to ``n_frames`` focal frames of the windows ``idx``, on the policy's device;
+    ``field``: the option named in the error when there is none."""
     from ppgail.train.bc import target_actions  # bc imports this module
 
+    dev = policy.pin.linears[-1].weight.device
+    x, mask, agent_mask, idx = x.to(dev), mask.to(dev), agent_mask.to(dev), idx.to(dev)
     target, valid = target_actions(x[idx], mask[idx], agent_mask[idx])
     where = valid.nonzero()  # [K, 3]: window (within idx), frame, agent
     if len(where) > n_frames:
@@ -105,6 +109,8 @@ def _frames(policy: ModularPolicy, x, mask, agent_mask, idx, n_frames: int,
         hidden = _last_hidden(policy.pin, xs)
         mu = MLP.layer(hidden, policy.pin.linears[-1], relu=False)[..., 0]  # PIN's output, once
         logits = policy.an(xs)[..., 0]
+    if field is not None and len(w) == 0:
+        raise ValueError(f"{field}: the training split has no present focal agent")
     return _Frames(hidden, mu, logits, ms, target[w, t, a])
 
 
@@ -126,13 +132,9 @@ def fit_noise(policy: ModularPolicy, x: torch.Tensor, mask: torch.Tensor, agent_
     if int(n_frames) < 1:
         raise ValueError(f"bc.noise_frames must be an integer >= 1, got {n_frames!r}")
     last = policy.pin.linears[-1]
-    dev = last.weight.device
-    x, mask, agent_mask = x.to(dev), mask.to(dev), agent_mask.to(dev)
-    train = _frames(policy, x, mask, agent_mask, train_idx.to(dev), int(n_frames), generator)
-    if len(train.target) == 0:
-        raise ValueError("bc.fit_noise: the training split has no present focal agent")
+    train = _frames(policy, x, mask, agent_mask, train_idx, int(n_frames), generator, "bc.fit_noise")
     val = train if val_idx is None or len(val_idx) == 0 else _frames(
-        policy, x, mask, agent_mask, val_idx.to(dev), int(n_frames), generator)
+        policy, x, mask, agent_mask, val_idx, int(n_frames), generator)
     weight = last.weight[1].detach().clone().requires_grad_(True)
     bias = last.bias[1].detach().clone().requires_grad_(True)
 
@@ -186,10 +188,7 @@ def set_scale(policy: ModularPolicy, x: torch.Tensor, mask: torch.Tensor, agent_
         raise ValueError(f"train.start_scale must be a positive pre-sigmoid scale, got {target!r}")
     last = policy.pin.linears[-1]
     dev = last.weight.device
-    x, mask, agent_mask = x.to(dev), mask.to(dev), agent_mask.to(dev)
-    f = _frames(policy, x, mask, agent_mask, idx.to(dev), int(n_frames), generator)
-    if len(f.target) == 0:
-        raise ValueError("train.start_scale: the training split has no present focal agent")
+    f = _frames(policy, x, mask, agent_mask, idx, int(n_frames), generator, "train.start_scale")
     weight, bias0 = last.weight[1].detach(), float(last.bias[1].detach())
 
     def mean_scale(shift: float) -> float:
