@@ -151,6 +151,23 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
     assert "expert_swap" not in out.skipped
     lt = pd.read_csv(root / "lh" / "long_horizon.csv")
     assert {"expert_predator_gail_prey", "gail_predator_expert_prey"} <= set(lt.source)
+    # train.start_scale (the run's, via the checkpoint's config): BC with that noise, GAIL's start
+    st = at(root, EXPERT, *SMALL, "train.start_scale={predator: 0.3}")
+    _, ss, _, _ = evaluate.policy_sets(st, ds, ckpt, torch.device("cpu"))
+    assert list(ss) == ["gail_best", "gail_last", "bc", "bc_start", "random"]
+    t, idx = ds.roles["predator"], ds.split["train"]
+    x, m = t.x[idx][..., :-1], t.mask[idx]
+    valid = t.agent_mask[idx] & m.any(-1)
+    with torch.no_grad():
+        for src, want in (("bc_start", 0.3), ("bc", None)):
+            _, scale = ss[src]["predator"].distribution(x, m)
+            if want is not None:
+                assert scale[valid].mean().item() == pytest.approx(want, rel=0.02)
+            else:  # BC itself is untouched
+                assert scale[valid].mean().item() != pytest.approx(0.3, rel=0.02)
+        assert torch.equal(ss["bc_start"]["predator"](x, m, deterministic=True),
+                           ss["bc"]["predator"](x, m, deterministic=True))
+    assert ss["bc_start"]["prey"] is not ss["bc"]["prey"]
     bad = at(root, EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.threat_radius=0")
     with pytest.raises(ValueError, match="evaluate.threat_radius"):
         long_horizon.report(Context(bad, ds, arena, named, "arena units", torch.device("cpu"),

@@ -17,8 +17,9 @@ def _mean(v: np.ndarray) -> np.ndarray:
 
 
 def colour_of(source: str) -> str:
-    """A source's colour: every ``gail*`` source (best, last, swaps) has GAIL's."""
-    return source_color("gail" if source.startswith("gail") else source)
+    """A source's colour: every ``gail*`` source (best, last, swaps) has GAIL's, ``bc_start``
+    (BC with ``train.start_scale``'s noise) BC's."""
+    return source_color("gail" if source.startswith("gail") else "bc" if source == "bc_start" else source)
 
 
 def metric_over_time(series: dict, metric: str, units: str, steps: int, ref: str = "expert"):

@@ -98,7 +98,7 @@ def heatmap(table: pd.DataFrame, ref: str = "expert"):
 
 
 # the variants of one source share its colour (long_horizon_plots' rule) and differ by line style
-LINE_STYLES = {"gail_last": "--", "expert_predator_gail_prey": "-.", "gail_predator_expert_prey": ":",
+LINE_STYLES = {"gail_last": "--", "bc_start": "--", "expert_predator_gail_prey": "-.", "gail_predator_expert_prey": ":",
                "bc_predator_gail_prey": "-.", "gail_predator_bc_prey": ":"}
 
 

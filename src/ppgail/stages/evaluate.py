@@ -37,6 +37,7 @@ dataset of that expert (``paths.tensors``), and every result is written under
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,6 +67,7 @@ from ppgail.models.checkpoint import (
 )
 from ppgail.seeding import generator
 from ppgail.sim.arena import Arena
+from ppgail.train.bc_noise import start_scale
 
 __all__ = ["EvaluateError", "EvaluateResult", "latest_gail_run", "locate", "run"]
 SECTIONS = (long_horizon, flee, compare, policy_maps, prediction, leadership, clusters, movies)
@@ -96,7 +98,8 @@ class EvaluateResult:
 
 def policy_sets(cfg, ds, ckpt: Path, device) -> tuple[dict, dict, dict, dict]:
     """``(named, sources, meta, skipped)``: the located checkpoint (``named["gail"]``), BC when
-    ``paths.bc`` exists, and the long-horizon sources gail_best / gail_last / bc / random."""
+    ``paths.bc`` exists, and the long-horizon sources gail_best / gail_last / bc / random (and
+    ``bc_start``, BC with ``train.start_scale``'s noise, when that is set)."""
     where = f"the expert dataset {cfg.paths.tensors}"
     gail, meta = load_policies(ckpt, ds, cfg.policy, device, where)
     named, skipped = {"gail": gail}, {}
@@ -114,6 +117,10 @@ def policy_sets(cfg, ds, ckpt: Path, device) -> tuple[dict, dict, dict, dict]:
             named["bc"] = sources["bc"] = load_policies(bc_path, ds, cfg.policy, device, where)[0]
         except CheckpointError as err:  # a stale BC file must not stop the evaluation
             skipped["bc"] = str(err)
+        spec = cfg.train.get("start_scale")
+        if "bc" in sources and spec is not None:  # GAIL's starting point: BC with train.start_scale's noise
+            sources["bc_start"] = {r: copy.deepcopy(p) for r, p in sources["bc"].items()}
+            start_scale(sources["bc_start"], ds, spec, int(cfg.seed))
     else:
         skipped["bc"] = f"no BC checkpoint at {bc_path}"
     sources["random"] = random_policies(gail, generator(int(cfg.seed), "evaluate/random"), device)

@@ -31,6 +31,7 @@ training split, and reports the mean log-likelihood of the validation split befo
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import torch
@@ -210,3 +211,27 @@ def set_scale(policy: ModularPolicy, x: torch.Tensor, mask: torch.Tensor, agent_
     with torch.no_grad():
         last.bias[1] = bias0 + shift
     return before, mean_scale(shift)
+
+
+def start_scale(policies: dict, ds, spec, seed: int) -> dict[str, tuple[float, float]]:
+    """``train.start_scale`` (per role, e.g. ``{predator: 0.5}``): :func:`set_scale` on each
+    named role's policy in ``policies`` (in place), on the training split of the dataset ``ds``.
+    The GAIL trainer calls it on its starting (BC) policies, and the evaluate stage on a copy of
+    BC (its ``bc_start`` source), with the same frames. Returns ``{role: (before, after)}``."""
+    from ppgail.seeding import generator
+
+    if spec is None:
+        return {}
+    if not isinstance(spec, Mapping):
+        raise ValueError(f"train.start_scale must be null or per role, e.g. {{predator: 0.5}}, got {spec!r}")
+    unknown = sorted(set(spec) - set(policies))
+    if unknown:
+        raise ValueError(f"train.start_scale names role(s) {unknown}; this expert has {sorted(policies)}")
+    out = {}
+    for r, target in spec.items():
+        if target is None:
+            continue
+        t = ds.roles[r]
+        out[r] = set_scale(policies[r], t.x, t.mask, t.agent_mask, ds.split["train"], float(target),
+                           generator=generator(int(seed), f"start_scale/{r}"))
+    return out

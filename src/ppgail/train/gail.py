@@ -50,7 +50,6 @@ from __future__ import annotations
 import copy
 import math
 import time
-from collections.abc import Mapping
 
 import numpy as np
 import torch
@@ -73,6 +72,7 @@ from ppgail.train import grad_update, relational
 from ppgail.train import rewards as rw
 from ppgail.train import stabilisers as stab
 from ppgail.train.bc import AttackFrames
+from ppgail.train.bc_noise import start_scale
 from ppgail.train.gradcommon import trained_roles
 from ppgail.train.replay import CriticReplay, policy_batch
 from ppgail.train.stratify import (
@@ -163,7 +163,7 @@ class GailTrainer:
                     raise KeyError(f"the BC policies have no '{r}' policy (have {sorted(bc)})")
                 src = bc[r]
                 pol.load_state_dict(src.state_dict() if isinstance(src, torch.nn.Module) else src)
-        self.start_scale = self._set_start_scale(cfg.train.get("start_scale"))
+        self.start_scale = start_scale(self.policies, ds, cfg.train.get("start_scale"), seed)
         for p in self.policies.values():
             p.requires_grad_(False)
         self.critic_keys = self.roles if self.mode == "per_role" else ("joint",)
@@ -296,28 +296,6 @@ class GailTrainer:
     # -- configuration per critic ---------------------------------------------------------
     def critic_cfg(self, key: str):
         return self.cfg.critic["prey" if key == "joint" else key]
-
-    def _set_start_scale(self, spec) -> dict[str, tuple[float, float]]:
-        """``train.start_scale`` (per role): set the starting policy's noise to a chosen mean
-        pre-sigmoid scale on the training split (:func:`ppgail.train.bc_noise.set_scale`).
-        Returns ``{role: (scale before, after)}`` for the roles it set."""
-        if spec is None:
-            return {}
-        if not isinstance(spec, Mapping):
-            raise ValueError(f"train.start_scale must be null or per role, e.g. {{predator: 0.5}}, got {spec!r}")
-        unknown = sorted(set(spec) - set(self.roles))
-        if unknown:
-            raise ValueError(f"train.start_scale names role(s) {unknown}; this expert has {list(self.roles)}")
-        from ppgail.train.bc_noise import set_scale
-
-        out = {}
-        for r, target in spec.items():
-            if target is None:
-                continue
-            t = self.ds.roles[r]
-            out[r] = set_scale(self.policies[r], t.x, t.mask, t.agent_mask, self.ds.split["train"],
-                               float(target), generator=generator(int(self.cfg.seed), f"start_scale/{r}"))
-        return out
 
     def _critic_in_dim(self, key: str) -> int:
         from ppgail.models.critic import critic_in_dim
