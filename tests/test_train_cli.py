@@ -104,6 +104,7 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     assert dict(t4.critic.predator) == {"lr": 2e-4, "lambda_gp": 10.0, "noise": 0.005, "balance": 2}
     t5 = compose(["experiment=thesis_video"])
     assert {t.policy.inputs for t in (t3, t4, t5)} == {"raw"}
+    assert {t.train.start_scale for t in (t3, t4, t5)} == {None}  # BC's noise as the thesis leaves it
     assert (t5.expert.name, t5.train.num_generations, t5.env.width, t5.env.max_turn) == ("video", 4000, 2160.0, 0.314)
     assert t5.critic.predator.lr == 1e-4 and "bc_pretrain" in active_stabilisers(t5)
     for name, missing in (("no_ema", "ema"), ("no_es_clip", "es_clip"), ("no_disc_noise", "disc_noise")):
