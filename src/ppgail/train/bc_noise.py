@@ -199,13 +199,16 @@ def set_scale(policy: ModularPolicy, x: torch.Tensor, mask: torch.Tensor, agent_
 
     before = mean_scale(0.0)
     lo, hi = -1.0, 1.0
-    while mean_scale(lo) > target and lo > -64:
+    s_lo, s_hi = mean_scale(lo), mean_scale(hi)
+    while s_lo > target and lo > -64:
         lo *= 2
-    while mean_scale(hi) < target and hi < 64:
+        s_lo = mean_scale(lo)
+    while s_hi < target and hi < 64:
         hi *= 2
-    if not mean_scale(lo) <= target <= mean_scale(hi):
+        s_hi = mean_scale(hi)
+    if not s_lo <= target <= s_hi:
         raise ValueError(f"train.start_scale={target:g} is out of this policy's reach: a bias shift of "
-                         f"[{lo:g}, {hi:g}] gives mean scales {mean_scale(lo):.4g}-{mean_scale(hi):.4g} "
+                         f"[{lo:g}, {hi:g}] gives mean scales {s_lo:.4g}-{s_hi:.4g} "
                          f"(policy.sigma_min={policy.sigma_min:g} is the floor)")
     shift = brentq(lambda s: mean_scale(s) - target, lo, hi, xtol=1e-10, rtol=1e-12)
     with torch.no_grad():
