@@ -64,3 +64,77 @@ def test_the_figure_has_a_panel_per_role_and_radius_with_the_shares(ds):
     for ax in fig.axes:
         heights = sorted(round(p.get_height(), 6) for p in ax.patches)
         assert len(heights) == 2 and heights[-1] == pytest.approx(1.0, abs=0.02)  # the rule policy
+
+
+class Still(torch.nn.Module):
+    """Never turns (action 0.5): counts as not turning the expert's way on every frame."""
+
+    def forward(self, x, m, deterministic=True):
+        return torch.full(x.shape[:3], 0.5)
+
+
+def test_flee_check_passes_a_fleeing_bc_and_flags_one_at_chance(ds):
+    from ppgail.analysis.flee import flee_check, flee_warnings
+
+    good = flee_check({"prey": Rule("prey", -1), "predator": Rule("predator", 1)}, ds, radius=8.0)
+    assert {r: c["learned"] for r, c in good.items()} == {"prey": True, "predator": True}
+    assert good["prey"]["share"] == pytest.approx(1.0, abs=0.02) and good["prey"]["expert"] > 0.7
+    assert flee_warnings(good) == []
+    bad = flee_check({"prey": Still(), "predator": Rule("predator", 1)}, ds, radius=8.0)
+    assert bad["prey"]["share"] == 0.0 and not bad["prey"]["learned"] and bad["predator"]["learned"]
+    assert bad["prey"]["expert"] == good["prey"]["expert"]  # the same seeded windows
+    (line,) = flee_warnings(bad)
+    assert line.startswith("BC prey turn away from the predator on 0% of the ")
+    assert f"the expert on {bad['prey']['expert']:.0%}" in line and "within 8 units" in line
+
+
+def test_bc_training_stores_its_turn_check_and_the_check_warns_for_a_role_at_chance(make_cfg, caplog):
+    import logging
+
+    from ppgail.stages.inputs import bc_policies, expert_dataset
+    from ppgail.train.bc import load_bc, turn_check
+
+    cfg = make_cfg("expert=couzin_predator_prey", "bc.max_epochs=1")
+    data = expert_dataset(cfg, "cpu")
+    pols = bc_policies(cfg, data)
+    saved = torch.load(cfg.paths.bc, weights_only=False)
+    turns = saved["state"]["bc"]["prey"]["turn_share"]
+    assert set(turns) == {"share", "expert", "frames", "radius", "learned"} and turns["frames"] > 0
+    assert turns == turn_check(cfg, load_bc(cfg.paths.bc, data), data)["prey"]  # loaded = trained
+    still = {"prey": Still(), "predator": pols["predator"]}
+    with caplog.at_level(logging.WARNING, logger="ppgail.train.bc"):
+        turn_check(cfg, still, data)
+    assert any("BC prey turn away from the predator on 0%" in r.getMessage() for r in caplog.records)
+
+
+def test_bc_history_holds_the_turn_share_per_epoch_and_the_figure_draws_it(make_cfg):
+    from ppgail.analysis.bc_curves import figure, history_table
+    from ppgail.stages.inputs import expert_dataset
+    from ppgail.train.bc import train_bc
+
+    cfg = make_cfg("expert=couzin_predator_prey", "bc.max_epochs=2", "bc.patience=5")
+    data = expert_dataset(cfg, "cpu")
+    pols = train_bc(cfg, data, progress=False)
+    for role, res in pols.results.items():
+        shares = [row["val_turn_share"] for row in res.history]
+        assert len(shares) == 2 and all(0.0 <= v <= 1.0 for v in shares), role
+        expert = {row["expert_turn_share"] for row in res.history}
+        assert expert == {pols.turns[role]["expert"]}, role  # the same windows as the final check
+    # the best epoch's share is the final check's: the BC keeps the best epoch's weights
+    prey = pols.results["prey"]
+    assert prey.best_row["val_turn_share"] == pytest.approx(pols.turns["prey"]["share"])
+    df = history_table(pols.results)
+    assert {"val_turn_share", "expert_turn_share"} <= set(df.columns)
+    fig = figure(pols.results)
+    assert len(fig.axes) == 4  # a loss axis and a turn-share twin per role
+    twin = fig.axes[2]
+    assert twin.get_ylim() == (0.0, 1.0)
+
+
+def test_a_prey_only_expert_has_no_turn_share(make_cfg):
+    from ppgail.stages.inputs import expert_dataset
+    from ppgail.train.bc import train_bc
+
+    cfg = make_cfg("expert=couzin_prey", "bc.max_epochs=1")
+    pols = train_bc(cfg, expert_dataset(cfg, "cpu"), progress=False)
+    assert pols.turns == {} and "val_turn_share" not in pols.results["prey"].history[0]

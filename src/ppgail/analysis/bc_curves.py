@@ -6,6 +6,8 @@ frames and of the others are drawn beside the plain one: the prey learn the flee
 drop of the attack frames' error, and that drop first costs the other frames (schooling) part
 of their fit, which they win back only with more epochs (docs/results.md, session 17). A panel
 whose run stopped at ``bc.max_epochs`` before early stopping is titled "still improving".
+With one predator a second axis draws the share of validation frames near the target on which
+the role turns the expert's way, per epoch, beside the expert's own share (chance: 0.5).
 """
 
 from __future__ import annotations
@@ -55,6 +57,18 @@ def figure(results: Mapping):
         ax.set_title(f"BC {role}\n{res.epochs} epochs, {state}", fontsize=11)
         ax.set_xlabel("epoch")
         ax.set_ylabel("MSE of the deterministic action")
-        ax.legend(fontsize=8, loc="best", framealpha=0.85)
+        handles, labels = ax.get_legend_handles_labels()
+        if "val_turn_share" in df and df["val_turn_share"].notna().any():  # one predator: the turn
+            tw = ax.twinx()
+            tw.plot(df["epoch"], df["val_turn_share"], color="#7f7f7f", lw=1.4, marker=".",
+                    label="turns the expert's way (validation, near the target)")
+            tw.axhline(float(df["expert_turn_share"].iloc[0]), color="#7f7f7f", ls=(0, (1, 1)), lw=1.0,
+                       label="the expert's share")
+            tw.axhline(0.5, color="#bbbbbb", ls="-", lw=0.8)
+            tw.set_ylim(0.0, 1.0)
+            tw.set_ylabel("share of frames turning the expert's way")
+            h2, l2 = tw.get_legend_handles_labels()
+            handles, labels = handles + h2, labels + l2
+        ax.legend(handles, labels, fontsize=8, loc="best", framealpha=0.85)
     fig.tight_layout()
     return fig

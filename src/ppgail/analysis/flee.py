@@ -40,17 +40,18 @@ def _frames(x: torch.Tensor, mask: torch.Tensor, role: str, radius: float, dist_
     return near, x[..., 1].gather(-1, rng.argmin(-1, keepdim=True))[..., 0]
 
 
-def turn_rates(policies: dict, ds, idx: torch.Tensor, radii, per_chunk: int = 16) -> pd.DataFrame:
+def turn_rates(policies: dict, ds, idx: torch.Tensor, radii, per_chunk: int = 16,
+               roles=("predator", "prey")) -> pd.DataFrame:
     """One row per (source, role, radius): ``frames`` (the number of frames near the target)
     and ``share`` (turning the expert's way: away from the predator for prey, toward the nearest
     prey for the predator). ``policies``: ``{source: {role: policy}}``; the source ``expert``
-    (the dataset's actions) is added first."""
+    (the dataset's actions) is added first. ``roles``: the roles asked."""
     if int(ds.n_predators) != 1:
         raise ValueError("the flee section needs a predator-prey expert with one predator "
                          f"(this one has {int(ds.n_predators)})")
     scale = float(ds.scaling["dist_scale"])
     counts: dict[tuple, list[int]] = {}
-    for role in ("predator", "prey"):
+    for role in roles:
         t = ds.roles[role]
         sign = -1.0 if role == "prey" else 1.0
         for b in window_chunks(idx.to(t.x.device), per_chunk):
@@ -71,6 +72,72 @@ def turn_rates(policies: dict, ds, idx: torch.Tensor, radii, per_chunk: int = 16
     rows = [{"source": s, "role": role, "radius": r, "frames": n,
              "share": (k / n) if n else float("nan")} for (s, role, r), (n, k) in counts.items()]
     return pd.DataFrame(rows)
+
+
+def check_windows(ds, windows: int = 256, seed: int = 0) -> torch.Tensor:
+    """The windows :func:`flee_check` reads: up to ``windows`` of the validation split (the
+    training split when there is none), drawn with the named stream ``bc/turn_check``."""
+    from ppgail.seeding import generator
+
+    pool = ds.split.get("val")
+    if pool is None or not len(pool):
+        pool = ds.split["train"]
+    pool = pool.cpu()
+    return pool[torch.randperm(pool.numel(), generator=generator(int(seed), "bc/turn_check"))[:int(windows)]]
+
+
+def epoch_share(ds, role: str, radius: float = 8.0, windows: int = 256, seed: int = 0):
+    """``policy -> {"val_turn_share", "expert_turn_share"}`` of ``role`` on :func:`check_windows`,
+    for BC's per-epoch history (``ppgail.train.bc.fit_bc``'s ``epoch_metrics``); None without
+    exactly one predator."""
+    if int(ds.n_predators) != 1:
+        return None
+    idx = check_windows(ds, windows, seed)
+    ref = turn_rates({}, ds, idx, [float(radius)], roles=(role,)).set_index(["source", "role"])
+    expert = float(ref.loc[("expert", role), "share"])
+
+    def share(policy) -> dict[str, float]:
+        tab = turn_rates({"policy": {role: policy}}, ds, idx, [float(radius)],
+                         roles=(role,)).set_index(["source", "role"])
+        return {"val_turn_share": float(tab.loc[("policy", role), "share"]), "expert_turn_share": expert}
+
+    return share
+
+
+def flee_check(policies: dict, ds, radius: float = 8.0, windows: int = 256, seed: int = 0) -> dict[str, dict]:
+    """Does each role of ``policies`` (``{role: policy}``) turn the expert's way near its
+    target? ``{role: {"share", "expert", "frames", "learned"}}`` on up to ``windows`` validation
+    windows (the training split when there is none), drawn with the named stream
+    ``bc/turn_check`` of ``seed``, at ``radius`` arena units (:func:`turn_rates`).
+
+    ``learned`` is False when the share is nearer chance (0.5) than the expert's, i.e. below
+    ``(0.5 + expert) / 2``, and the expert's own share is above chance. Such a BC prey has not
+    learned the flee, and GAIL started from it did not find it either (docs/results.md, session
+    20: seed 7's BC prey turned away on 49 % of the frames, the expert on 89 %). ``{}`` without
+    exactly one predator."""
+    if int(ds.n_predators) != 1:
+        return {}
+    tab = turn_rates({"policy": policies}, ds, check_windows(ds, windows, seed),
+                     [float(radius)]).set_index(["source", "role"])
+    out = {}
+    for role in policies:
+        share, expert = float(tab.loc[("policy", role), "share"]), float(tab.loc[("expert", role), "share"])
+        out[role] = {"share": share, "expert": expert, "frames": int(tab.loc[("policy", role), "frames"]),
+                     "radius": float(radius),
+                     "learned": not (expert > 0.5 and share < 0.5 * (0.5 + expert))}
+    return out
+
+
+def flee_warnings(check: dict[str, dict], what: str = "BC") -> list[str]:
+    """One line per role of :func:`flee_check` that has not learned its turn, naming the
+    role, both shares and the radius."""
+    verb = {"prey": "turn away from the predator", "predator": "turns toward its nearest prey"}
+    return [f"{what} {role} {verb.get(role, 'turns the expert way')} on {c['share']:.0%} of the "
+            f"{c['frames']} validation frames with its target within {c['radius']:g} units, the "
+            f"expert on {c['expert']:.0%} (chance: 50 %): nearer chance than the expert"
+            + (". GAIL from such a BC prey did not learn the flee in the run measured "
+               "(docs/results.md, session 20)" if role == "prey" else "")
+            for role, c in check.items() if not c["learned"]]
 
 
 def plot_rates(tab: pd.DataFrame):

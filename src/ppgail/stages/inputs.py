@@ -114,4 +114,6 @@ def bc_policies(cfg: DictConfig, ds, device: torch.device | str = "cpu", tracker
         log.info("no BC policies at %s: training them (thesis §4.5)", cfg.paths.bc)
         loaded = bc.train_bc(cfg, ds, device=device, tracker=tracker,
                              fingerprint=expected(cfg, "bc").to_dict())
+    else:  # a cached BC: its turn near the target is checked (and warned about) on every load
+        bc.turn_check(cfg, loaded, ds)
     return {r: p.to(device) for r, p in loaded.items()}

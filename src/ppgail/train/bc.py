@@ -9,7 +9,12 @@ patience ``bc.patience`` on the validation MSE, best weights restored.
 
 Reported: ``bc/<role>/train_mse`` and ``bc/<role>/val_mse`` per epoch, and
 ``bc/<role>/baseline_mse``: the validation MSE of the constant action equal to the mean
-training action (what a policy that ignores its inputs would reach).
+training action (what a policy that ignores its inputs would reach). With one predator,
+``bc/<role>/val_turn_share`` per epoch too: the share of validation frames near the target
+(``train.long_eval.turn_radius``) on which the role turns the expert's way
+(``ppgail.analysis.flee``), beside ``bc/<role>/expert_turn_share``; after training,
+:func:`turn_check` warns for a role nearer chance than the expert, there and on every load
+of a cached BC (``ppgail.stages.inputs.bc_policies``).
 
 The expert action of a focal agent is read from the row of its first present neighbour
 (the dataset zeroes every channel of masked rows, the action included); a focal agent
@@ -153,6 +158,7 @@ def fit_bc(
     chunk_rows: int = 16384,
     attack: AttackFrames | None = None,
     loss: str = "mse",
+    epoch_metrics=None,
 ) -> BCResult:
     """Fit ``policy`` (in place) to the expert actions; see the module docstring.
 
@@ -257,6 +263,9 @@ def fit_bc(
                 crit = attack.mix(_sq_err_sum(policy, x, mask, agent_mask, eval_idx, per_chunk,
                                               attack, loss))
                 row["val_nll"] = crit
+        if epoch_metrics is not None:  # e.g. the validation turn share (ppgail.analysis.flee.epoch_share)
+            with torch.no_grad():
+                row.update(epoch_metrics(policy))
         val_mse = row["val_mse"]
         history.append(row)
         if tracker is not None:
@@ -290,6 +299,7 @@ class BCPolicies(dict):
 
     results: dict[str, BCResult]
     noise: dict[str, dict]
+    turns: dict[str, dict]   # turn_check: {role: {share, expert, frames, radius, learned}}
 
 
 def role_epochs(max_epochs, role: str) -> int:
@@ -328,6 +338,8 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
     from ppgail.config import to_container
     from ppgail.models.checkpoint import dataset_meta, save_modules
 
+    from ppgail.analysis.flee import epoch_share
+
     device = torch.device(device) if device is not None else ds.device
     out = BCPolicies()
     out.results = {}
@@ -342,7 +354,8 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
                      lr=float(cfg.bc.lr), batch_size=int(cfg.bc.batch_size),
                      max_epochs=role_epochs(cfg.bc.max_epochs, role), patience=int(cfg.bc.patience),
                      role=role, tracker=tracker, generator=gen, progress=progress,
-                     attack=attack_frames(cfg.bc, role, ds), loss=str(cfg.bc.get("loss", "mse")))
+                     attack=attack_frames(cfg.bc, role, ds), loss=str(cfg.bc.get("loss", "mse")),
+                     epoch_metrics=epoch_share(ds, role, *_turn_settings(cfg)))
         out[role] = policy
         out.results[role] = res
         if bool(cfg.bc.get("fit_noise", False)):  # the noise row only (ppgail.train.bc_noise)
@@ -353,8 +366,14 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
             if tracker is not None:
                 tracker.log_metrics({f"bc/{role}/noise_{k}": float(v) for k, v in vars(nf).items()},
                                     step=max(res.epochs - 1, 0))
+    out.turns = turns = turn_check(cfg, out, ds)
+    if tracker is not None and turns:
+        tracker.log_metrics({f"bc/{r}/{k}": float(c[k]) for r, c in turns.items()
+                             for k in ("share", "expert")}, step=0)
     summary = {r: {k: v for k, v in vars(res).items() if k != "history"}
                for r, res in out.results.items()}
+    for r, c in turns.items():
+        summary[r]["turn_share"] = c
     for r, nf in noise.items():
         summary[r]["noise"] = nf
     extra = {"bc": summary}
@@ -365,6 +384,27 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
     extra["fingerprint"] = fingerprint
     save_modules(cfg.paths.bc, dict(out), to_container(cfg), dataset_meta(ds), extra=extra)
     return out
+
+
+def _turn_settings(cfg) -> tuple[float, int, int]:
+    """(radius, windows, seed) of the BC turn check: ``train.long_eval.turn_radius`` (the in-run
+    judge's), ``evaluate.flee_windows`` validation windows, ``seed``."""
+    from omegaconf import OmegaConf
+
+    return (float(OmegaConf.select(cfg, "train.long_eval.turn_radius", default=8.0)),
+            int(OmegaConf.select(cfg, "evaluate.flee_windows", default=256)), int(cfg.seed))
+
+
+def turn_check(cfg, policies: dict, ds) -> dict[str, dict]:
+    """:func:`ppgail.analysis.flee.flee_check` of BC ``policies`` at the in-run judge's radius
+    (``train.long_eval.turn_radius``) on ``evaluate.flee_windows`` validation windows, with a
+    warning per role that turns nearer chance than the expert (``{}`` without one predator)."""
+    from ppgail.analysis.flee import flee_check, flee_warnings
+
+    check = flee_check(policies, ds, *_turn_settings(cfg))
+    for line in flee_warnings(check):
+        log.warning(line)
+    return check
 
 
 def load_bc(path, ds=None, device: torch.device | str | None = None) -> dict[str, ModularPolicy]:
