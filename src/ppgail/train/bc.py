@@ -335,10 +335,9 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
     Every draw comes from the named streams ``bc/<role>`` (batch order) and
     ``bc/<role>/init`` (initial weights) of ``cfg.seed``; the global RNG is neither read
     nor reseeded."""
+    from ppgail.analysis.flee import epoch_share
     from ppgail.config import to_container
     from ppgail.models.checkpoint import dataset_meta, save_modules
-
-    from ppgail.analysis.flee import epoch_share
 
     device = torch.device(device) if device is not None else ds.device
     out = BCPolicies()
