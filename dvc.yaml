@@ -170,6 +170,10 @@ stages:
       - src/ppgail/models
       - src/ppgail/train
       - src/ppgail/data
+      - src/ppgail/analysis/__init__.py
+      - src/ppgail/analysis/flee.py
+      - src/ppgail/analysis/report.py
+      - src/ppgail/analysis/style.py
     params:
       - conf/encoder/default.yaml:
     outs:
@@ -197,6 +201,8 @@ stages:
       - src/ppgail/data
       - src/ppgail/analysis/__init__.py
       - src/ppgail/analysis/bc_curves.py
+      - src/ppgail/analysis/flee.py
+      - src/ppgail/analysis/report.py
       - src/ppgail/analysis/style.py
     params:
       - conf/policy/default.yaml:
