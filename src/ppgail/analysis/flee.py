@@ -135,8 +135,9 @@ def flee_warnings(check: dict[str, dict], what: str = "BC") -> list[str]:
     return [f"{what} {role} {verb.get(role, 'turns the expert way')} on {c['share']:.0%} of the "
             f"{c['frames']} validation frames with its target within {c['radius']:g} units, the "
             f"expert on {c['expert']:.0%} (chance: 50 %): nearer chance than the expert"
-            + (". GAIL from such a BC prey did not learn the flee in the run measured "
-               "(docs/results.md, session 20)" if role == "prey" else "")
+            + (". GAIL from such a BC prey did not learn the flee in the run measured; there the "
+               "prey's BC learned it suddenly a few epochs after the 30-epoch cap, so try a larger "
+               "bc.max_epochs for the prey (docs/results.md, session 20)" if role == "prey" else "")
             for role, c in check.items() if not c["learned"]]
 
 
