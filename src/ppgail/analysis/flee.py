@@ -106,7 +106,7 @@ def epoch_share(ds, role: str, radius: float = 8.0, windows: int = 256, seed: in
 
 def flee_check(policies: dict, ds, radius: float = 8.0, windows: int = 256, seed: int = 0) -> dict[str, dict]:
     """Does each role of ``policies`` (``{role: policy}``) turn the expert's way near its
-    target? ``{role: {"share", "expert", "frames", "learned"}}`` on up to ``windows`` validation
+    target? ``{role: {"share", "expert", "frames", "radius", "learned"}}`` on up to ``windows`` validation
     windows (the training split when there is none), drawn with the named stream
     ``bc/turn_check`` of ``seed``, at ``radius`` arena units (:func:`turn_rates`).
 
