@@ -58,8 +58,10 @@ def figure(results: Mapping):
         ax.set_xlabel("epoch")
         ax.set_ylabel("MSE of the deterministic action")
         handles, labels = ax.get_legend_handles_labels()
+        top = ax  # the legend goes on the topmost axis, over every line
         if "val_turn_share" in df and df["val_turn_share"].notna().any():  # one predator: the turn
-            tw = ax.twinx()
+            tw = top = ax.twinx()
+            tw.grid(False)
             tw.plot(df["epoch"], df["val_turn_share"], color="#7f7f7f", lw=1.4, marker=".",
                     label="turns the expert's way (validation, near the target)")
             tw.axhline(float(df["expert_turn_share"].iloc[0]), color="#7f7f7f", ls=(0, (1, 1)), lw=1.0,
@@ -69,6 +71,6 @@ def figure(results: Mapping):
             tw.set_ylabel("share of frames turning the expert's way")
             h2, l2 = tw.get_legend_handles_labels()
             handles, labels = handles + h2, labels + l2
-        ax.legend(handles, labels, fontsize=8, loc="best", framealpha=0.85)
+        top.legend(handles, labels, fontsize=8, loc="best", framealpha=0.85)
     fig.tight_layout()
     return fig
