@@ -365,10 +365,7 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
             if tracker is not None:
                 tracker.log_metrics({f"bc/{role}/noise_{k}": float(v) for k, v in vars(nf).items()},
                                     step=max(res.epochs - 1, 0))
-    out.turns = turns = turn_check(cfg, out, ds)
-    if tracker is not None and turns:
-        tracker.log_metrics({f"bc/{r}/{k}": float(c[k]) for r, c in turns.items()
-                             for k in ("share", "expert")}, step=0)
+    out.turns = turns = turn_check(cfg, out, ds)  # MLflow has it per epoch (bc/<role>/val_turn_share)
     summary = {r: {k: v for k, v in vars(res).items() if k != "history"}
                for r, res in out.results.items()}
     for r, c in turns.items():
