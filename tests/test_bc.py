@@ -143,3 +143,40 @@ def test_role_epochs():
     assert role_epochs(7, "prey") == 7
     assert role_epochs({"predator": 9, "prey": 2}, "prey") == 2
     assert role_epochs({"predator": 9}, "prey") == 500
+
+
+def _fit(wait=0, wait_for=None, max_epochs=3):
+    x, mask, agent_mask = _nearest_neighbour_expert()
+    torch.manual_seed(0)
+    pol = ModularPolicy(4, (32, 16, 8))
+    res = fit_bc(pol, x, mask, agent_mask, torch.arange(36), torch.arange(36, 48), lr=1e-2,
+                 batch_size=8, max_epochs=max_epochs, patience=50, role="prey",
+                 generator=torch.Generator().manual_seed(0), progress=False,
+                 wait=wait, wait_for=wait_for)
+    tgt, ok = target_actions(x[36:], mask[36:], agent_mask[36:])
+    with torch.no_grad():
+        mse = ((pol(x[36:, ..., :-1], mask[36:], deterministic=True) - tgt)[ok] ** 2).mean().item()
+    return pol, res, mse
+
+
+def test_the_turn_wait_trains_on_until_an_epoch_passes_and_keeps_that_epoch():
+    """bc.turn_wait (fit_bc's wait / wait_for): stopped at max_epochs=3 with the test failing,
+    BC trains on and stops at the first passing epoch (here epoch 5), keeping its weights."""
+    _, res, mse = _fit(wait=10, wait_for=lambda row: row["epoch"] >= 5)
+    assert (res.waited, res.wait_passed, res.epochs, res.best_epoch) == (3, True, 6, 5)
+    assert [r["epoch"] for r in res.history] == list(range(6))
+    assert mse == pytest.approx(res.history[5]["val_mse"], rel=1e-4)  # epoch 5's weights
+
+
+def test_a_passing_turn_check_leaves_bc_bit_for_bit_and_a_failing_one_keeps_the_best_epoch():
+    plain, res0, _ = _fit()
+    same, res1, _ = _fit(wait=10, wait_for=lambda row: True)
+    assert (res1.waited, res1.wait_passed, res0.wait_passed) == (0, True, None)
+    assert all(torch.equal(a, b) for a, b in zip(plain.state_dict().values(), same.state_dict().values()))
+    assert res1.history == res0.history
+    _, res, mse = _fit(wait=4, wait_for=lambda row: False)
+    assert (res.waited, res.wait_passed, res.epochs) == (4, False, 7)
+    assert res.best_epoch == min(range(7), key=lambda e: res.history[e]["val_mse"]) >= 3
+    assert mse == pytest.approx(res.best_val_mse, rel=1e-4)  # the best epoch's weights, wait included
+    with pytest.raises(ValueError, match="bc.turn_wait must be an integer >= 0"):
+        _fit(wait=-1)

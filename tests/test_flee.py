@@ -138,3 +138,45 @@ def test_a_prey_only_expert_has_no_turn_share(make_cfg):
     cfg = make_cfg("expert=couzin_prey", "bc.max_epochs=1")
     pols = train_bc(cfg, expert_dataset(cfg, "cpu"), progress=False)
     assert pols.turns == {} and "val_turn_share" not in pols.results["prey"].history[0]
+
+
+def test_bc_turn_wait_trains_the_named_role_on_and_is_fingerprinted(make_cfg, monkeypatch):
+    """bc.turn_wait={prey: 3} through train_bc: with a turn test that passes from epoch 2 on, the
+    prey (stopped at bc.max_epochs=1) train epochs 1 and 2 more and keep epoch 2; the predator,
+    not named, stops as before. The saved summary says so, and the fingerprint carries the wait
+    and the check's settings (without a wait, neither)."""
+    import ppgail.analysis.flee as flee
+    from ppgail.data.fingerprint import expected
+    from ppgail.stages.inputs import expert_dataset
+    from ppgail.train.bc import train_bc
+
+    monkeypatch.setattr(flee, "row_learned", lambda row: row["epoch"] >= 2)
+    cfg = make_cfg("expert=couzin_predator_prey", "bc.max_epochs=1", "bc.turn_wait={prey: 3}")
+    data = expert_dataset(cfg, "cpu")
+    pols = train_bc(cfg, data, progress=False)
+    prey, pred = pols.results["prey"], pols.results["predator"]
+    assert (prey.waited, prey.wait_passed, prey.epochs, prey.best_epoch) == (2, True, 3, 2)
+    assert (pred.waited, pred.wait_passed, pred.epochs) == (0, None, 1)
+    saved = torch.load(cfg.paths.bc, weights_only=False)["state"]["bc"]
+    assert (saved["prey"]["waited"], saved["prey"]["wait_passed"]) == (2, True)
+    assert saved["prey"]["turn_share"]["share"] == pytest.approx(prey.history[2]["val_turn_share"])
+
+    on, off = expected(cfg, "bc").items, expected(make_cfg("expert=couzin_predator_prey"), "bc").items
+    assert on["bc.turn_wait.prey"] == 3 and "train.long_eval.turn_radius" in on
+    assert not any(k.startswith("bc.turn_wait") or k.startswith("train.") for k in off)
+    moved = make_cfg("expert=couzin_predator_prey", "bc.max_epochs=1", "bc.turn_wait={prey: 3}",
+                     "train.long_eval.turn_radius=3.0")
+    assert expected(moved, "bc").digest != expected(cfg, "bc").digest
+
+
+def test_bad_turn_waits_are_refused_naming_the_field(make_cfg):
+    from ppgail.config import ConfigError, validate_config
+    from ppgail.stages.inputs import expert_dataset
+    from ppgail.train.bc import train_bc
+
+    for bad in ("bc.turn_wait=-1", "bc.turn_wait={prey: 2.5}", "bc.turn_wait=lots"):
+        with pytest.raises(ConfigError, match="bc.turn_wait"):
+            validate_config(make_cfg("expert=couzin_predator_prey", bad))
+    cfg = make_cfg("expert=couzin_prey", "bc.max_epochs=1", "bc.turn_wait=2")
+    with pytest.raises(ValueError, match="bc.turn_wait needs the BC turn check"):
+        train_bc(cfg, expert_dataset(cfg, "cpu"), progress=False)

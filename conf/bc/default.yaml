@@ -5,6 +5,8 @@ batch_size: 64            # windows per step (all their present focal agents and
 max_epochs: 500           # or one per role, e.g. {predator: 500, prey: 30}: the lone predator's
                           # epochs cost ~1/30 of the 32 prey's, so it can train to convergence
 patience: 10              # epochs without a better validation MSE (thesis §5.3)
+turn_wait: 0              # epochs a role may train past its stop while its turn check fails (one
+                          # predator only; ppgail.train.bc.fit_bc), e.g. {prey: 30}; 0 = stop as the thesis
 attack_share: null        # share of the loss on attack frames (predator within attack_radius of the
                           # focal prey): one number or per role, e.g. {prey: 0.5}; null = plain MSE
 attack_radius: 8.0        # arena units (the Couzin prey's flee zone)

@@ -14,3 +14,8 @@ max_epochs: {predator: 500, prey: 30}
 # school's spacing and order come near the expert's (docs/results.md, session 14). The kept
 # BC term of GAIL follows it (trainer.stratify.bc_share: ${bc.attack_share}).
 attack_share: {prey: 0.5}
+# The prey's flee can arrive after the 30-epoch cap (seed 7 with polar rows: turning away on
+# 49 % of the frames near the predator at epoch 33, 82 % at 36; docs/results.md, session 20):
+# while the turn check fails, the prey train on, up to 30 more epochs. Where it passes at the
+# stop (every other seed measured) the BC is the same as without.
+turn_wait: {prey: 30}

@@ -32,6 +32,7 @@ encoder:
   projector: [16, 16]
 bc:
   max_epochs: 3
+  turn_wait: 0            # bc=per_role (the predator-prey default) waits up to 30 prey epochs for the flee
 policy:
   hidden: [16, 8, 4]
 critic:

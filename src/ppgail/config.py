@@ -147,6 +147,8 @@ def validate_config(cfg: DictConfig) -> None:
            lambda v: isinstance(v, Mapping) and all(e is None or float(e) > 0 for e in v.values()),
            "null, or a positive pre-sigmoid noise scale per role, e.g. {predator: 0.5}")
     _check(cfg, "bc.patience", lambda v: _int(v) >= 1, pos_int)
+    _check(cfg, "bc.turn_wait", lambda v: per_role_ok(v, lambda e: e is None or _int(e) >= 0),
+           "an integer >= 0 (epochs), or one per role ({prey: N})")
     _check(cfg, "bc.fit_noise", lambda v: isinstance(v, bool), "true or false")
     _check(cfg, "bc.loss", lambda v: v in ("mse", "nll"),
            "mse (the thesis: the deterministic action's squared error) or nll (the policy's "

@@ -104,6 +104,18 @@ def epoch_share(ds, role: str, radius: float = 8.0, windows: int = 256, seed: in
     return share
 
 
+def turn_learned(share: float, expert: float) -> bool:
+    """The turn check's rule: False when the expert turns its way more often than chance and
+    ``share`` is nearer chance (0.5) than the expert's share, i.e. below ``(0.5 + expert) / 2``."""
+    return not (expert > 0.5 and share < 0.5 * (0.5 + expert))
+
+
+def row_learned(row: dict) -> bool:
+    """:func:`turn_learned` of a BC history row (``val_turn_share``, ``expert_turn_share``;
+    :func:`epoch_share`): the ``bc.turn_wait`` test."""
+    return turn_learned(float(row["val_turn_share"]), float(row["expert_turn_share"]))
+
+
 def flee_check(policies: dict, ds, radius: float = 8.0, windows: int = 256, seed: int = 0) -> dict[str, dict]:
     """Does each role of ``policies`` (``{role: policy}``) turn the expert's way near its
     target? ``{role: {"share", "expert", "frames", "radius", "learned"}}`` on up to ``windows`` validation
@@ -124,7 +136,7 @@ def flee_check(policies: dict, ds, radius: float = 8.0, windows: int = 256, seed
         share, expert = float(tab.loc[("policy", role), "share"]), float(tab.loc[("expert", role), "share"])
         out[role] = {"share": share, "expert": expert, "frames": int(tab.loc[("policy", role), "frames"]),
                      "radius": float(radius),
-                     "learned": not (expert > 0.5 and share < 0.5 * (0.5 + expert))}
+                     "learned": turn_learned(share, expert)}
     return out
 
 
@@ -137,7 +149,8 @@ def flee_warnings(check: dict[str, dict], what: str = "BC") -> list[str]:
             f"expert on {c['expert']:.0%} (chance: 50 %): nearer chance than the expert"
             + (". GAIL from such a BC prey did not learn the flee in the run measured; there the "
                "prey's BC learned it suddenly a few epochs after the 30-epoch cap, so try a larger "
-               "bc.max_epochs for the prey (docs/results.md, session 20)" if role == "prey" else "")
+               "bc.turn_wait or bc.max_epochs for the prey (docs/results.md, session 20)"
+               if role == "prey" else "")
             for role, c in check.items() if not c["learned"]]
 
 

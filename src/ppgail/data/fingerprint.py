@@ -8,7 +8,8 @@ the fingerprints (or content hashes) of its input files::
              input.attacks_csv
     encoder  encoder.* (epochs = the epochs this job trains: train.encoder_epochs or
              encoder.epochs), seed, input.tensors
-    bc       policy.*, bc.*, seed, input.tensors
+    bc       policy.*, bc.*, seed, input.tensors (with bc.turn_wait on: the turn check's
+             train.long_eval.turn_radius and evaluate.flee_windows too)
     detector detector.model_yaml, detector.train.*, seed, input.labels, input.pretrained
              (:func:`detector`, for the detector_train stage)
 
@@ -36,6 +37,7 @@ RESOLVER = "ppgail.fp"
 KINDS = ("tracks", "tensors", "encoder", "bc")
 BC_ATTACK_KEYS = ("bc.attack_share", "bc.attack_radius")
 BC_NOISE_KEYS = ("bc.fit_noise", "bc.noise_frames")
+BC_TURN_KEYS = ("train.long_eval.turn_radius", "evaluate.flee_windows")  # ppgail.train.bc._turn_settings
 # keys of the expert node that are file paths (inputs are hashed by content instead) or only
 # weight the loaders (they do not change the tracks)
 _EXPERT_PATHS = ("tracks", "attacks_csv")
@@ -166,6 +168,12 @@ def encoder_epochs(cfg: DictConfig) -> int:
     return int(cfg.encoder.epochs if e is None else e)
 
 
+def waits(cfg: DictConfig) -> bool:
+    """Whether ``bc.turn_wait`` is on for some role (a number or per-role mapping above 0)."""
+    w = _node(cfg, "bc.turn_wait")
+    return any(bool(v) for v in (w.values() if isinstance(w, Mapping) else [w]))
+
+
 def expected(cfg: DictConfig, kind: str) -> Fingerprint:
     """The fingerprint an artefact ``kind`` (one of :data:`KINDS`) of this config must have."""
     expert_drop = [f"expert.{k}" for k in _EXPERT_PATHS]
@@ -193,8 +201,12 @@ def expected(cfg: DictConfig, kind: str) -> Fingerprint:
             off += list(BC_NOISE_KEYS)
         if OmegaConf.select(cfg, "bc.loss", default="mse") == "mse":  # and bc.loss
             off.append("bc.loss")
-        return for_keys(cfg, kind, ("policy", "bc", "seed"),
-                        {"tensors": expected(cfg, "tensors").digest}, off)
+        keys = ["policy", "bc", "seed"]
+        if waits(cfg):  # bc.turn_wait: the turn check's settings then shape the weights too
+            keys += list(BC_TURN_KEYS)
+        else:
+            off.append("bc.turn_wait")
+        return for_keys(cfg, kind, keys, {"tensors": expected(cfg, "tensors").digest}, off)
     raise ValueError(f"unknown artefact kind {kind!r}; expected one of {KINDS}")
 
 

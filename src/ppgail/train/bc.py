@@ -56,6 +56,8 @@ class BCResult:
     epochs: int
     history: list[dict[str, float]] = field(default_factory=list)
     converged: bool = True    # early stopping fired; False: stopped at bc.max_epochs, still improving
+    waited: int = 0           # bc.turn_wait: epochs trained past the stop, waiting for the turn check
+    wait_passed: bool | None = None  # the kept epoch passes the turn check (None: no wait asked)
 
     @property
     def best_row(self) -> dict[str, float]:
@@ -159,6 +161,8 @@ def fit_bc(
     attack: AttackFrames | None = None,
     loss: str = "mse",
     epoch_metrics=None,
+    wait: int = 0,
+    wait_for=None,
 ) -> BCResult:
     """Fit ``policy`` (in place) to the expert actions; see the module docstring.
 
@@ -178,6 +182,12 @@ def fit_bc(
     ``loss`` (``bc.loss``): ``mse`` (the thesis) or ``nll`` (:func:`frame_loss`); with ``nll``
     the minibatch loss, the early-stopping criterion and ``best_val_mse`` are the (stratified)
     negative log-likelihood, and ``val_mse`` stays the deterministic action's MSE.
+
+    ``wait`` / ``wait_for`` (``bc.turn_wait``): when the best epoch's history row fails
+    ``wait_for(row)`` once the loop stops (patience or ``max_epochs``), training goes on from
+    the last epoch's weights for at most ``wait`` more epochs, patience aside, and stops at the
+    first epoch whose row passes; that epoch's weights are kept. If none passes, the best
+    epoch's weights are kept (the wait's epochs included). ``waited`` / ``wait_passed`` report it.
     """
     if loss not in BC_LOSSES:
         raise ValueError(f"bc.loss must be one of {list(BC_LOSSES)}, got {loss!r}")
@@ -195,6 +205,8 @@ def fit_bc(
             f"BC ({role}): bc.batch_size, bc.max_epochs and bc.patience must be integers >= 1, "
             f"got {batch_size}, {max_epochs}, {patience}"
         )
+    if int(wait) < 0:
+        raise ValueError(f"BC ({role}): bc.turn_wait must be an integer >= 0 (epochs), got {wait}")
     bs = int(batch_size)
     per_chunk = max(1, int(chunk_rows) // max(1, x[0, ..., 0].numel()))  # windows per chunk
 
@@ -207,14 +219,9 @@ def fit_bc(
     baseline = float(((et[eok] - mean_action) ** 2).mean())
 
     opt = torch.optim.Adam(policy.parameters(), lr=float(lr))
-    best = math.inf
-    best_state = copy.deepcopy(policy.state_dict())
-    best_epoch, since = -1, 0
-    history: list[dict[str, float]] = []
-    desc = f"BC {role}" + ("" if val_idx is not None else " (no val split: early stop on train)")
-    bar = tqdm(range(int(max_epochs)), desc=desc, disable=not progress, leave=False)
-    epoch = -1
-    for epoch in bar:
+
+    def run_epoch(epoch: int) -> tuple[dict[str, float], float]:
+        """One pass over the training windows, then the validation row and the criterion."""
         policy.train()
         perm = train_idx[torch.randperm(len(train_idx), generator=generator).to(dev)]
         se, n = 0.0, 0
@@ -266,16 +273,26 @@ def fit_bc(
         if epoch_metrics is not None:  # e.g. the validation turn share (ppgail.analysis.flee.epoch_share)
             with torch.no_grad():
                 row.update(epoch_metrics(policy))
-        val_mse = row["val_mse"]
         history.append(row)
         if tracker is not None:
             tracker.log_metrics({f"bc/{role}/{k}": v for k, v in row.items() if k != "epoch"}, step=epoch)
+        bar.set_postfix(train=f"{train_mse:.4f}", val=f"{row['val_mse']:.4f}", base=f"{baseline:.4f}")
+        return row, crit
+
+    best = math.inf
+    best_state = copy.deepcopy(policy.state_dict())
+    best_epoch, since = -1, 0
+    history: list[dict[str, float]] = []
+    desc = f"BC {role}" + ("" if val_idx is not None else " (no val split: early stop on train)")
+    bar = tqdm(range(int(max_epochs)), desc=desc, disable=not progress, leave=False)
+    epoch = -1
+    for epoch in bar:
+        row, crit = run_epoch(epoch)
         if crit < best - 1e-12:
             best, best_epoch, since = crit, epoch, 0
             best_state = copy.deepcopy(policy.state_dict())
         else:
             since += 1
-        bar.set_postfix(train=f"{train_mse:.4f}", val=f"{val_mse:.4f}", base=f"{baseline:.4f}")
         if since >= int(patience):
             break
     converged = since >= int(patience)
@@ -284,13 +301,40 @@ def fit_bc(
                     "validation criterion was still falling (best epoch %d of %d). A larger "
                     "bc.max_epochs trains it to convergence (docs/training.md).", role,
                     int(max_epochs), int(patience), best_epoch + 1, epoch + 1)
+    waited, passed = 0, None
+    if int(wait) > 0 and wait_for is not None and best_epoch >= 0:
+        passed = bool(wait_for(history[best_epoch]))
+        if not passed:  # bc.turn_wait: train on until an epoch passes, keep that epoch's weights
+            bar = tqdm(range(epoch + 1, epoch + 1 + int(wait)), desc=f"{desc} (waiting for the turn)",
+                       disable=not progress, leave=False)
+            for epoch in bar:
+                row, crit = run_epoch(epoch)
+                waited += 1
+                if wait_for(row):
+                    passed, best, best_epoch = True, crit, epoch
+                    best_state = copy.deepcopy(policy.state_dict())
+                    break
+                if crit < best - 1e-12:  # none passes: the best epoch, the wait's included
+                    best, best_epoch = crit, epoch
+                    best_state = copy.deepcopy(policy.state_dict())
+            if passed:
+                log.info("BC %s: the turn check passed at epoch %d, after %d epochs past the stop "
+                         "(bc.turn_wait=%d); that epoch's weights are kept", role, best_epoch + 1,
+                         waited, int(wait))
+            else:
+                log.warning("BC %s: the turn check still fails after bc.turn_wait=%d more epochs; "
+                            "the best validation epoch's weights are kept (epoch %d)", role,
+                            int(wait), best_epoch + 1)
     policy.load_state_dict(best_state)
     policy.eval()
     if tracker is not None:
         tracker.log_metrics({f"bc/{role}/baseline_mse": baseline,
                              f"bc/{role}/best_val_mse": best}, step=max(epoch, 0))
+        if passed is not None:
+            tracker.log_metrics({f"bc/{role}/turn_wait_epochs": waited}, step=max(epoch, 0))
     return BCResult(best_val_mse=best, baseline_mse=baseline, train_mean_action=mean_action,
-                    best_epoch=best_epoch, epochs=epoch + 1, history=history, converged=converged)
+                    best_epoch=best_epoch, epochs=epoch + 1, history=history, converged=converged,
+                    waited=waited, wait_passed=passed)
 
 
 class BCPolicies(dict):
@@ -307,6 +351,20 @@ def role_epochs(max_epochs, role: str) -> int:
     (``{predator: 500, prey: 30}``; a role it does not name gets the default 500). The lone
     predator's epochs cost about 1/30 of the 32 prey's, so it can train to convergence."""
     return int(per_role(max_epochs, role, 500))
+
+
+def turn_wait(bc_cfg, role: str, checked: bool = True) -> int:
+    """``bc.turn_wait`` of ``role`` (one integer or per role; null = 0): how many epochs past
+    its stop the role's BC may train on while its turn check fails (:func:`fit_bc`'s ``wait``).
+    It needs the check (one predator): asked for without it, an error names the field."""
+    wait = per_role(bc_cfg.get("turn_wait"), role, 0)
+    wait = 0 if wait is None else wait
+    if isinstance(wait, bool) or not isinstance(wait, int) or wait < 0:
+        raise ValueError(f"bc.turn_wait = {wait!r} for {role}: expected an integer >= 0 (epochs)")
+    if wait and not checked:
+        raise ValueError("bc.turn_wait needs the BC turn check, i.e. a predator-prey expert with "
+                         "one predator; set bc.turn_wait: 0")
+    return int(wait)
 
 
 def attack_frames(bc_cfg, role: str, ds) -> AttackFrames | None:
@@ -335,7 +393,7 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
     Every draw comes from the named streams ``bc/<role>`` (batch order) and
     ``bc/<role>/init`` (initial weights) of ``cfg.seed``; the global RNG is neither read
     nor reseeded."""
-    from ppgail.analysis.flee import epoch_share
+    from ppgail.analysis.flee import epoch_share, row_learned
     from ppgail.config import to_container
     from ppgail.models.checkpoint import dataset_meta, save_modules
 
@@ -349,12 +407,14 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
         policy = build_module(lambda n_in=n_in: ModularPolicy.from_cfg(cfg.policy, n_in),
                               named_generator(int(cfg.seed), f"bc/{role}/init", "cpu"))
         policy = policy.to(device)
+        metrics = epoch_share(ds, role, *_turn_settings(cfg))
         res = fit_bc(policy, t.x, t.mask, t.agent_mask, ds.split["train"], ds.split.get("val"),
                      lr=float(cfg.bc.lr), batch_size=int(cfg.bc.batch_size),
                      max_epochs=role_epochs(cfg.bc.max_epochs, role), patience=int(cfg.bc.patience),
                      role=role, tracker=tracker, generator=gen, progress=progress,
                      attack=attack_frames(cfg.bc, role, ds), loss=str(cfg.bc.get("loss", "mse")),
-                     epoch_metrics=epoch_share(ds, role, *_turn_settings(cfg)))
+                     epoch_metrics=metrics, wait=turn_wait(cfg.bc, role, metrics is not None),
+                     wait_for=row_learned)
         out[role] = policy
         out.results[role] = res
         if bool(cfg.bc.get("fit_noise", False)):  # the noise row only (ppgail.train.bc_noise)
