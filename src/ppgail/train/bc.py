@@ -14,7 +14,8 @@ training action (what a policy that ignores its inputs would reach). With one pr
 (``train.long_eval.turn_radius``) on which the role turns the expert's way
 (``ppgail.analysis.flee``), beside ``bc/<role>/expert_turn_share``; after training,
 :func:`turn_check` warns for a role nearer chance than the expert, there and on every load
-of a cached BC (``ppgail.stages.inputs.bc_policies``).
+of a cached BC (``ppgail.stages.inputs.bc_policies``). ``bc.turn_wait`` lets a role whose
+best epoch fails that check train on past its stop until an epoch passes (:func:`fit_bc`).
 
 The expert action of a focal agent is read from the row of its first present neighbour
 (the dataset zeroes every channel of masked rows, the action included); a focal agent
