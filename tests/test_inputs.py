@@ -6,6 +6,7 @@ import math
 import shutil
 from pathlib import Path
 
+import pandas as pd
 import pytest
 import torch
 
@@ -163,6 +164,10 @@ def test_bc_policies_are_cached_by_fingerprint(tmp_path):
     ds = inputs.expert_dataset(cfg, "cpu")
     first = inputs.bc_policies(cfg, ds, "cpu")
     stamp = Path(cfg.paths.bc).stat().st_mtime_ns
+    bc_file = Path(cfg.paths.bc)  # trained on first use: the bc stage's curves beside it
+    history = pd.read_csv(bc_file.with_name(f"{bc_file.stem}_history.csv"))
+    assert set(history.role) == {"prey"} and len(history) == 2
+    assert bc_file.with_name(f"{bc_file.stem}_curves.png").stat().st_size > 0
     second = inputs.bc_policies(cfg, ds, "cpu")
     assert Path(cfg.paths.bc).stat().st_mtime_ns == stamp  # loaded, not retrained
     for a, b in zip(first["prey"].state_dict().values(), second["prey"].state_dict().values(),

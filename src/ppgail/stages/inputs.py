@@ -105,7 +105,8 @@ def encoders(cfg: DictConfig, ds, device: torch.device | str = "cpu", tracker=No
 
 def bc_policies(cfg: DictConfig, ds, device: torch.device | str = "cpu", tracker=None) -> dict:
     """``{role: ModularPolicy}`` behaviour-cloned on ``ds`` (``ppgail.train.bc``, thesis §4.5;
-    ``paths.bc``): loaded when its fingerprint matches, else trained and cached."""
+    ``paths.bc``): loaded when its fingerprint matches, else trained and cached, with the bc
+    stage's learning curves beside it (``<bc stem>_curves.png``, ``<bc stem>_history.csv``)."""
     from ppgail.train import bc
 
     validate_config(cfg)
@@ -114,6 +115,9 @@ def bc_policies(cfg: DictConfig, ds, device: torch.device | str = "cpu", tracker
         log.info("no BC policies at %s: training them (thesis §4.5)", cfg.paths.bc)
         loaded = bc.train_bc(cfg, ds, device=device, tracker=tracker,
                              fingerprint=expected(cfg, "bc").to_dict())
+        from ppgail.stages.bc import write_curves  # the curves the bc stage draws, here too
+
+        write_curves(cfg, loaded.results)
     else:  # a cached BC: its turn near the target is checked (and warned about) on every load
         bc.turn_check(cfg, loaded, ds)
     return {r: p.to(device) for r, p in loaded.items()}
