@@ -168,6 +168,24 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
         assert torch.equal(ss["bc_start"]["predator"](x, m, deterministic=True),
                            ss["bc"]["predator"](x, m, deterministic=True))
     assert ss["bc_start"]["prey"] is not ss["bc"]["prey"]
+    # evaluate.start_scales: BC at other noises, one source each (the train node stays the run's)
+    ns = at(root, EXPERT, *SMALL, "evaluate.start_scales=[{prey: 0.4},{predator: 0.3, prey: 0.6}]")
+    _, sn, _, _ = evaluate.policy_sets(ns, ds, ckpt, torch.device("cpu"))
+    assert list(sn)[-3:] == ["bc_noise_prey0.4", "bc_noise_predator0.3_prey0.6", "random"]
+    tp, ip = ds.roles["prey"], ds.split["train"]
+    xp, mp = tp.x[ip][..., :-1], tp.mask[ip]
+    vp = tp.agent_mask[ip] & mp.any(-1)
+    with torch.no_grad():
+        for src, want in (("bc_noise_prey0.4", 0.4), ("bc_noise_predator0.3_prey0.6", 0.6)):
+            assert sn[src]["prey"].distribution(xp, mp)[1][vp].mean().item() == pytest.approx(want, rel=0.02)
+            assert torch.equal(sn[src]["prey"](xp, mp, deterministic=True),
+                               sn["bc"]["prey"](xp, mp, deterministic=True))
+        assert sn["bc_noise_predator0.3_prey0.6"]["predator"].distribution(x, m)[1][valid].mean().item() \
+            == pytest.approx(0.3, rel=0.02)
+    assert evaluate.noise_sources(None) == {}
+    for bad_spec in ({"prey": 1.0}, [{"prey": -1.0}], [{}], [{"prey": True}]):
+        with pytest.raises(ValueError, match="evaluate.start_scales"):
+            evaluate.noise_sources(bad_spec)
     bad = at(root, EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.threat_radius=0")
     with pytest.raises(ValueError, match="evaluate.threat_radius"):
         long_horizon.report(Context(bad, ds, arena, named, "arena units", torch.device("cpu"),

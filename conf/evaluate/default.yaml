@@ -53,6 +53,8 @@ evaluate:
   feature_repeats: 10       # half splits of the initial states (mean ± sd; the band)
   role_swap: false          # also roll out last.pt's prey with the BC predator and last.pt's predator
                             # with the BC prey (sources bc_predator_gail_prey, gail_predator_bc_prey)
+  start_scales: null        # BC at other noises, one long-horizon source each, e.g. [{predator: 0.5, prey: 1.0}]
+                            # (bc_noise_predator0.5_prey1; train.start_scale's shift, no GAIL)
   expert_swap: false        # also roll out last.pt's prey against the Couzin predator rule and last.pt's
                             # predator against Couzin prey (Couzin experts; expert_predator_gail_prey,
                             # gail_predator_expert_prey; ppgail.sim.mixed)

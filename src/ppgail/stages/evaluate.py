@@ -96,10 +96,34 @@ class EvaluateResult:
     skipped: dict[str, str] = field(default_factory=dict)
 
 
+def noise_sources(specs) -> dict[str, dict]:
+    """``evaluate.start_scales`` (a list of per-role mappings, e.g. ``[{predator: 0.5, prey:
+    1.0}]``; null = none) as ``{source name: mapping}``, named ``bc_noise_<role><scale>...``
+    (``bc_noise_predator0.5_prey1``): BC with that noise set (``train.start_scale``'s
+    :func:`ppgail.train.bc_noise.start_scale`), no GAIL. Errors name the field."""
+    from omegaconf import OmegaConf
+
+    if specs is None:
+        return {}
+    specs = OmegaConf.to_container(specs, resolve=True) if OmegaConf.is_config(specs) else specs
+    if not isinstance(specs, list):
+        raise ValueError(f"evaluate.start_scales must be a list of per-role noises, e.g. "
+                         f"[{{predator: 0.5, prey: 1.0}}], got {specs!r}")
+    out = {}
+    for spec in specs:
+        if not isinstance(spec, dict) or not spec or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in spec.values()):
+            raise ValueError(f"evaluate.start_scales: each entry must map roles to positive "
+                             f"pre-sigmoid scales, e.g. {{prey: 1.0}}, got {spec!r}")
+        out["bc_noise_" + "_".join(f"{r}{float(v):g}" for r, v in sorted(spec.items()))] = spec
+    return out
+
+
 def policy_sets(cfg, ds, ckpt: Path, device) -> tuple[dict, dict, dict, dict]:
     """``(named, sources, meta, skipped)``: the located checkpoint (``named["gail"]``), BC when
     ``paths.bc`` exists, and the long-horizon sources gail_best / gail_last / bc / random (and
-    ``bc_start``, BC with ``train.start_scale``'s noise, when that is set)."""
+    ``bc_start``, BC with ``train.start_scale``'s noise, when that is set, and one source per
+    entry of ``evaluate.start_scales``, :func:`noise_sources`)."""
     where = f"the expert dataset {cfg.paths.tensors}"
     gail, meta = load_policies(ckpt, ds, cfg.policy, device, where)
     named, skipped = {"gail": gail}, {}
@@ -121,6 +145,10 @@ def policy_sets(cfg, ds, ckpt: Path, device) -> tuple[dict, dict, dict, dict]:
         if "bc" in sources and spec is not None:  # GAIL's starting point: BC with train.start_scale's noise
             sources["bc_start"] = {r: copy.deepcopy(p) for r, p in sources["bc"].items()}
             start_scale(sources["bc_start"], ds, spec, int(cfg.seed))
+        if "bc" in sources:  # evaluate.start_scales: BC at other noises, one source each
+            for name, other in noise_sources(cfg.evaluate.get("start_scales")).items():
+                sources[name] = {r: copy.deepcopy(p) for r, p in sources["bc"].items()}
+                start_scale(sources[name], ds, other, int(cfg.seed))
     else:
         skipped["bc"] = f"no BC checkpoint at {bc_path}"
     sources["random"] = random_policies(gail, generator(int(cfg.seed), "evaluate/random"), device)
