@@ -17,5 +17,6 @@ attack_share: {prey: 0.5}
 # The prey's flee can arrive after the 30-epoch cap (seed 7 with polar rows: turning away on
 # 49 % of the frames near the predator at epoch 33, 82 % at 36; docs/results.md, session 20):
 # while the turn check fails, the prey train on, up to 30 more epochs. Where it passes at the
-# stop (every other seed measured) the BC is the same as without.
+# stop the BC is the same as without; of four fresh seeds in session 21 it fired on one (seed
+# 12: failed at epoch 30, passed at 40).
 turn_wait: {prey: 30}
