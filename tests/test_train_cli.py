@@ -105,6 +105,16 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     t5 = compose(["experiment=thesis_video"])
     assert {t.policy.inputs for t in (t3, t4, t5)} == {"raw"}
     assert {t.train.start_scale for t in (t3, t4, t5)} == {None}  # BC's noise as the thesis leaves it
+    assert {t.bc.turn_wait for t in (t3, t4, t5)} == {0}  # the thesis' BC stops where it stops
+    assert dict(chase.bc.turn_wait) == {"prey": 30}
+    # experiment=chase_noise (session 21): the chase default plus polar rows, both noises set,
+    # a KL anchor to that start and 600 s; everything else stays the default's
+    cn = compose(["experiment=chase_noise"])
+    assert (cn.expert.name, cn.lever_name, cn.trainer.name, cn.policy.inputs) == (
+        "couzin_predator_prey", "chase", "ppo", "polar")
+    assert dict(cn.train.start_scale) == {"predator": 0.5, "prey": 1.0}
+    assert dict(cn.trainer.anchor_kl) == {"predator": 1.0, "prey": 1.0} and cn.train.time_budget_s == 600
+    assert dict(cn.bc.attack_share) == {"prey": 0.5} and dict(cn.bc.turn_wait) == {"prey": 30}
     assert (t5.expert.name, t5.train.num_generations, t5.env.width, t5.env.max_turn) == ("video", 4000, 2160.0, 0.314)
     assert t5.critic.predator.lr == 1e-4 and "bc_pretrain" in active_stabilisers(t5)
     for name, missing in (("no_ema", "ema"), ("no_es_clip", "es_clip"), ("no_disc_noise", "disc_noise")):

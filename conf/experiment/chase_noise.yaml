@@ -1,0 +1,20 @@
+# @package _global_
+# The best chase measured so far as one command (docs/results.md, session 21), an option and not
+# the predator-prey default, because it missed on one fresh seed of two under its rule:
+#   python train.py experiment=chase_noise seed=<s>
+# On the predator-prey default (BC with bc=per_role, then PPO for both roles with lever=chase):
+# polar neighbour rows; both of BC's untrained noises set before GAIL (the predator's at 0.5 for
+# the chase, session 19; the prey's at 1.0 for the school's order, session 21); PPO held near that
+# start by a KL anchor (which also keeps PPO from narrowing the prey's noise); 600 s of GAIL.
+# Held out on seeds 9-12: the last policies had pursuit and escape within 0.05 of the expert on
+# 9, 10 and 11, both feature Sinkhorns in band on 9 and 11 (seed 10's prey 0.02 outside); on
+# seed 12 BC's school was too loose at any prey noise, and GAIL kept that miss.
+defaults:
+  - override /expert: couzin_predator_prey
+policy:
+  inputs: polar
+train:
+  start_scale: {predator: 0.5, prey: 1.0}
+  time_budget_s: 600
+trainer:
+  anchor_kl: {predator: 1.0, prey: 1.0}
