@@ -141,14 +141,12 @@ def policy_sets(cfg, ds, ckpt: Path, device) -> tuple[dict, dict, dict, dict]:
             named["bc"] = sources["bc"] = load_policies(bc_path, ds, cfg.policy, device, where)[0]
         except CheckpointError as err:  # a stale BC file must not stop the evaluation
             skipped["bc"] = str(err)
-        spec = cfg.train.get("start_scale")
-        if "bc" in sources and spec is not None:  # GAIL's starting point: BC with train.start_scale's noise
-            sources["bc_start"] = {r: copy.deepcopy(p) for r, p in sources["bc"].items()}
-            start_scale(sources["bc_start"], ds, spec, int(cfg.seed))
-        if "bc" in sources:  # evaluate.start_scales: BC at other noises, one source each
-            for name, other in noise_sources(cfg.evaluate.get("start_scales")).items():
-                sources[name] = {r: copy.deepcopy(p) for r, p in sources["bc"].items()}
-                start_scale(sources[name], ds, other, int(cfg.seed))
+        spec = cfg.train.get("start_scale")  # bc_start: GAIL's starting point, BC with its noise
+        noised = ({"bc_start": spec} if spec is not None else {}) | noise_sources(
+            cfg.evaluate.get("start_scales"))  # and BC at other noises, one source each
+        for name, noise in noised.items() if "bc" in sources else ():
+            sources[name] = {r: copy.deepcopy(p) for r, p in sources["bc"].items()}
+            start_scale(sources[name], ds, noise, int(cfg.seed))
     else:
         skipped["bc"] = f"no BC checkpoint at {bc_path}"
     sources["random"] = random_policies(gail, generator(int(cfg.seed), "evaluate/random"), device)
