@@ -54,7 +54,7 @@ train:
   eval_batch: 128            # windows per distribution-metric evaluation (capped, see docs)
   baseline_mc: 20            # Monte-Carlo repeats of the expert-vs-expert baseline (§4.6)
   select_on: feat_sinkhorn   # best.pt: lowest worst-role <metric>/band ratio (feat_sinkhorn | feat_energy | sinkhorn | mmd
-                             # | long/feat_sinkhorn, which needs long_eval.every > 0)
+                             # | long/feat_sinkhorn | long/chase, which need long_eval.every > 0)
   long_eval:                 # in-run long-horizon evaluation on TRAINING states (ppgail.train.long_eval)
     every: 0                 # every k generations (and the last of a run without time budget); 0 = off
     horizon: 200             # steps, as the evaluate stage's judge (evaluate.horizon)
@@ -66,6 +66,10 @@ train:
     freeze_roles: null       # the roles that may be stopped; null = every role
     turn_radius: 8.0         # long/<role>/turn_share: frames with the target within this (arena units) ...
     turn_windows: 128        # ... on this many fixed training windows (the evaluate stage's flee section); 0 = off
+    chase_metrics: [pursuit_alignment_mean, threatened_escape_alignment_mean, contact_rate,
+                    nearest_prey_distance_mean, polarization]  # long/chase_band_ratio: the worst of these
+                             # |policy - expert| / band and both roles' feat_sinkhorn ratios (select_on=long/chase)
+    chase_splits: 20         # reference half splits of those metrics' bands
   final_batches: 10          # held-out verdicts: fresh validation batches per checkpoint (mean +/- sd)
   mmd_bandwidth: null        # RBF bandwidth; null = median heuristic
   sinkhorn_blur: 0.05        # geomloss blur (entropic regularisation scale)

@@ -215,3 +215,71 @@ def test_a_school_order_critic_trains_in_the_loop(make_cfg):
     m, _ = tr.generation_step(None)
     assert math.isfinite(m["critic/prey/gap"])
     assert any(not torch.equal(v, before[k]) for k, v in tr.critics["prey"].state_dict().items())
+
+
+CHASE = ["pursuit_alignment_mean", "threatened_escape_alignment_mean", "contact_rate",
+         "nearest_prey_distance_mean", "polarization"]
+
+
+def test_best_pt_is_selected_on_the_chase_score_the_worst_of_its_ratios(tmp_path):
+    from ppgail.config import compose
+
+    cfg = compose(["debug=tiny", *LONG, "train.num_generations=4", "train.select_on=long/chase"],
+                  root=tmp_path)
+    s = job.run(cfg)
+    chase = _history(cfg, s.run_id, "long/chase_band_ratio")
+    assert sorted(chase) == [0, 1, 2, 3]
+    assert s.best_generation == min(chase, key=chase.get)
+    parts = {m: _history(cfg, s.run_id, f"long/{m}_band_ratio") for m in CHASE}
+    parts.update({r: _history(cfg, s.run_id, f"long/{r}/feat_sinkhorn_band_ratio")
+                  for r in ("predator", "prey")})
+    for g, v in chase.items():  # the worst of the metric ratios and both Sinkhorn ratios
+        assert v == pytest.approx(max(p[g] for p in parts.values()))
+    # each ratio is |policy - expert| / the expert's band, both logged
+    for m in CHASE:
+        ref = _history(cfg, s.run_id, f"long/expert/{m}")[0]
+        band = _history(cfg, s.run_id, f"long/expert/{m}_band")[0]
+        pol = _history(cfg, s.run_id, f"long/{m}")
+        assert band > 0
+        for g in chase:
+            assert parts[m][g] == pytest.approx(abs(pol[g] - ref) / band, rel=1e-6)
+
+
+def test_chase_ratios_known_values_and_a_missing_metric_counts_as_outside(make_cfg):
+    tr = job.build(make_cfg(*LONG, "train.num_generations=1"), torch.device("cpu"))
+    lo = Evaluator(tr).long
+    lo._chase_band = {"polarization": (0.6, 0.1), "contact_rate": (0.05, 0.02)}
+    sk = {"long/prey/feat_sinkhorn_band_ratio": 0.9, "long/predator/feat_sinkhorn_band_ratio": 0.4}
+    out = lo.chase_ratios({**sk, "long/polarization": 0.55, "long/contact_rate": 0.06})
+    assert out["long/polarization_band_ratio"] == pytest.approx(0.5)
+    assert out["long/contact_rate_band_ratio"] == pytest.approx(0.5)
+    assert out["long/chase_band_ratio"] == pytest.approx(0.9)  # the prey's Sinkhorn is the worst
+    out = lo.chase_ratios({**sk, "long/polarization": 0.9, "long/contact_rate": 0.05})
+    assert out["long/chase_band_ratio"] == pytest.approx(3.0)  # the school is the worst
+    out = lo.chase_ratios({**sk, "long/polarization": math.nan})  # no contact value, polarization NaN
+    assert out["long/contact_rate_band_ratio"] == math.inf
+    assert out["long/polarization_band_ratio"] == math.inf and out["long/chase_band_ratio"] == math.inf
+
+
+def test_the_metric_bands_are_the_spread_of_expert_halves_and_reproducible(make_cfg):
+    cfg = make_cfg(*LONG, "train.long_eval.episodes=8", "train.num_generations=1")
+    tr = job.build(cfg, torch.device("cpu"))
+    a = Evaluator(tr).long.metric_bands()
+    b = Evaluator(job.build(cfg, torch.device("cpu"))).long.metric_bands()
+    assert a == b and set(a) == set(CHASE)
+    assert all(band > 0 for _, band in a.values())
+    pol = a["polarization"]
+    assert 0.0 <= pol[0] <= 1.0 and pol[1] < 1.0  # polarization in [0, 1]; two halves differ less
+
+
+def test_chase_selection_config_errors_name_the_field(make_cfg):
+    with pytest.raises(ValueError, match=r"train.select_on=long/chase needs train.long_eval.chase_metrics"):
+        job.run(make_cfg(*LONG, "train.select_on=long/chase", "train.long_eval.chase_metrics=[]",
+                         "train.num_generations=1"))
+    with pytest.raises(ValueError, match=r"chase_metrics \['pursuit'\] are not among .*polarization"):
+        job.run(make_cfg(*LONG, "train.select_on=long/chase",
+                         "train.long_eval.chase_metrics=[pursuit,polarization]", "train.num_generations=1"))
+    with pytest.raises(ValueError, match=r"chase_splits must be >= 2"):
+        job.run(make_cfg(*LONG, "train.long_eval.chase_splits=1", "train.num_generations=1"))
+    with pytest.raises(ValueError, match=r"one of \['long/feat_sinkhorn', 'long/chase'\]"):
+        job.run(make_cfg(*LONG, "train.select_on=long/polarization", "train.num_generations=1"))

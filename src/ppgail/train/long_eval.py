@@ -27,6 +27,14 @@ module measures the judge's quantity during training, so that ``best.pt`` can be
   toward its nearest prey), ``long/<role>/turn_share``, beside the dataset's own share
   ``long/expert/<role>/turn_share``. The rollout metrics can't see it: a tight school chased
   from behind "escapes" without a prey turning away (docs/results.md, session 14);
+* the chase score (``long/chase_band_ratio``, :meth:`LongHorizon.chase_ratios`): for each of
+  ``train.long_eval.chase_metrics`` (pursuit, escape of threatened prey, contact rate, distance
+  to the nearest prey, polarization), the policy's distance from the reference's value over that
+  metric's band, the reference's own half against half (:meth:`LongHorizon.metric_bands`), as
+  the feature Sinkhorn's band; the score is the worst of these and of both roles' Sinkhorn
+  ratios, so a value <= 1 means every one sits inside its band. ``train.select_on=long/chase``
+  selects ``best.pt`` on it. The prey's Sinkhorn ratio alone can't see the school's order: it
+  stayed at 0.93-1.09 for tighter and looser schools alike (docs/results.md, session 21);
 * optionally a stop per role (``train.long_eval.freeze_ratio``): a role whose ratio is
   ``<= freeze_ratio`` on ``freeze_after`` evaluations in a row keeps the weights just evaluated
   for the rest of the run (:meth:`LongHorizon.to_freeze`, :meth:`ppgail.train.gail.GailTrainer.freeze`). On three
@@ -49,6 +57,8 @@ from ppgail.seeding import generator
 from ppgail.sim.rollout import initial_state, policy_rollout
 
 DISTANCE = "feat_sinkhorn"
+CHASE = "chase"
+SELECTABLE = (f"long/{DISTANCE}", f"long/{CHASE}")  # train.select_on values read from here
 
 
 def summary(st: dict, npred: int, radius: float, contact: float) -> dict[str, float]:
@@ -78,10 +88,19 @@ class LongHorizon:
                 f"every={self.every}, horizon={self.horizon}, episodes={self.episodes}, "
                 f"repeats={self.repeats}")
         sel = str(trainer.cfg.train.get("select_on", ""))
-        if sel.startswith("long/") and (self.every == 0 or sel != f"long/{DISTANCE}"):
+        if sel.startswith("long/") and (self.every == 0 or sel not in SELECTABLE):
             raise ValueError(
                 f"train.select_on={sel} selects on the in-run long-horizon evaluation: it needs "
-                f"train.long_eval.every > 0 (got {self.every}) and the metric long/{DISTANCE}")
+                f"train.long_eval.every > 0 (got {self.every}) and one of {list(SELECTABLE)}")
+        self.chase_metrics = tuple(str(m) for m in (node.get("chase_metrics") or ()))
+        self.chase_splits = int(node.get("chase_splits", 20))
+        self.selects_chase = sel == f"long/{CHASE}"
+        if self.selects_chase and not self.chase_metrics:
+            raise ValueError(f"train.select_on={sel} needs train.long_eval.chase_metrics (the "
+                             "metrics of the chase score), got none")
+        if self.chase_metrics and self.chase_splits < 2:
+            raise ValueError("train.long_eval.chase_splits must be >= 2 (half splits of the "
+                             f"reference for the band's sd), got {self.chase_splits}")
         fr = node.get("freeze_ratio")
         self.freeze_ratio = None if fr is None else float(fr)
         self.freeze_after = int(node.get("freeze_after", 2))
@@ -104,6 +123,7 @@ class LongHorizon:
         self.std, self.radius, self.contact = standardiser, radius, contact
         self._ref = None
         self._turn_idx = None
+        self._chase_band = None
 
     @property
     def enabled(self) -> bool:
@@ -162,11 +182,68 @@ class LongHorizon:
         return self._ref
 
     def expert_metrics(self) -> dict:
-        """The reference's own ``long/expert/<metric>`` (logged once, for the curves)."""
+        """The reference's own ``long/expert/<metric>`` (logged once, for the curves), with
+        ``long/expert/<metric>_band`` for the chase metrics."""
         _, st, _, _, _ = self.reference()
         s = summary(st, int(self.t.ds.n_predators), self.radius, self.contact)
         out = {f"long/expert/{k}": v for k, v in s.items()}
+        out.update({f"long/expert/{k}_band": b for k, (_, b) in self.metric_bands().items()})
         out.update(self.turn_shares({}, "expert"))
+        return out
+
+    def metric_bands(self) -> dict[str, tuple[float, float]]:
+        """``{metric: (reference value, band)}`` of the chase metrics, built once. The band is
+        mean + 2 sd, over ``chase_splits`` random half splits of the reference episodes, of
+        ``|metric(half A) - metric(half B)|``: how far two expert samples of half the size lie
+        apart (the scalar twin of the feature Sinkhorn's band). A metric the rollouts don't
+        have (no predator, no threatened prey) is left out; when ``train.select_on=long/chase``
+        every one must be there."""
+        if self._chase_band is None:
+            _, st, _, _, _ = self.reference()
+            npred = int(self.t.ds.n_predators)
+            full = summary(st, npred, self.radius, self.contact)
+            missing = [m for m in self.chase_metrics if m not in full]
+            if missing and self.selects_chase:
+                raise ValueError(
+                    f"train.long_eval.chase_metrics {missing} are not among the reference "
+                    f"rollouts' metrics (train.select_on=long/{CHASE}); they have: "
+                    f"{sorted(full)}")
+            names = [m for m in self.chase_metrics if m in full]
+            E = int(st["pos"].shape[0])
+            g = generator(int(self.t.cfg.seed), "long/chase_band")
+            diffs = {m: [] for m in names}
+            for _ in range(self.chase_splits if names else 0):
+                perm = torch.randperm(E, generator=g)
+                a, b = perm[: E // 2], perm[E // 2: 2 * (E // 2)]
+                sa = summary({k: v[a] for k, v in st.items()}, npred, self.radius, self.contact)
+                sb = summary({k: v[b] for k, v in st.items()}, npred, self.radius, self.contact)
+                for m in names:
+                    if m in sa and m in sb:
+                        diffs[m].append(abs(sa[m] - sb[m]))
+            band = {}
+            for m in names:
+                d = torch.tensor(diffs[m], dtype=torch.float64)
+                band[m] = (float(full[m]), float(d.mean() + 2 * d.std()) if d.numel() >= 2 else math.nan)
+            self._chase_band = band
+        return self._chase_band
+
+    def chase_ratios(self, values: dict) -> dict:
+        """``long/<metric>_band_ratio`` (``|policy - reference| / band``) of each chase metric in
+        ``values`` (``long/<metric>``) and ``long/chase_band_ratio``: the worst of those and of
+        the roles' ``long/<role>/feat_sinkhorn_band_ratio`` (a missing or NaN one counts as
+        ``inf``, so a policy that loses the chase can't score well by leaving a metric empty)."""
+        def finite(x: float) -> float:
+            return x if math.isfinite(x) else math.inf
+
+        out = {}
+        for m, (ref, band) in self.metric_bands().items():
+            dev = abs(values.get(f"long/{m}", math.nan) - ref)
+            out[f"long/{m}_band_ratio"] = finite(0.0 if dev == 0 else dev / band if band > 0
+                                                 else math.inf)
+        if out:
+            sk = [finite(values.get(f"long/{r}/{DISTANCE}_band_ratio", math.inf))
+                  for r in self.t.roles]
+            out[f"long/{CHASE}_band_ratio"] = max([*out.values(), *sk])
         return out
 
     def turn_shares(self, policies: dict, source: str) -> dict:
@@ -212,6 +289,7 @@ class LongHorizon:
             worst = max(worst, ratio)
         if len(tab):
             out[f"long/{DISTANCE}_band_ratio"] = worst
+        out.update(self.chase_ratios(out))
         out.update(self.turn_shares(policies, "policy"))
         return out
 
