@@ -56,6 +56,19 @@ def test_metric_table_in_band_is_per_step_spread_of_the_reference():
     assert tab.loc["far", "mean"] == pytest.approx(11.0)
 
 
+def test_metric_table_se_is_over_episodes_not_steps():
+    # episode means 1 and 3: sd 2 ** 0.5, se 1; the pooled sd of the steps is another number
+    v = np.array([[0.0, 2.0, 1.0], [3.0, 3.0, 3.0]])
+    tab = lh.metric_table({"expert": {"m": v}}).set_index("source")
+    assert tab.loc["expert", "se"] == pytest.approx(1.0)
+    assert tab.loc["expert", "std"] == pytest.approx(v.std())
+    # an episode without any value (a NaN series) does not count; one episode gives no se
+    gaps = np.array([[1.0, np.nan], [np.nan, np.nan], [3.0, 3.0]])
+    tab = lh.metric_table({"expert": {"m": gaps}, "one": {"m": gaps[2:]}}).set_index("source")
+    assert tab.loc["expert", "se"] == pytest.approx(1.0)
+    assert np.isnan(tab.loc["one", "se"])
+
+
 def test_feature_table_band_and_far_source():
     g = torch.Generator().manual_seed(0)
     pos = torch.rand(6, 8, 5, 2, generator=g) * 10

@@ -159,7 +159,13 @@ def band_of(ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def metric_table(series: dict, ref_key: str = "expert") -> pd.DataFrame:
     """Rows (source, metric): pooled ``mean``/``std``, ``in_band`` (fraction of finite
-    (episode, step) values inside the reference's per-step mean ± sd) and ``n`` (values)."""
+    (episode, step) values inside the reference's per-step mean ± sd), ``n`` (values), and
+    ``se``, the standard error of the mean over episodes: the sd of the per-episode means over
+    the square root of the episodes with a value. The steps of one episode are not independent
+    (``std`` pools them), the episodes are; two measurements of the same policies from the same
+    starts with other noise streams differ by about ``se * sqrt(2)`` (docs/evaluation-metrics.md)."""
+    import warnings
+
     rows = []
     for source, by in series.items():
         for metric, v in by.items():
@@ -167,11 +173,16 @@ def metric_table(series: dict, ref_key: str = "expert") -> pd.DataFrame:
             ok = np.isfinite(v) & np.isfinite(m)[None]
             inside = ok & (v >= (m - s)[None]) & (v <= (m + s)[None])
             fin = v[np.isfinite(v)]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                ep = np.nanmean(v, axis=1) if v.ndim == 2 else np.asarray([], dtype=float)
+            ep = ep[np.isfinite(ep)]
             rows.append({"source": source, "metric": metric,
                          "mean": float(fin.mean()) if fin.size else math.nan,
                          "std": float(fin.std()) if fin.size else math.nan,
                          "in_band": float(inside.sum() / ok.sum()) if ok.any() else math.nan,
-                         "n": int(fin.size)})
+                         "n": int(fin.size),
+                         "se": float(ep.std(ddof=1) / math.sqrt(ep.size)) if ep.size > 1 else math.nan})
     return pd.DataFrame(rows)
 
 
@@ -309,7 +320,7 @@ def report(ctx, out) -> None:
     m = {"final/long/horizon": float(steps), "final/long/threat_radius": radius,
          "final/long/contact_distance": contact}
     for r in tab.itertuples():
-        for f in ("mean", "std", "in_band"):
+        for f in ("mean", "std", "in_band", "se"):
             m[f"final/long/{r.source}/{r.metric}_{f}"] = float(getattr(r, f))
     for r in summ.to_dict("records"):
         m.update({f"final/long/{r['source']}/{k}": float(v) for k, v in r.items() if k != "source"})
@@ -343,6 +354,7 @@ def report(ctx, out) -> None:
     pivot = tab.pivot(index="metric", columns="source", values="mean").reindex(
         [k for k in tab.metric.unique()])
     inb = tab.pivot(index="metric", columns="source", values="in_band").reindex(pivot.index)
+    se = tab.pivot(index="metric", columns="source", values="se").reindex(pivot.index)
     cols = ["source"] + [c for c in summ.columns if c != "source"]
     feat_show = (feat.pivot_table(index=["role", "distance"], columns="source", values="mean")
                  .reset_index() if not feat.empty else feat)
@@ -353,6 +365,9 @@ def report(ctx, out) -> None:
         f"{radius:.3g} {ctx.units}, contact distance {contact:.3g} {ctx.units}"
         f"{'' if npred == 0 else ' (evaluate.threat_radius / contact_distance, else expert quantiles)'}."
         "\n\nMean over episodes and steps ([csv](long_horizon.csv)):\n\n" + markdown_table(pivot.reset_index(), ".3g")
+        + "\n\nIts standard error over episodes (`se`: the sd of the per-episode means / "
+        "sqrt(episodes); the same policies measured again with another noise stream land "
+        "about `se * sqrt(2)` away):\n\n" + markdown_table(se.reset_index(), ".2g")
         + "\n\n`in_band` (fraction of a source's values inside the expert's per-step mean ± sd; "
         "the expert's own value is the yardstick):\n\n" + markdown_table(inb.reset_index(), ".2f")
         + "\n\nInter-group summary ([csv](long_horizon_summary.csv); time to first contact in "
