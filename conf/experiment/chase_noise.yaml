@@ -9,6 +9,9 @@
 # Held out on seeds 9-12: the last policies had pursuit and escape within 0.05 of the expert on
 # 9, 10 and 11, both feature Sinkhorns in band on 9 and 11 (seed 10's prey 0.02 outside); on
 # seed 12 BC's school was too loose at any prey noise, and GAIL kept that miss.
+# Session 22: with train.select_on=long/chase train.long_eval.every=5 (an option, not set here:
+# its rule failed on fresh seed 14, where every source missed the prey Sinkhorn) best.pt met the
+# chase on five fresh seeds of six, the last policies on five, BC with the set noise on four.
 defaults:
   - override /expert: couzin_predator_prey
 policy:
