@@ -164,8 +164,6 @@ def metric_table(series: dict, ref_key: str = "expert") -> pd.DataFrame:
     the square root of the episodes with a value. The steps of one episode are not independent
     (``std`` pools them), the episodes are; two measurements of the same policies from the same
     starts with other noise streams differ by about ``se * sqrt(2)`` (docs/evaluation-metrics.md)."""
-    import warnings
-
     rows = []
     for source, by in series.items():
         for metric, v in by.items():
@@ -173,9 +171,7 @@ def metric_table(series: dict, ref_key: str = "expert") -> pd.DataFrame:
             ok = np.isfinite(v) & np.isfinite(m)[None]
             inside = ok & (v >= (m - s)[None]) & (v <= (m + s)[None])
             fin = v[np.isfinite(v)]
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                ep = np.nanmean(v, axis=1) if v.ndim == 2 else np.asarray([], dtype=float)
+            ep = band_of(v.T)[0]  # per-episode means (NaN-aware; NaN for an empty episode)
             ep = ep[np.isfinite(ep)]
             rows.append({"source": source, "metric": metric,
                          "mean": float(fin.mean()) if fin.size else math.nan,
@@ -193,6 +189,13 @@ def episode_features(states: dict, standardiser) -> dict[str, list[dict[str, tor
                   for i in range(st["pos"].shape[0])] for src, st in states.items()}
 
 
+def half_split(e: int, generator: torch.Generator) -> tuple[list[int], list[int]]:
+    """Two disjoint random halves of ``e`` episodes (``e // 2`` each; an odd one left out):
+    the split of every band here and in the in-run judge (``ppgail.train.long_eval``)."""
+    perm = torch.randperm(e, generator=generator).tolist()
+    return perm[: e // 2], perm[e // 2: 2 * (e // 2)]
+
+
 def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points: int,
                   generator: torch.Generator, band: dict | None = None,
                   feats: dict | None = None) -> pd.DataFrame:
@@ -207,8 +210,7 @@ def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points
     feats = episode_features(states, standardiser) if feats is None else feats
     vals: dict = {}
     for _ in range(int(repeats)):
-        perm = torch.randperm(e, generator=generator).tolist()
-        a, b = perm[: e // 2], perm[e // 2: 2 * (e // 2)]
+        a, b = half_split(e, generator)
         for role in standardiser.mean:
             xa = torch.cat([feats[ref_key][i][role] for i in a])
             for src in states:

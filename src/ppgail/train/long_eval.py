@@ -209,12 +209,12 @@ class LongHorizon:
                     f"rollouts' metrics (train.select_on=long/{CHASE}); they have: "
                     f"{sorted(full)}")
             names = [m for m in self.chase_metrics if m in full]
-            E = int(st["pos"].shape[0])
+            from ppgail.analysis.long_horizon import half_split
+
             g = generator(int(self.t.cfg.seed), "long/chase_band")
             diffs = {m: [] for m in names}
             for _ in range(self.chase_splits if names else 0):
-                perm = torch.randperm(E, generator=g)
-                a, b = perm[: E // 2], perm[E // 2: 2 * (E // 2)]
+                a, b = half_split(int(st["pos"].shape[0]), g)
                 sa = summary({k: v[a] for k, v in st.items()}, npred, self.radius, self.contact)
                 sb = summary({k: v[b] for k, v in st.items()}, npred, self.radius, self.contact)
                 for m in names:
