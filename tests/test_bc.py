@@ -172,7 +172,7 @@ def test_a_passing_turn_check_leaves_bc_bit_for_bit_and_a_failing_one_keeps_the_
     plain, res0, _ = _fit()
     same, res1, _ = _fit(wait=10, wait_for=lambda row: True)
     assert (res1.waited, res1.wait_passed, res0.wait_passed) == (0, True, None)
-    assert all(torch.equal(a, b) for a, b in zip(plain.state_dict().values(), same.state_dict().values()))
+    assert all(torch.equal(a, b) for a, b in zip(plain.state_dict().values(), same.state_dict().values(), strict=True))
     assert res1.history == res0.history
     _, res, mse = _fit(wait=4, wait_for=lambda row: False)
     assert (res.waited, res.wait_passed, res.epochs) == (4, False, 7)

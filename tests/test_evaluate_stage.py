@@ -1,5 +1,6 @@
 """The evaluate stage end to end on a tiny GAIL run (debug=tiny), and checkpoint lookup."""
 
+import copy
 import re
 from pathlib import Path
 
@@ -79,8 +80,10 @@ def test_evaluate_writes_summary_and_figures(root, trained):
     assert "Long-horizon comparison (20 steps, held-out initial states)" in text
     assert "Couzin model" in text
     for name in ("long_pursuit.png", "long_pursuit_alignment.png", "long_horizon.csv",
-                 "long_threatened_escape_alignment.png", "tracks/gail_last.parquet"):
+                 "long_threatened_escape_alignment.png", "tracks/gail_last.parquet",
+                 "long_horizon_paired.csv", "long_paired.png"):
         assert name in links, f"summary.md does not link {name}"
+    assert "Paired against `bc`" in text and re.search(r"gail_best: \d+ closer / \d+ tie / \d+ further", text)
     lt = pd.read_csv(res.out_dir / "long_horizon.csv")
     assert set(lt.source) == {"expert", "gail_best", "gail_last", "bc", "random"}
     assert {"pursuit_alignment", "threatened_escape_alignment", "contact", "polarization",
@@ -128,11 +131,29 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
     arena = Arena.from_cfg(cfg.env, int(ds.n_prey), int(ds.n_predators))
     out = Outputs(root / "lh", make_tracker(cfg))
     ctx = Context(cfg, ds, arena, named, "arena units", torch.device("cpu"), sources)
+    # common random numbers: a second source with BC's weights gives BC's rollouts exactly
+    twin = {**sources, "bc_again": {r: copy.deepcopy(p) for r, p in sources["bc"].items()}}
+    ctx = Context(cfg, ds, arena, named, "arena units", torch.device("cpu"), twin)
     long_horizon.report(ctx, out)
     lt = pd.read_csv(root / "lh" / "long_horizon.csv")
-    assert set(lt.source) == {"expert", "gail_best", "gail_last", "bc", "random"}
+    assert set(lt.source) == {"expert", "gail_best", "gail_last", "bc", "random", "bc_again"}
     assert "final/long/bc/pursuit_alignment_mean" in out.metrics
     assert out.metrics["final/long/horizon"] == 8
+    a, b = (read_tracks(root / "lh" / "tracks" / f"{s}.parquet")[0] for s in ("bc", "bc_again"))
+    assert a[["x", "y"]].equals(b[["x", "y"]])
+    assert not a[["x", "y"]].equals(read_tracks(root / "lh" / "tracks" / "gail_last.parquet")[0][["x", "y"]])
+    # paired against BC (no bc_start here): the twin ties at exactly 0, every metric has a row
+    pair = pd.read_csv(root / "lh" / "long_horizon_paired.csv")
+    assert set(pair.source) == {"gail_best", "gail_last", "random", "bc_again"}
+    assert (pair.base == "bc").all() and set(pair.metric) == set(lt.metric)
+    tw = pair[pair.source == "bc_again"]
+    assert (tw.gain.fillna(0) == 0).all() and (tw.verdict == "tie").all()
+    assert "final/long/gail_best/pursuit_alignment_gain_lo" in out.metrics
+    assert (root / "lh" / "long_paired.png").stat().st_size > 0
+    with pytest.raises(ValueError, match=r"evaluate.paired_base='bc_start'.*policy sources"):
+        long_horizon.report(Context(at(root, EXPERT, *SMALL, "evaluate.paired_base=bc_start"),
+                                    ds, arena, named, "arena units", torch.device("cpu"),
+                                    sources), out)
     # evaluate.role_swap: last.pt's prey with the BC predator, and the other way round
     swap = at(root, EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.role_swap=true")
     _, sw, _, sk = evaluate.policy_sets(swap, ds, ckpt, torch.device("cpu"))

@@ -283,3 +283,20 @@ def test_chase_selection_config_errors_name_the_field(make_cfg):
         job.run(make_cfg(*LONG, "train.long_eval.chase_splits=1", "train.num_generations=1"))
     with pytest.raises(ValueError, match=r"one of \['long/feat_sinkhorn', 'long/chase'\]"):
         job.run(make_cfg(*LONG, "train.select_on=long/polarization", "train.num_generations=1"))
+
+
+def test_every_generation_is_judged_on_the_same_draws(make_cfg):
+    """Common random numbers across generations: the same weights score the same values at any
+    generation (so the argmin of select_on compares policies, not noise streams), and other
+    weights score other values."""
+    tr = job.build(make_cfg(*LONG, "train.num_generations=1"), torch.device("cpu"))
+    lo = Evaluator(tr).long
+    pols = {r: copy.deepcopy(p) for r, p in tr.rollout_policies().items()}
+    a, b = lo.evaluate(pols, 0), lo.evaluate(pols, 7)
+    keys = [k for k in a if "sinkhorn" in k or k.endswith(("polarization", "pursuit_alignment_mean"))]
+    assert keys and all(a[k] == b[k] for k in keys), [(k, a[k], b[k]) for k in keys if a[k] != b[k]]
+    with torch.no_grad():
+        for p in pols["prey"].parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    c = lo.evaluate(pols, 7)
+    assert c["long/polarization"] != a["long/polarization"]

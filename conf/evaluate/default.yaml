@@ -55,6 +55,8 @@ evaluate:
                             # with the BC prey (sources bc_predator_gail_prey, gail_predator_bc_prey)
   start_scales: null        # BC at other noises, one long-horizon source each, e.g. [{predator: 0.5, prey: 1.0}]
                             # (bc_noise_predator0.5_prey1; train.start_scale's shift, no GAIL)
+  paired_base: null         # baseline of the paired table (long_horizon_paired.csv): a source name; null = bc_start, else bc
+  paired_resamples: 2000    # paired bootstrap resamples over the initial states (95 % percentile interval)
   expert_swap: false        # also roll out last.pt's prey against the Couzin predator rule and last.pt's
                             # predator against Couzin prey (Couzin experts; expert_predator_gail_prey,
                             # gail_predator_expert_prey; ppgail.sim.mixed)

@@ -30,6 +30,14 @@ times; ``expert`` is the reference half against the other reference half (the ba
 :mod:`ppgail.analysis.marginals` says where each source is furthest off (1-D Wasserstein of
 the standardised channel against the whole reference; ``long_horizon_marginals.csv``, a heat
 map and the turn histograms).
+
+Every policy source draws its action noise from the same stream (``evaluate/long_horizon/
+policy``: common random numbers), so sources with equal weights give equal rollouts and a
+difference between two sources is not the noise of two draws. Paired against a baseline
+(``evaluate.paired_base``; null: ``bc_start``, else ``bc``), :mod:`ppgail.analysis.paired`
+says per metric whether a source is closer to the expert than the baseline by more than a
+paired bootstrap over the initial states allows (``long_horizon_paired.csv``,
+``long_paired.png``, metrics ``final/long/<source>/<metric>_gain|_gain_lo|_gain_hi|_delta``).
 """
 
 from __future__ import annotations
@@ -40,9 +48,11 @@ import numpy as np
 import pandas as pd
 import torch
 
+from ppgail.analysis import paired
 from ppgail.analysis.compare import couzin_rollout, metric_names, metric_series, policy_rollout
 from ppgail.metrics import intergroup
 from ppgail.metrics.transition_features import distances, fit_standardiser
+from ppgail.seeding import numpy_rng
 
 PLOT_SERIES = ("pursuit_alignment", "threatened_escape_alignment", "threatened_count",
                "contact", "predator_turn_rate", "prey_nn_distance")
@@ -239,6 +249,41 @@ def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points
     return tab
 
 
+def paired_base(ev, sources) -> str | None:
+    """The baseline of the paired table among the policy ``sources``: ``evaluate.paired_base``,
+    or (null) ``bc_start`` (GAIL's starting point) if it is a source, else ``bc``, else None. A
+    named base that is not a policy source is an error naming the field and the sources."""
+    want = ev.get("paired_base")
+    if want is not None:
+        if str(want) not in sources:
+            raise ValueError(f"evaluate.paired_base={want!r} is not a policy source of this "
+                             f"evaluation; policy sources: {list(sources)}")
+        return str(want)
+    return next((b for b in ("bc_start", "bc") if b in sources), None)
+
+
+def paired_text(pair: pd.DataFrame, base: str | None, shown: list[str]) -> str:
+    """The paired-comparison part of the section (empty without a base or a shown source)."""
+    from ppgail.analysis.report import markdown_table
+
+    if not base or not shown:
+        return ""
+    t = pair[pair.source.isin(shown)].copy()
+    t["cell"] = [f"{g:+.3g} [{lo:+.3g}, {hi:+.3g}] {v}" for g, lo, hi, v in
+                 zip(t.gain, t.gain_lo, t.gain_hi, t.verdict, strict=True)]
+    cells = t.pivot(index="metric", columns="source", values="cell").reindex(
+        list(dict.fromkeys(t.metric))).reset_index()
+    counts = ", ".join(f"{src}: " + " / ".join(f"{(t[t.source == src].verdict == v).sum()} {v}"
+                                                for v in paired.VERDICTS) for src in shown)
+    return (f"\n\nPaired against `{base}` ([csv](long_horizon_paired.csv), "
+            "![paired](long_paired.png)): the gain `|base - expert| - |source - expert|` of "
+            "each metric's mean (> 0: closer to the expert than the base) with its 95 % paired "
+            "bootstrap interval over the initial states; the policy sources share their noise "
+            "draws, so equal weights give equal rollouts. `closer` / `further`: the interval "
+            f"excludes 0; `tie`: these episodes do not tell them apart. Verdicts: {counts}.\n\n"
+            + markdown_table(cells, ".3g"))
+
+
 def tracks_frame(st: dict, names: list[str], npred: int) -> pd.DataFrame:
     """The tracks table of states ``pos [E, S, A, 2]`` (track_id = agent index, present rows)."""
     pos = st["pos"].detach().cpu().numpy()
@@ -292,11 +337,12 @@ def report(ctx, out) -> None:
         raise ValueError(f"evaluate.horizon and evaluate.horizon_episodes must be >= 1, got "
                          f"{horizon} and {n}")
     npred = int(ds.n_predators)
+    base = paired_base(ev, ctx.sources)  # before the rollouts: a bad name fails at once
     idx, ref, steps, note = reference(ctx, horizon, n)
     init = initial_state(ds, idx, ctx.device)
     states = {"expert": ref}
-    for name, pols in ctx.sources.items():
-        ro = policy_rollout(ctx.arena, pols, init, steps, ctx.generator(f"long_horizon/{name}"))
+    for name, pols in ctx.sources.items():  # one noise stream for all: common random numbers
+        ro = policy_rollout(ctx.arena, pols, init, steps, ctx.generator("long_horizon/policy"))
         states[name] = {"pos": ro.pos, "heading": ro.heading, "present": ro.present}
     if ev.get("expert_swap", False):
         swaps, why = expert_swaps(ctx, init, steps)
@@ -319,6 +365,13 @@ def report(ctx, out) -> None:
     for df, name in ((tab, "long_horizon.csv"), (summ, "long_horizon_summary.csv"),
                      (feat, "long_horizon_features.csv"), (marg, "long_horizon_marginals.csv")):
         out.csv(df, name)
+    pair = pd.DataFrame()
+    if base:
+        pair = paired.paired_table(series, base, resamples=int(ev.get("paired_resamples", 2000)),
+                                   rng=numpy_rng(int(cfg.seed), "evaluate/long_horizon/paired"))
+        out.csv(pair, "long_horizon_paired.csv")
+    else:
+        out.skipped["paired"] = "no bc_start or bc source to pair against (evaluate.paired_base)"
     m = {"final/long/horizon": float(steps), "final/long/threat_radius": radius,
          "final/long/contact_distance": contact}
     for r in tab.itertuples():
@@ -329,6 +382,9 @@ def report(ctx, out) -> None:
     for r in feat.itertuples():
         for f in ("mean", "std", "in_band"):
             m[f"final/long/{r.source}/{r.role}/{r.distance}_{f}"] = float(getattr(r, f))
+    for r in pair.itertuples():
+        for f in ("gain", "gain_lo", "gain_hi", "delta"):
+            m[f"final/long/{r.source}/{r.metric}_{f}"] = float(getattr(r, f))
     out.log(m)
     metrics = [k for k in metric_names(npred) + PLOT_SERIES if k in series["expert"]]
     links = []
@@ -340,6 +396,9 @@ def report(ctx, out) -> None:
         out.fig(plots.pursuit_panels(series, ("expert", gail), ctx.units), "long_pursuit.png")
         links.insert(0, "![pursuit](long_pursuit.png)")
     out.fig(marginals.heatmap(marg), "long_marginals.png")
+    shown = [x for x in ("gail_best", "gail_last") if base and x in states and x != base]
+    if shown:
+        out.fig(paired.gain_plot(pair, shown, list(series["expert"])), "long_paired.png")
     out.fig(marginals.turn_histograms(per_source, stdz, float(ctx.arena.max_turn)), "long_turns.png")
     off = []
     for src in (s for s in states if s != "expert"):
@@ -377,6 +436,7 @@ def report(ctx, out) -> None:
         "\n\n" + markdown_table(summ[cols], ".3g")
         + "\n\nEncoder-free feature distances (mean over half splits; `expert` = the band; "
         "[csv](long_horizon_features.csv)):\n\n" + markdown_table(feat_show, ".3g")
+        + paired_text(pair, base, shown)
         + "\n\nWhere each source is furthest from the expert, per feature channel (1-D "
         "Wasserstein of the standardised channel, in expert sd; [csv](long_horizon_marginals.csv), "
         "![marginals](long_marginals.png), ![turns](long_turns.png)):\n\n" + "\n".join(off)

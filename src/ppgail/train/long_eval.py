@@ -12,7 +12,11 @@ module measures the judge's quantity during training, so that ``best.pt`` can be
   ``train.long_eval.horizon`` steps (:func:`ppgail.analysis.long_horizon.reference_from`: the
   Couzin model of the expert config, or the chained expert tracks of a video expert);
 * every ``train.long_eval.every`` generations the rollout policies run from those states with
-  their own noise stream (``long/gen<g>``, so re-running a generation reproduces the value);
+  one noise stream shared by every generation (``long/policy``; common random numbers, as
+  the evaluate stage's sources), and the feature half splits are the same at every generation
+  (``long/features``). Two generations are then compared on the same draws, so the argmin of
+  ``train.select_on`` is not picked by a lucky noise stream, equal weights score equal values,
+  and re-running a generation reproduces its value;
 * the encoder-free feature Sinkhorn of each role, half of the reference episodes against the
   complementary half of the policy's, ``train.long_eval.repeats`` times, over the band of the
   reference against itself (:func:`ppgail.analysis.long_horizon.feature_table`, the evaluate
@@ -272,12 +276,12 @@ class LongHorizon:
         init, ref, steps, _, band = self.reference()
         with torch.no_grad():
             ro = policy_rollout(self.t.arena, policies, init, steps,
-                                generator(int(self.t.cfg.seed), f"long/gen{gen}", self.t.device))
+                                generator(int(self.t.cfg.seed), "long/policy", self.t.device))
         st = {"pos": ro.pos, "heading": ro.heading, "present": ro.present}
         out = {f"long/{k}": v for k, v in
                summary(st, int(self.t.ds.n_predators), self.radius, self.contact).items()}
         tab = feature_table({"expert": ref, "policy": st}, "expert", self.std, self.repeats,
-                            self.points, generator(int(self.t.cfg.seed), f"long/features{gen}"),
+                            self.points, generator(int(self.t.cfg.seed), "long/features"),
                             band=band)
         tab = tab[(tab.source == "policy") & (tab.distance == DISTANCE)]
         worst = 0.0
