@@ -88,6 +88,11 @@ def test_feature_table_band_and_far_source():
             assert t.loc[("wide", role, d), "mean"] > 2 * t.loc[("expert", role, d), "mean"]
             assert t.loc[("wide", role, d), "in_band"] == 0.0
             assert t.loc[("expert", role, d), "repeats"] == 4
+    # clouds larger than the points subsampled: the copy gets the reference's draws exactly
+    few = lh.feature_table(states, "expert", st, repeats=3, points=20,
+                           generator=torch.Generator().manual_seed(1))
+    cols = ["role", "distance", "mean", "std"]
+    assert few[few.source == "copy"][cols].values.tolist() == few[few.source == "expert"][cols].values.tolist()
     with pytest.raises(ValueError, match="horizon_episodes"):
         lh.feature_table({k: {n: v[:3] for n, v in s.items()} for k, s in states.items()},
                          "expert", st, 2, 100, torch.Generator())

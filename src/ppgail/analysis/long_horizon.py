@@ -210,6 +210,8 @@ def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points
                   generator: torch.Generator, band: dict | None = None,
                   feats: dict | None = None) -> pd.DataFrame:
     """Rows (source, role, distance): mean/sd over ``repeats`` half splits (module docstring).
+    Within a repeat every source gets the same split and the same point subsamples (common
+    random numbers), so equal states score equal distances.
     ``band`` (``{(role, distance): upper}``, from an earlier table of the same reference)
     skips the reference-against-itself rows and judges against those edges instead.
     ``feats``: :func:`episode_features` of ``states`` when the caller has them already."""
@@ -223,12 +225,14 @@ def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points
         a, b = half_split(e, generator)
         for role in standardiser.mean:
             xa = torch.cat([feats[ref_key][i][role] for i in a])
+            draws = generator.get_state()  # every source subsamples with the same draws
             for src in states:
                 if band is not None and src == ref_key:
                     continue
                 yb = torch.cat([feats[src][i][role] for i in b])
                 if xa.shape[0] < 2 or yb.shape[0] < 2:
                     continue
+                generator.set_state(draws)
                 for name, v in distances(xa, yb, generator, points).items():
                     vals.setdefault((src, role, name), []).append(v)
     rows = []
