@@ -76,3 +76,15 @@ def test_gain_plot_has_one_row_per_metric():
     ax = fig.axes[0]
     assert [t.get_text() for t in ax.get_yticklabels()] == ["a", "b"]
     assert "gain over bc" in ax.get_xlabel()
+
+
+def test_seeds_plot_has_a_panel_per_metric_and_a_row_per_run():
+    ex = noisy()
+    tabs = {f"seed {s}": paired.paired_table({"expert": {"a": ex, "b": ex}, "bc": {"a": ex + s, "b": ex},
+                                              "gail_best": {"a": ex, "b": ex + 1}}, "bc")
+            for s in (1, 2, 3)}
+    fig = paired.seeds_plot(tabs, ["gail_best"], ["a", "b"])
+    assert [ax.get_title() for ax in fig.axes] == ["a", "b"]
+    assert [t.get_text() for t in fig.axes[0].get_yticklabels()] == ["seed 1", "seed 2", "seed 3"]
+    xs = fig.axes[0].lines[0].get_xdata()  # gains in expert sd: seed s's bc is s off, gail exact
+    assert np.allclose(xs, [s / ex.mean(1).std(ddof=1) for s in (1, 2, 3)])

@@ -131,3 +131,35 @@ def gain_plot(tab: pd.DataFrame, sources: list[str], metrics: list[str]):
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def seeds_plot(tables: dict, sources: list[str], metrics: list[str]):
+    """Forest plot over runs: one panel per metric, one row per run (``tables``: ``{label:
+    paired table}``, e.g. one per seed), the gain of each of ``sources`` over the run's base
+    with its interval, in units of that run's expert episode sd."""
+    import matplotlib.pyplot as plt
+
+    labels = list(tables)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(2.6 * len(metrics) + 1, 0.35 * len(labels) + 1.6),
+                             sharey=True, squeeze=False)
+    off = np.linspace(-0.2, 0.2, len(sources)) if len(sources) > 1 else [0.0]
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        for k, src in enumerate(sources):
+            rows = [tables[lab][(tables[lab].source == src) & (tables[lab].metric == metric)]
+                    for lab in labels]
+            g, lo, hi = (np.array([r[c].iloc[0] / r.expert_sd.iloc[0] if len(r) else np.nan
+                                   for r in rows]) for c in ("gain", "gain_lo", "gain_hi"))
+            y = np.arange(len(labels)) + off[k]
+            ax.errorbar(g, y, xerr=np.nan_to_num(np.vstack([g - lo, hi - g]).clip(min=0)),
+                        fmt="o", ms=4, capsize=2, label=src)
+        ax.axvline(0, color="k", lw=0.8)
+        ax.set_title(metric, fontsize=8)
+        ax.tick_params(labelsize=7)
+    axes[0][0].set_yticks(np.arange(len(labels)), labels)
+    axes[0][0].invert_yaxis()
+    bases = sorted({str(t.base.iloc[0]) for t in tables.values() if len(t)})
+    fig.supxlabel(f"gain over {'/'.join(bases)} in expert episode sd (> 0: closer to the expert; "
+                  "95 % paired bootstrap)", fontsize=8)
+    axes[0][-1].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return fig
