@@ -12,6 +12,8 @@
 # Session 22: with train.select_on=long/chase train.long_eval.every=5 (an option, not set here:
 # its rule failed on fresh seed 14, where every source missed the prey Sinkhorn) best.pt met the
 # chase on five fresh seeds of six, the last policies on five, BC with the set noise on four.
+# Session 23, paired against BC with the set noise at 96 held-out starts: over seven seeds GAIL's
+# 600 s changed no chase metric on average; alone on the 2-core VM this command took 29.6 min.
 defaults:
   - override /expert: couzin_predator_prey
 policy:
