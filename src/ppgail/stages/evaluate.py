@@ -24,7 +24,9 @@ dataset of that expert (``paths.tensors``), and every result is written under
 * ``long_horizon*.csv``, ``long_<metric>.png``, ``long_pursuit.png``, ``tracks/<source>.parquet``:
   the long-horizon comparison (``evaluate.horizon`` steps from held-out initial states;
   expert, GAIL best and last, BC, random), metrics ``final/long/...``
-  (``ppgail.analysis.long_horizon``);
+  (``ppgail.analysis.long_horizon``); ``long_horizon_paired.csv`` and ``long_paired.png``:
+  each source against ``bc_start`` (else BC), a paired bootstrap over the starts
+  (``ppgail.analysis.paired``);
 * ``compare.png/.csv`` (§6.1 fig. 23-24), metrics ``eval_final/<source>/<metric>_mean|_std|_in_band``;
 * ``maps_<role>.png`` (§6.2 fig. 25-27);
 * ``prediction_<policy>_<role>.csv/.md``, ``prediction_<role>.png``, ``prediction_fan.png``
