@@ -199,7 +199,7 @@ def test_heading_channels_reach_the_in_run_judge(make_cfg):
     ev = Evaluator(tr)
     assert ev.std.headings and ev.long.std is ev.std
     assert ev.std.mean["prey"].numel() == 2 + 3 * 5 + 6  # speed, turn; 3 neighbours; predator
-    out = ev.long.evaluate(tr.rollout_policies(), 0)
+    out = ev.long.evaluate(tr.rollout_policies())
     assert math.isfinite(out["long/prey/feat_sinkhorn_band_ratio"])
 
 
@@ -286,17 +286,17 @@ def test_chase_selection_config_errors_name_the_field(make_cfg):
 
 
 def test_every_generation_is_judged_on_the_same_draws(make_cfg):
-    """Common random numbers across generations: the same weights score the same values at any
-    generation (so the argmin of select_on compares policies, not noise streams), and other
-    weights score other values."""
+    """Common random numbers across generations: the judge takes no generation, and the same
+    weights score the same values on every call (so the argmin of select_on compares policies,
+    not noise streams), and other weights score other values."""
     tr = job.build(make_cfg(*LONG, "train.num_generations=1"), torch.device("cpu"))
     lo = Evaluator(tr).long
     pols = {r: copy.deepcopy(p) for r, p in tr.rollout_policies().items()}
-    a, b = lo.evaluate(pols, 0), lo.evaluate(pols, 7)
+    a, b = lo.evaluate(pols), lo.evaluate(pols)
     keys = [k for k in a if "sinkhorn" in k or k.endswith(("polarization", "pursuit_alignment_mean"))]
     assert keys and all(a[k] == b[k] for k in keys), [(k, a[k], b[k]) for k in keys if a[k] != b[k]]
     with torch.no_grad():
         for p in pols["prey"].parameters():
             p.add_(0.05 * torch.randn_like(p))
-    c = lo.evaluate(pols, 7)
+    c = lo.evaluate(pols)
     assert c["long/polarization"] != a["long/polarization"]

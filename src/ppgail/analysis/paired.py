@@ -106,6 +106,14 @@ def paired_table(series: dict, base: str, ref_key: str = "expert", resamples: in
     return pd.DataFrame(rows)
 
 
+def _in_sd(t: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """``(gain, xerr [2, n])`` of paired rows in units of their ``expert_sd`` (NaN where the
+    row or its scale is missing; zero-length error bars there)."""
+    sd = t.expert_sd.where(t.expert_sd > 0)
+    g, lo, hi = (np.asarray(t[c] / sd, dtype=float) for c in ("gain", "gain_lo", "gain_hi"))
+    return g, np.nan_to_num(np.vstack([g - lo, hi - g]).clip(min=0))
+
+
 def gain_plot(tab: pd.DataFrame, sources: list[str], metrics: list[str]):
     """Forest plot: per metric (rows) the gain over the baseline with its 95 % interval, in
     units of the expert's per-episode sd (``expert_sd``), one marker per source; right of 0 is
@@ -116,12 +124,8 @@ def gain_plot(tab: pd.DataFrame, sources: list[str], metrics: list[str]):
     fig, ax = plt.subplots(figsize=(7, 0.45 * max(len(metrics), 2) + 1.2))
     off = np.linspace(-0.25, 0.25, max(len(sources), 1)) if len(sources) > 1 else [0.0]
     for k, src in enumerate(sources):
-        t = tab[tab.source == src].set_index("metric").reindex(metrics)
-        sd = t.expert_sd.where(t.expert_sd > 0)
-        g, lo, hi = t.gain / sd, t.gain_lo / sd, t.gain_hi / sd
-        y = np.arange(len(metrics)) + off[k]
-        err = np.vstack([g - lo, hi - g]).clip(min=0)
-        ax.errorbar(g, y, xerr=np.nan_to_num(err), fmt="o", capsize=3, label=src)
+        g, err = _in_sd(tab[tab.source == src].set_index("metric").reindex(metrics))
+        ax.errorbar(g, np.arange(len(metrics)) + off[k], xerr=err, fmt="o", capsize=3, label=src)
     ax.axvline(0, color="k", lw=0.8)
     ax.set_yticks(np.arange(len(metrics)), metrics)
     ax.invert_yaxis()
@@ -145,13 +149,11 @@ def seeds_plot(tables: dict, sources: list[str], metrics: list[str]):
     off = np.linspace(-0.2, 0.2, len(sources)) if len(sources) > 1 else [0.0]
     for ax, metric in zip(axes[0], metrics, strict=True):
         for k, src in enumerate(sources):
-            rows = [tables[lab][(tables[lab].source == src) & (tables[lab].metric == metric)]
-                    for lab in labels]
-            g, lo, hi = (np.array([r[c].iloc[0] / r.expert_sd.iloc[0] if len(r) else np.nan
-                                   for r in rows]) for c in ("gain", "gain_lo", "gain_hi"))
-            y = np.arange(len(labels)) + off[k]
-            ax.errorbar(g, y, xerr=np.nan_to_num(np.vstack([g - lo, hi - g]).clip(min=0)),
-                        fmt="o", ms=4, capsize=2, label=src)
+            t = pd.concat([tables[lab][(tables[lab].source == src) & (tables[lab].metric == metric)]
+                           .iloc[:1].assign(run=lab) for lab in labels]).set_index("run").reindex(labels)
+            g, err = _in_sd(t)
+            ax.errorbar(g, np.arange(len(labels)) + off[k], xerr=err, fmt="o", ms=4, capsize=2,
+                        label=src)
         ax.axvline(0, color="k", lw=0.8)
         ax.set_title(metric, fontsize=8)
         ax.tick_params(labelsize=7)

@@ -656,7 +656,7 @@ class GailTrainer:
         long = getattr(evaluator, "long", None)
         if long is not None and long.due(gen, self.M - 1):
             # the snapshot's weights, own random streams: training is the same with it on or off
-            metrics.update(long.evaluate(self.rollout_policies(), gen))
+            metrics.update(long.evaluate(self.rollout_policies()))
             for r in long.to_freeze(metrics, self.freeze_streak, self.frozen):
                 self.freeze(r, gen)
                 print(f"[gail] generation {gen}: {r} stopped (train.long_eval.freeze_ratio="

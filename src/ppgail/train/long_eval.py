@@ -269,8 +269,8 @@ class LongHorizon:
         return {f"{pre}{r.role}/turn_share": float(r.share)
                 for r in tab[tab.source == source].itertuples()}
 
-    def evaluate(self, policies: dict, gen: int) -> dict:
-        """``long/*`` of ``policies`` at generation ``gen`` (module docstring)."""
+    def evaluate(self, policies: dict) -> dict:
+        """``long/*`` of ``policies`` (module docstring): the same draws at every generation."""
         from ppgail.analysis.long_horizon import feature_table
 
         init, ref, steps, _, band = self.reference()

@@ -212,7 +212,7 @@ def rescore(trainer, evaluator, best_state: dict) -> dict:
     gen = int(best_state["generation"])
     out = evaluator.evaluate(col, generator(int(trainer.cfg.seed), f"eval/gen{gen}"))
     if any(k.startswith("long/") for k in best_state.get("values", {})):
-        out.update(evaluator.long.evaluate(policies, gen))
+        out.update(evaluator.long.evaluate(policies))
     return out
 
 
