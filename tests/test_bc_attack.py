@@ -119,3 +119,89 @@ def test_the_predator_prey_default_stratifies_bc_and_the_thesis_does_not():
     for ov in (["experiment=thesis_couzin_predator_prey"], ["expert=couzin_prey"]):
         c = compose(ov)
         assert c.bc.attack_share is None and c.trainer.stratify.bc_share is None
+
+
+def _warm(prey, warmup, wait_for, patience=50, epochs=5, lr=1e-3):
+    ds, pol0 = prey
+    t = ds.roles["prey"]
+    att = AttackFrames(0.5, 8.0, float(ds.scaling["dist_scale"]), "prey", warmup, 0.9)
+    pol = copy.deepcopy(pol0)
+    res = fit_bc(pol, t.x, t.mask, t.agent_mask, torch.arange(8), torch.arange(8, 12), lr=lr,
+                 batch_size=4, max_epochs=epochs, patience=patience, progress=False, attack=att,
+                 wait_for=wait_for, generator=torch.Generator().manual_seed(0))
+    return res
+
+
+def test_the_attack_warmup_trains_at_its_share_until_the_turn_check_passes(prey):
+    """bc.attack_warmup: share 0.9 from the first epoch through the first passing one (epoch
+    2 here), then bc.attack_share; at most bc.attack_warmup epochs when none passes."""
+    res = _warm(prey, 4, lambda row: row["epoch"] >= 2)
+    assert [r["train_attack_share"] for r in res.history] == [0.9, 0.9, 0.9, 0.5, 0.5]
+    assert (res.warmup, res.warmup_passed) == (3, True)
+    res = _warm(prey, 2, lambda row: False)
+    assert [r["train_attack_share"] for r in res.history] == [0.9, 0.9, 0.5, 0.5, 0.5]
+    assert (res.warmup, res.warmup_passed) == (2, False)
+    # the criterion stays the bc.attack_share mix, warmup epochs included
+    best = min(0.5 * r["val_attack_mse"] + 0.5 * r["val_rest_mse"] for r in res.history)
+    assert res.best_val_mse == pytest.approx(best)
+    plain = _warm(prey, 0, None)
+    assert (plain.warmup, plain.warmup_passed) == (0, None)
+    assert "train_attack_share" not in plain.history[0]
+
+
+def test_the_warmup_share_is_the_one_the_gradient_follows(prey):
+    """Its first epoch is the 0.9-share fit's first epoch, not the 0.5 one's: lower attack MSE."""
+    ds, pol0 = prey
+    t = ds.roles["prey"]
+    dist = float(ds.scaling["dist_scale"])
+    runs = {}
+    for name, att in {"warm": AttackFrames(0.5, 8.0, dist, "prey", 3, 0.9),
+                      "at 0.9": AttackFrames(0.9, 8.0, dist, "prey"),
+                      "at 0.5": AttackFrames(0.5, 8.0, dist, "prey")}.items():
+        pol = copy.deepcopy(pol0)
+        fit_bc(pol, t.x, t.mask, t.agent_mask, torch.arange(8), torch.arange(8, 12), lr=1e-2,
+               batch_size=4, max_epochs=1, progress=False, attack=att, wait_for=lambda row: False,
+               generator=torch.Generator().manual_seed(0))
+        runs[name] = pol
+    for a, b in zip(runs["warm"].parameters(), runs["at 0.9"].parameters(), strict=True):
+        torch.testing.assert_close(a, b)
+    assert any(not torch.allclose(a, b) for a, b in zip(runs["warm"].parameters(),
+                                                        runs["at 0.5"].parameters(), strict=True))
+
+
+def test_patience_does_not_count_during_the_warmup(prey):
+    res = _warm(prey, 3, lambda row: False, patience=1, epochs=8, lr=0.0)  # no epoch improves
+    assert res.epochs == 4 and res.warmup == 3  # three warmup epochs, then patience 1
+
+
+def test_bad_warmup_settings_name_the_field(make_cfg, prey):
+    ds, _ = prey
+    cfg = make_cfg(*PP, "bc.attack_warmup={prey:5}")
+    att = attack_frames(cfg.bc, "prey", ds)
+    assert (att.warmup_epochs, att.warmup_share, att.share) == (5, 0.9, 0.5)
+    assert attack_frames(cfg.bc, "predator", ds) is None
+    cfg.bc.attack_warmup_share = 0.3
+    with pytest.raises(ValueError, match=r"bc.attack_warmup_share = 0.3 for prey: expected a number in "
+                                         r"\[bc.attack_share, 1\] = \[0.5, 1\]"):
+        attack_frames(cfg.bc, "prey", ds)
+    cfg.bc.attack_warmup_share, cfg.bc.attack_warmup = 0.9, -2
+    with pytest.raises(ValueError, match="bc.attack_warmup = -2 for prey: expected an integer >= 0"):
+        attack_frames(cfg.bc, "prey", ds)
+    cfg.bc.attack_warmup, cfg.bc.attack_share = 5, None
+    with pytest.raises(ValueError, match="bc.attack_warmup is set for prey but bc.attack_share is not"):
+        attack_frames(cfg.bc, "prey", ds)
+    t = ds.roles["prey"]
+    with pytest.raises(ValueError, match="bc.attack_warmup needs the turn check"):
+        fit_bc(copy.deepcopy(prey[1]), t.x, t.mask, t.agent_mask, torch.arange(8), None,
+               max_epochs=1, progress=False, attack=AttackFrames(0.5, 8.0, 1.0, "prey", 2))
+
+
+def test_the_fingerprint_holds_the_warmup_only_when_it_is_on(make_cfg):
+    base = make_cfg(*PP, "bc.turn_wait=0")
+    off = expected(base, "bc")
+    assert not any(k.startswith("bc.attack_warmup") for k in off.items)
+    assert "evaluate.flee_windows" not in off.items
+    assert expected(make_cfg(*PP, "bc.turn_wait=0", "bc.attack_warmup_share=0.8"), "bc").digest == off.digest
+    on = expected(make_cfg(*PP, "bc.turn_wait=0", "bc.attack_warmup={prey:20}"), "bc")
+    assert on.digest != off.digest and "bc.attack_warmup.prey" in on.items
+    assert "evaluate.flee_windows" in on.items  # the turn check ends the warmup: its settings count

@@ -10,6 +10,10 @@ turn_wait: 0              # epochs a role may train past its stop while its turn
 attack_share: null        # share of the loss on attack frames (predator within attack_radius of the
                           # focal prey): one number or per role, e.g. {prey: 0.5}; null = plain MSE
 attack_radius: 8.0        # arena units (the Couzin prey's flee zone)
+attack_warmup: null       # epochs (at most; one number or per role, e.g. {prey: 20}) trained at
+                          # attack_warmup_share from the first, until the role's turn check first
+                          # passes, then at attack_share (one predator; ppgail.train.bc.fit_bc)
+attack_warmup_share: 0.9  # the attack frames' share of the loss during that warmup
 loss: mse                 # mse (thesis) | nll: minus the log-likelihood of the expert's action under the
                           # policy's own law (mean, noise, attention together; censored at the turn limit)
 fit_noise: false          # true: after the MSE fit, fit the action noise (PIN's sigma row only) to the

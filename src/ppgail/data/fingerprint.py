@@ -8,8 +8,8 @@ the fingerprints (or content hashes) of its input files::
              input.attacks_csv
     encoder  encoder.* (epochs = the epochs this job trains: train.encoder_epochs or
              encoder.epochs), seed, input.tensors
-    bc       policy.*, bc.*, seed, input.tensors (with bc.turn_wait on: the turn check's
-             train.long_eval.turn_radius and evaluate.flee_windows too)
+    bc       policy.*, bc.*, seed, input.tensors (with bc.turn_wait or bc.attack_warmup on:
+             the turn check's train.long_eval.turn_radius and evaluate.flee_windows too)
     detector detector.model_yaml, detector.train.*, seed, input.labels, input.pretrained
              (:func:`detector`, for the detector_train stage)
 
@@ -36,6 +36,7 @@ from omegaconf import DictConfig, OmegaConf
 RESOLVER = "ppgail.fp"
 KINDS = ("tracks", "tensors", "encoder", "bc")
 BC_ATTACK_KEYS = ("bc.attack_share", "bc.attack_radius")
+BC_WARMUP_KEYS = ("bc.attack_warmup", "bc.attack_warmup_share")
 BC_NOISE_KEYS = ("bc.fit_noise", "bc.noise_frames")
 BC_TURN_KEYS = ("train.long_eval.turn_radius", "evaluate.flee_windows")  # ppgail.train.bc._turn_settings
 # keys of the expert node that are file paths (inputs are hashed by content instead) or only
@@ -168,10 +169,20 @@ def encoder_epochs(cfg: DictConfig) -> int:
     return int(cfg.encoder.epochs if e is None else e)
 
 
+def _on(cfg: DictConfig, key: str) -> bool:
+    """Whether ``key`` is on for some role (a number or per-role mapping above 0)."""
+    w = _node(cfg, key)
+    return any(bool(v) for v in (w.values() if isinstance(w, Mapping) else [w]))
+
+
 def waits(cfg: DictConfig) -> bool:
     """Whether ``bc.turn_wait`` is on for some role (a number or per-role mapping above 0)."""
-    w = _node(cfg, "bc.turn_wait")
-    return any(bool(v) for v in (w.values() if isinstance(w, Mapping) else [w]))
+    return _on(cfg, "bc.turn_wait")
+
+
+def warms(cfg: DictConfig) -> bool:
+    """Whether ``bc.attack_warmup`` is on for some role (it needs ``bc.attack_share``)."""
+    return OmegaConf.select(cfg, "bc.attack_share") is not None and _on(cfg, "bc.attack_warmup")
 
 
 def expected(cfg: DictConfig, kind: str) -> Fingerprint:
@@ -201,10 +212,12 @@ def expected(cfg: DictConfig, kind: str) -> Fingerprint:
             off += list(BC_NOISE_KEYS)
         if OmegaConf.select(cfg, "bc.loss", default="mse") == "mse":  # and bc.loss
             off.append("bc.loss")
+        if not warms(cfg):  # and bc.attack_warmup
+            off += list(BC_WARMUP_KEYS)
         keys = ["policy", "bc", "seed"]
-        if waits(cfg):  # bc.turn_wait: the turn check's settings then shape the weights too
+        if waits(cfg) or warms(cfg):  # the turn check's settings then shape the weights too
             keys += list(BC_TURN_KEYS)
-        else:
+        if not waits(cfg):
             off.append("bc.turn_wait")
         return for_keys(cfg, kind, keys, {"tensors": expected(cfg, "tensors").digest}, off)
     raise ValueError(f"unknown artefact kind {kind!r}; expected one of {KINDS}")

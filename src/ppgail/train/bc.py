@@ -16,6 +16,9 @@ training action (what a policy that ignores its inputs would reach). With one pr
 :func:`turn_check` warns for a role nearer chance than the expert, there and on every load
 of a cached BC (``ppgail.stages.inputs.bc_policies``). ``bc.turn_wait`` lets a role whose
 best epoch fails that check train on past its stop until an epoch passes (:func:`fit_bc`).
+``bc.attack_warmup`` trains a role at a higher attack share (``bc.attack_warmup_share``)
+from the first epoch until its turn check first passes, then at ``bc.attack_share``: the
+flee's plateau is short then (:func:`fit_bc`).
 
 The expert action of a focal agent is read from the row of its first present neighbour
 (the dataset zeroes every channel of masked rows, the action included); a focal agent
@@ -59,6 +62,8 @@ class BCResult:
     converged: bool = True    # early stopping fired; False: stopped at bc.max_epochs, still improving
     waited: int = 0           # bc.turn_wait: epochs trained past the stop, waiting for the turn check
     wait_passed: bool | None = None  # the kept epoch passes the turn check (None: no wait asked)
+    warmup: int = 0           # bc.attack_warmup: epochs trained at the warmup share
+    warmup_passed: bool | None = None  # the turn check passed within them (None: no warmup asked)
 
     @property
     def best_row(self) -> dict[str, float]:
@@ -125,12 +130,19 @@ def _sq_err_sum(policy, x, mask, agent_mask, idx, per_chunk, attack=None,
 class AttackFrames:
     """``bc.attack_share``: the BC loss stratified over attack frames of a role (predator within
     ``radius`` arena units, :func:`ppgail.train.stratify.window_attack_frames`), ``share`` of
-    the weight on them (the same stratified mean as ``trainer.stratify.bc_share``)."""
+    the weight on them (the same stratified mean as ``trainer.stratify.bc_share``).
+
+    ``warmup_epochs`` / ``warmup_share`` (``bc.attack_warmup`` / ``bc.attack_warmup_share``):
+    the minibatch loss puts ``warmup_share`` on the attack frames until the first epoch that
+    passes the turn check, for at most ``warmup_epochs`` epochs, then ``share``
+    (:func:`fit_bc`). The early-stopping criterion is always the ``share`` mix."""
 
     share: float
     radius: float
     dist_scale: float
     role: str
+    warmup_epochs: int = 0
+    warmup_share: float = 0.9
 
     def frames(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         return window_attack_frames(x, mask, self.role, 1, self.radius, self.dist_scale)
@@ -189,6 +201,16 @@ def fit_bc(
     the last epoch's weights for at most ``wait`` more epochs, patience aside, and stops at the
     first epoch whose row passes; that epoch's weights are kept. If none passes, the best
     epoch's weights are kept (the wait's epochs included). ``waited`` / ``wait_passed`` report it.
+
+    ``attack.warmup_epochs`` (``bc.attack_warmup``): the prey's flee is a plateau, then a jump
+    (the validation turn share sits near 0.46 for 5 to over 60 epochs, then rises to the
+    expert's 0.9 within a few; docs/results.md, session 24): the few attack frames' gradient is
+    small beside the school's. From the first epoch the minibatch loss puts
+    ``attack.warmup_share`` on the attack frames, until the first epoch whose row passes
+    ``wait_for`` (the turn check; required) or ``warmup_epochs`` epochs, then ``attack.share``.
+    Those epochs count towards ``max_epochs``; patience does not count during them; the
+    criterion (best epoch, early stopping) is the ``attack.share`` mix throughout. Each row then
+    holds its ``train_attack_share``; ``warmup`` / ``warmup_passed`` report it.
     """
     if loss not in BC_LOSSES:
         raise ValueError(f"bc.loss must be one of {list(BC_LOSSES)}, got {loss!r}")
@@ -208,6 +230,10 @@ def fit_bc(
         )
     if int(wait) < 0:
         raise ValueError(f"BC ({role}): bc.turn_wait must be an integer >= 0 (epochs), got {wait}")
+    warming = attack is not None and int(attack.warmup_epochs) > 0
+    if warming and wait_for is None:
+        raise ValueError(f"BC ({role}): bc.attack_warmup needs the turn check (a predator-prey "
+                         "expert with one predator) to end the warmup; set bc.attack_warmup: null")
     bs = int(batch_size)
     per_chunk = max(1, int(chunk_rows) // max(1, x[0, ..., 0].numel()))  # windows per chunk
 
@@ -221,8 +247,10 @@ def fit_bc(
 
     opt = torch.optim.Adam(policy.parameters(), lr=float(lr))
 
-    def run_epoch(epoch: int) -> tuple[dict[str, float], float]:
-        """One pass over the training windows, then the validation row and the criterion."""
+    def run_epoch(epoch: int, share: float | None = None) -> tuple[dict[str, float], float]:
+        """One pass over the training windows (``share`` on the attack frames, by default
+        ``attack.share``), then the validation row and the criterion."""
+        share = attack.share if attack is not None and share is None else share
         policy.train()
         perm = train_idx[torch.randperm(len(train_idx), generator=generator).to(dev)]
         se, n = 0.0, 0
@@ -234,7 +262,7 @@ def fit_bc(
                 continue
             weights = None  # bc.attack_share: per-frame weights of the minibatch's stratified mean
             if attack is not None:
-                weights = stratum_weights(valid, attack.frames(x[b], mask[b]), attack.share)
+                weights = stratum_weights(valid, attack.frames(x[b], mask[b]), share)
             opt.zero_grad(set_to_none=True)
             chunks = window_chunks(b, per_chunk)
             w_chunks = (None,) * len(chunks) if weights is None else window_chunks(weights, per_chunk)
@@ -254,6 +282,8 @@ def fit_bc(
         policy.eval()
         train_mse = se / max(n, 1)
         row = {"epoch": epoch, ("train_mse" if loss == "mse" else f"train_{loss}"): train_mse}
+        if attack is not None and int(attack.warmup_epochs) > 0:
+            row["train_attack_share"] = share
         if attack is None:
             vs, vn = _sq_err_sum(policy, x, mask, agent_mask, eval_idx, per_chunk)
             row["val_mse"] = crit = vs / max(vn, 1)
@@ -287,15 +317,27 @@ def fit_bc(
     desc = f"BC {role}" + ("" if val_idx is not None else " (no val split: early stop on train)")
     bar = tqdm(range(int(max_epochs)), desc=desc, disable=not progress, leave=False)
     epoch = -1
+    warmup, warmup_passed = 0, (False if warming else None)
     for epoch in bar:
-        row, crit = run_epoch(epoch)
+        warm = warming and warmup < int(attack.warmup_epochs)
+        row, crit = run_epoch(epoch, attack.warmup_share if warm else None)
+        if warm:  # bc.attack_warmup: ends at the first epoch that passes the turn check
+            warmup += 1
+            if wait_for(row):
+                warming, warmup_passed = False, True
+                log.info("BC %s: the turn check passed at epoch %d of the attack warmup "
+                         "(bc.attack_warmup_share=%g); bc.attack_share=%g from here", role,
+                         epoch + 1, attack.warmup_share, attack.share)
         if crit < best - 1e-12:
             best, best_epoch, since = crit, epoch, 0
             best_state = copy.deepcopy(policy.state_dict())
         else:
-            since += 1
+            since = 0 if warm else since + 1  # patience counts after the warmup only
         if since >= int(patience):
             break
+    if warmup_passed is False:
+        log.warning("BC %s: the turn check did not pass within bc.attack_warmup=%d epochs at "
+                    "share %g", role, warmup, attack.warmup_share)
     converged = since >= int(patience)
     if not converged:
         log.warning("BC %s stopped at bc.max_epochs=%d before early stopping (patience %d): its "
@@ -333,9 +375,11 @@ def fit_bc(
                              f"bc/{role}/best_val_mse": best}, step=max(epoch, 0))
         if passed is not None:
             tracker.log_metrics({f"bc/{role}/turn_wait_epochs": waited}, step=max(epoch, 0))
+        if warmup_passed is not None:
+            tracker.log_metrics({f"bc/{role}/warmup_epochs": warmup}, step=max(epoch, 0))
     return BCResult(best_val_mse=best, baseline_mse=baseline, train_mean_action=mean_action,
                     best_epoch=best_epoch, epochs=epoch + 1, history=history, converged=converged,
-                    waited=waited, wait_passed=passed)
+                    waited=waited, wait_passed=passed, warmup=warmup, warmup_passed=warmup_passed)
 
 
 class BCPolicies(dict):
@@ -369,11 +413,23 @@ def turn_wait(bc_cfg, role: str, checked: bool = True) -> int:
 
 
 def attack_frames(bc_cfg, role: str, ds) -> AttackFrames | None:
-    """The :class:`AttackFrames` of ``bc.attack_share`` (one number or per role) and
-    ``bc.attack_radius`` for ``role``, None when unset; errors name the field."""
+    """The :class:`AttackFrames` of ``bc.attack_share`` (one number or per role),
+    ``bc.attack_radius`` and ``bc.attack_warmup`` / ``bc.attack_warmup_share`` (one value or per
+    role) for ``role``, None when ``bc.attack_share`` is unset; errors name the field."""
     share = per_role(bc_cfg.get("attack_share"), role, None)
+    warm = per_role(bc_cfg.get("attack_warmup"), role, None)
+    warm = 0 if warm is None else warm
+    if isinstance(warm, bool) or not isinstance(warm, int) or warm < 0:
+        raise ValueError(f"bc.attack_warmup = {warm!r} for {role}: expected an integer >= 0 (epochs) or null")
     if share is None:
+        if warm:
+            raise ValueError(f"bc.attack_warmup is set for {role} but bc.attack_share is not: the "
+                             f"warmup raises the attack frames' share, so set bc.attack_share too")
         return None
+    warm_share = float(per_role(bc_cfg.get("attack_warmup_share", 0.9), role, 0.9))
+    if warm and not float(share) <= warm_share <= 1.0:
+        raise ValueError(f"bc.attack_warmup_share = {warm_share!r} for {role}: expected a number in "
+                         f"[bc.attack_share, 1] = [{float(share)}, 1]")
     radius = float(bc_cfg.get("attack_radius", 8.0))
     if not 0.0 <= float(share) <= 1.0:
         raise ValueError(f"bc.attack_share = {share!r} for {role}: expected a number in [0, 1]")
@@ -382,7 +438,7 @@ def attack_frames(bc_cfg, role: str, ds) -> AttackFrames | None:
     if int(ds.n_predators) != 1:
         raise ValueError(f"bc.attack_share needs a predator-prey expert with one predator "
                          f"(this one has {int(ds.n_predators)}); set bc.attack_share: null")
-    return AttackFrames(float(share), radius, float(ds.scaling["dist_scale"]), role)
+    return AttackFrames(float(share), radius, float(ds.scaling["dist_scale"]), role, int(warm), warm_share)
 
 
 def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
