@@ -174,7 +174,7 @@ def test_patience_does_not_count_during_the_warmup(prey):
     assert res.epochs == 4 and res.warmup == 3  # three warmup epochs, then patience 1
 
 
-def test_bad_warmup_settings_name_the_field(make_cfg, prey):
+def test_bad_warmup_settings_name_the_field(make_cfg, prey, caplog):
     ds, _ = prey
     cfg = make_cfg(*PP, "bc.attack_warmup={prey:5}")
     att = attack_frames(cfg.bc, "prey", ds)
@@ -188,8 +188,9 @@ def test_bad_warmup_settings_name_the_field(make_cfg, prey):
     with pytest.raises(ValueError, match="bc.attack_warmup = -2 for prey: expected an integer >= 0"):
         attack_frames(cfg.bc, "prey", ds)
     cfg.bc.attack_warmup, cfg.bc.attack_share = 5, None
-    with pytest.raises(ValueError, match="bc.attack_warmup is set for prey but bc.attack_share is not"):
-        attack_frames(cfg.bc, "prey", ds)
+    with caplog.at_level("WARNING", logger="ppgail.train.bc"):
+        assert attack_frames(cfg.bc, "prey", ds) is None
+    assert "bc.attack_warmup=5 is ignored, as bc.attack_share is null" in caplog.text
     t = ds.roles["prey"]
     with pytest.raises(ValueError, match="bc.attack_warmup needs the turn check"):
         fit_bc(copy.deepcopy(prey[1]), t.x, t.mask, t.agent_mask, torch.arange(8), None,
@@ -197,11 +198,13 @@ def test_bad_warmup_settings_name_the_field(make_cfg, prey):
 
 
 def test_the_fingerprint_holds_the_warmup_only_when_it_is_on(make_cfg):
-    base = make_cfg(*PP, "bc.turn_wait=0")
-    off = expected(base, "bc")
+    off = expected(make_cfg(*PP, "bc.turn_wait=0", "bc.attack_warmup=null"), "bc")
     assert not any(k.startswith("bc.attack_warmup") for k in off.items)
     assert "evaluate.flee_windows" not in off.items
-    assert expected(make_cfg(*PP, "bc.turn_wait=0", "bc.attack_warmup_share=0.8"), "bc").digest == off.digest
-    on = expected(make_cfg(*PP, "bc.turn_wait=0", "bc.attack_warmup={prey:20}"), "bc")
-    assert on.digest != off.digest and "bc.attack_warmup.prey" in on.items
+    assert expected(make_cfg(*PP, "bc.turn_wait=0", "bc.attack_warmup=null", "bc.attack_warmup_share=0.8"),
+                    "bc").digest == off.digest  # unused when off
+    on = expected(make_cfg(*PP, "bc.turn_wait=0"), "bc")  # the predator-prey default: {prey: 20}
+    assert on.digest != off.digest and on.items["bc.attack_warmup.prey"] == 20
     assert "evaluate.flee_windows" in on.items  # the turn check ends the warmup: its settings count
+    assert expected(make_cfg(*PP, "bc.turn_wait=0", "bc.attack_share=null"), "bc").digest == expected(
+        make_cfg(*PP, "bc.turn_wait=0", "bc.attack_share=null", "bc.attack_warmup=null"), "bc").digest

@@ -159,9 +159,14 @@ def test_bc_turn_wait_trains_the_named_role_on_and_is_fingerprinted(make_cfg, mo
     assert (pred.waited, pred.wait_passed, pred.epochs) == (0, None, 1)
     saved = torch.load(cfg.paths.bc, weights_only=False)["state"]["bc"]
     assert (saved["prey"]["waited"], saved["prey"]["wait_passed"]) == (2, True)
+    # the default's bc.attack_warmup={prey: 20}: its one epoch (the cap) at 0.9, the wait's at 0.5
+    assert [r["train_attack_share"] for r in prey.history] == [0.9, 0.5, 0.5]
+    assert (saved["prey"]["warmup"], saved["prey"]["warmup_passed"]) == (1, False)
+    assert (pred.warmup, pred.warmup_passed) == (0, None)
     assert saved["prey"]["turn_share"]["share"] == pytest.approx(prey.history[2]["val_turn_share"])
 
-    on, off = expected(cfg, "bc").items, expected(make_cfg("expert=couzin_predator_prey"), "bc").items
+    on = expected(cfg, "bc").items  # off: no wait, and no bc.attack_warmup (which also reads the check)
+    off = expected(make_cfg("expert=couzin_predator_prey", "bc.attack_warmup=null"), "bc").items
     assert on["bc.turn_wait.prey"] == 3 and "train.long_eval.turn_radius" in on
     assert not any(k.startswith("bc.turn_wait") or k.startswith("train.") for k in off)
     moved = make_cfg("expert=couzin_predator_prey", "bc.max_epochs=1", "bc.turn_wait={prey: 3}",

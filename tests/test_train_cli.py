@@ -115,6 +115,8 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     assert dict(cn.train.start_scale) == {"predator": 0.5, "prey": 1.0}
     assert dict(cn.trainer.anchor_kl) == {"predator": 1.0, "prey": 1.0} and cn.train.time_budget_s == 600
     assert dict(cn.bc.attack_share) == {"prey": 0.5} and dict(cn.bc.turn_wait) == {"prey": 30}
+    assert dict(cn.bc.attack_warmup) == {"prey": 20} and cn.bc.attack_warmup_share == 0.9
+    assert {t.bc.attack_warmup for t in (t3, t4, t5)} == {None}  # not in the thesis' BC
     assert (t5.expert.name, t5.train.num_generations, t5.env.width, t5.env.max_turn) == ("video", 4000, 2160.0, 0.314)
     assert t5.critic.predator.lr == 1e-4 and "bc_pretrain" in active_stabilisers(t5)
     for name, missing in (("no_ema", "ema"), ("no_es_clip", "es_clip"), ("no_disc_noise", "disc_noise")):

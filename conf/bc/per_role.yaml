@@ -14,6 +14,12 @@ max_epochs: {predator: 500, prey: 30}
 # school's spacing and order come near the expert's (docs/results.md, session 14). The kept
 # BC term of GAIL follows it (trainer.stratify.bc_share: ${bc.attack_share}).
 attack_share: {prey: 0.5}
+# The flee is a plateau, then a jump; at share 0.5 the jump came at epochs 7-26 on most seeds, after the
+# cap on seeds 7, 21 and 25. From the first epoch until the prey's turn check first passes (at most 20
+# epochs), 0.9 of their loss is on the attack frames: on six seeds, four of them held out, the jump came
+# at epochs 4-7, and the school's frames fitted better at epoch 30 on three of the four held-out seeds
+# (docs/results.md, session 24).
+attack_warmup: {prey: 20}
 # The prey's flee can arrive after the 30-epoch cap (seed 7 with polar rows: turning away on
 # 49 % of the frames near the predator at epoch 33, 82 % at 36; docs/results.md, session 20):
 # while the turn check fails, the prey train on, up to 30 more epochs. Where it passes at the

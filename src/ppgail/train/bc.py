@@ -415,24 +415,25 @@ def turn_wait(bc_cfg, role: str, checked: bool = True) -> int:
 def attack_frames(bc_cfg, role: str, ds) -> AttackFrames | None:
     """The :class:`AttackFrames` of ``bc.attack_share`` (one number or per role),
     ``bc.attack_radius`` and ``bc.attack_warmup`` / ``bc.attack_warmup_share`` (one value or per
-    role) for ``role``, None when ``bc.attack_share`` is unset; errors name the field."""
+    role) for ``role``, None when ``bc.attack_share`` is unset (a warning then says that a set
+    ``bc.attack_warmup`` is ignored); errors name the field."""
     share = per_role(bc_cfg.get("attack_share"), role, None)
     warm = per_role(bc_cfg.get("attack_warmup"), role, None)
     warm = 0 if warm is None else warm
     if isinstance(warm, bool) or not isinstance(warm, int) or warm < 0:
         raise ValueError(f"bc.attack_warmup = {warm!r} for {role}: expected an integer >= 0 (epochs) or null")
     if share is None:
-        if warm:
-            raise ValueError(f"bc.attack_warmup is set for {role} but bc.attack_share is not: the "
-                             f"warmup raises the attack frames' share, so set bc.attack_share too")
+        if warm:  # e.g. bc.attack_share=null on the predator-prey default: nothing to warm up
+            log.warning("BC %s: bc.attack_warmup=%d is ignored, as bc.attack_share is null (the "
+                        "warmup raises the attack frames' share of the loss)", role, warm)
         return None
-    warm_share = float(per_role(bc_cfg.get("attack_warmup_share", 0.9), role, 0.9))
-    if warm and not float(share) <= warm_share <= 1.0:
-        raise ValueError(f"bc.attack_warmup_share = {warm_share!r} for {role}: expected a number in "
-                         f"[bc.attack_share, 1] = [{float(share)}, 1]")
     radius = float(bc_cfg.get("attack_radius", 8.0))
     if not 0.0 <= float(share) <= 1.0:
         raise ValueError(f"bc.attack_share = {share!r} for {role}: expected a number in [0, 1]")
+    warm_share = float(per_role(bc_cfg.get("attack_warmup_share", 0.9), role, 0.9))
+    if warm and not float(share) <= warm_share <= 1.0:
+        raise ValueError(f"bc.attack_warmup_share = {warm_share!r} for {role}: expected a number in "
+                         f"[bc.attack_share, 1] = [{float(share)}, 1], or set bc.attack_warmup: null")
     if not radius > 0:
         raise ValueError(f"bc.attack_radius = {radius!r}: expected a number > 0 (arena units)")
     if int(ds.n_predators) != 1:
