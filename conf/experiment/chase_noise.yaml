@@ -14,6 +14,8 @@
 # chase on five fresh seeds of six, the last policies on five, BC with the set noise on four.
 # Session 23, paired against BC with the set noise at 96 held-out starts: over seven seeds GAIL's
 # 600 s changed no chase metric on average; alone on the 2-core VM this command took 29.6 min.
+# Session 24: bc=per_role now warms the prey up on the attack frames (bc.attack_warmup={prey: 20});
+# BC with the set noise then met the chase and both Sinkhorns on three held-out seeds of four (old BC: one).
 defaults:
   - override /expert: couzin_predator_prey
 policy:
