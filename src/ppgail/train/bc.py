@@ -204,8 +204,8 @@ def fit_bc(
 
     ``attack.warmup_epochs`` (``bc.attack_warmup``): the prey's flee is a plateau, then a jump
     (the validation turn share sits near 0.46 for 5 to over 60 epochs, then rises to the
-    expert's 0.9 within a few; docs/results.md, session 24): the few attack frames' gradient is
-    small beside the school's. From the first epoch the minibatch loss puts
+    expert's 0.9 within a few; docs/results.md, session 24), and a higher share on the few
+    attack frames shortens the plateau. From the first epoch the minibatch loss puts
     ``attack.warmup_share`` on the attack frames, until the first epoch whose row passes
     ``wait_for`` (the turn check; required) or ``warmup_epochs`` epochs, then ``attack.share``.
     Those epochs count towards ``max_epochs``; patience does not count during them; the
@@ -336,8 +336,9 @@ def fit_bc(
         if since >= int(patience):
             break
     if warmup_passed is False:
-        log.warning("BC %s: the turn check did not pass within bc.attack_warmup=%d epochs at "
-                    "share %g", role, warmup, attack.warmup_share)
+        log.warning("BC %s: the turn check did not pass in the %d epochs of the attack warmup "
+                    "(share %g, bc.attack_warmup=%d)", role, warmup, attack.warmup_share,
+                    int(attack.warmup_epochs))
     converged = since >= int(patience)
     if not converged:
         log.warning("BC %s stopped at bc.max_epochs=%d before early stopping (patience %d): its "
