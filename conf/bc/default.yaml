@@ -16,6 +16,7 @@ attack_warmup: null       # epochs (at most; one number or per role, e.g. {prey:
 attack_warmup_share: 0.9  # the attack frames' share of the loss during that warmup
 loss: mse                 # mse (thesis) | nll: minus the log-likelihood of the expert's action under the
                           # policy's own law (mean, noise, attention together; censored at the turn limit)
+                          # | tobit: the same law with the noise fixed at train.start_scale (the mean only)
 fit_noise: false          # true: after the MSE fit, fit the action noise (PIN's sigma row only) to the
                           # expert's actions by censored maximum likelihood (ppgail.train.bc_noise); the
                           # thesis fits the mean only and leaves the noise untrained

@@ -7,3 +7,5 @@ block_bytes: 4194304
 noise: per_neighbour     # per_neighbour (eq. 6-7, thesis) | pooled (one Gaussian after the attention pooling)
 inputs: raw              # raw (eq. 2-4, thesis) | polar: log r and the unit bearing of each neighbour appended
                          # (ppgail.models.policy.polar_channels; docs/training.md)
+squash: sigmoid          # sigmoid (eq. 7, thesis) | clip: clamp(0.5 + a / 4, 0, 1), reaches the turn limit
+                         # (ppgail.models.policy.squash; docs/training.md)

@@ -145,14 +145,15 @@ def validate_config(cfg: DictConfig) -> None:
                "a number >= 0, or one per role ({predator: a, prey: b})")
     _check(cfg, "train.start_scale",
            lambda v: isinstance(v, Mapping) and all(e is None or float(e) > 0 for e in v.values()),
-           "null, or a positive pre-sigmoid noise scale per role, e.g. {predator: 0.5}")
+           "null, or a positive pre-squash noise scale per role, e.g. {predator: 0.5}")
     _check(cfg, "bc.patience", lambda v: _int(v) >= 1, pos_int)
     _check(cfg, "bc.turn_wait", lambda v: per_role_ok(v, lambda e: e is None or _int(e) >= 0),
            "an integer >= 0 (epochs), or one per role ({prey: N})")
     _check(cfg, "bc.fit_noise", lambda v: isinstance(v, bool), "true or false")
-    _check(cfg, "bc.loss", lambda v: v in ("mse", "nll"),
-           "mse (the thesis: the deterministic action's squared error) or nll (the policy's "
-           "censored log-likelihood, ppgail.train.bc.frame_loss)")
+    _check(cfg, "bc.loss", lambda v: v in ("mse", "nll", "tobit"),
+           "mse (the thesis: the deterministic action's squared error), nll (the policy's "
+           "censored log-likelihood) or tobit (the same with the noise fixed at "
+           "train.start_scale; ppgail.train.bc.frame_loss)")
     _check(cfg, "bc.noise_frames", lambda v: _int(v) >= 1, pos_int)
     for key in ("encoder.lr", "bc.lr"):
         _check(cfg, key, lambda v: float(v) > 0, pos)

@@ -6,8 +6,8 @@ feature frame of eq. 2-3), each output averaged over ``n_dirs`` neighbour veloci
 spaced uniformly on the circle (``2 pi k / n_dirs``; the neighbour swims at its role's speed):
 
 * **PIN map** -- the turn the focal fish would make if this were its only neighbour:
-  ``turn_from_action(sigmoid(mu), max_turn)`` in degrees, where ``mu`` is the PIN's mean
-  action. With a single neighbour the aggregation (eq. 7) gives ``a = mu`` in the
+  ``turn_from_action(squash(mu), max_turn)`` in degrees (the policy's ``policy.squash``), where
+  ``mu`` is the PIN's mean action. With a single neighbour the aggregation (eq. 7) gives ``a = mu`` in the
   deterministic mode, so this is exactly the policy's turn, in [-max_turn, +max_turn];
   positive = counter-clockwise (to the focal's left).
 * **AN map** -- ``sigmoid(l)`` of the AN logit ``l``. This equals the softmax weight the
@@ -104,7 +104,7 @@ def policy_map(
     x = policy.net_input(x, None)  # what PIN and AN see (policy.inputs)
     mu = policy.pin(x)[..., 0]
     logit = policy.an(x)[..., 0]
-    turn = torch.rad2deg(turn_from_action(torch.sigmoid(mu), max_turn)).mean(-1)
+    turn = torch.rad2deg(turn_from_action(policy.squash_action(mu), max_turn)).mean(-1)
     weight = torch.sigmoid(logit).mean(-1)
     g = grid.cpu().double().numpy()
     return PolicyMap(g, g, turn.cpu().double().numpy(), weight.cpu().double().numpy(),

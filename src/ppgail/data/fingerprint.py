@@ -9,7 +9,8 @@ the fingerprints (or content hashes) of its input files::
     encoder  encoder.* (epochs = the epochs this job trains: train.encoder_epochs or
              encoder.epochs), seed, input.tensors
     bc       policy.*, bc.*, seed, input.tensors (with bc.turn_wait or bc.attack_warmup on:
-             the turn check's train.long_eval.turn_radius and evaluate.flee_windows too)
+             the turn check's train.long_eval.turn_radius and evaluate.flee_windows too; with
+             bc.loss=tobit, train.start_scale)
     detector detector.model_yaml, detector.train.*, seed, input.labels, input.pretrained
              (:func:`detector`, for the detector_train stage)
 
@@ -214,7 +215,11 @@ def expected(cfg: DictConfig, kind: str) -> Fingerprint:
             off.append("bc.loss")
         if not warms(cfg):  # and bc.attack_warmup
             off += list(BC_WARMUP_KEYS)
+        if OmegaConf.select(cfg, "policy.squash", default="sigmoid") == "sigmoid":  # policy.squash
+            off.append("policy.squash")
         keys = ["policy", "bc", "seed"]
+        if OmegaConf.select(cfg, "bc.loss", default="mse") == "tobit":  # its fixed noise
+            keys.append("train.start_scale")
         if waits(cfg) or warms(cfg):  # the turn check's settings then shape the weights too
             keys += list(BC_TURN_KEYS)
         if not waits(cfg):

@@ -19,6 +19,16 @@ For a focal agent with neighbours ``i = 1..N`` (features ``x_i``, eq. 2-4):
   pooling, ``N(sum w_i mu_i, (sum w_i sigma_i)^2)``. :meth:`ModularPolicy.distribution` gives
   this Gaussian's ``(loc, scale)`` in either mode (log-probs for PPO, reparameterised
   samples for BPTT; :func:`gaussian`).
+* ``policy.squash`` (issue 12): how the pre-squash action ``a`` becomes the action in [0, 1].
+  ``sigmoid`` (eq. 7, the thesis) never reaches a bound: a turn at ``env.max_turn`` needs
+  ``a = inf``. ``clip`` is ``clamp(0.5 + a / 4, 0, 1)``, the sigmoid's slope at 0 (the two heads
+  agree near straight on), reaching the bounds at ``a = +-2``. The Couzin turn is itself a
+  desired turn clipped at ``env.max_turn`` (the expert turns at the limit on 52 % of the
+  predator's and 81 % of the prey's frames, docs/results.md session 18), so a clipped Gaussian
+  is that law's own shape: mass at the bounds plus a density inside. Beyond a bound the action's
+  gradient is zero, as at a wall (BC therefore fits the pre-clip value with a censored loss,
+  :func:`censored_sq_err`). The Gaussian of :meth:`ModularPolicy.distribution` is the same in
+  both heads, so PPO's log-probabilities of ``a`` are unchanged.
 * ``policy.inputs`` (issue 12): ``raw`` (the thesis) feeds PIN and AN the state channels of
   eq. 2-4 as they are. ``polar`` appends, per neighbour, ``log r`` and the unit bearing
   ``(dx / r, dy / r)`` of the relative position (``r = |(dx, dy)|`` in the features' own
@@ -56,6 +66,8 @@ DEFAULT_BLOCK_BYTES = 4 * 2**20  # working set per cache block on CPU (about L2 
 
 
 NOISE_MODES = ("per_neighbour", "pooled")
+SQUASH_MODES = ("sigmoid", "clip")
+CLIP_SLOPE = 0.25  # sigmoid'(0): policy.squash=clip agrees with the sigmoid near straight on
 INPUT_MODES = ("raw", "polar")
 POLAR_CHANNELS = 3  # log r, dx / r, dy / r
 R_MIN = 1e-4  # floor of r in polar_channels (a normalised distance; 0.007 units in a 50 x 50 arena)
@@ -73,6 +85,51 @@ def polar_channels(x: torch.Tensor, offset: int) -> torch.Tensor:
     d = x[..., offset:offset + 2]
     r = torch.linalg.vector_norm(d, dim=-1, keepdim=True).clamp_min(R_MIN)
     return torch.cat([x, torch.log(r), d / r], dim=-1)
+
+
+def check_squash_mode(mode: str, name: str = "policy.squash") -> str:
+    if mode not in SQUASH_MODES:
+        raise ValueError(f"{name} must be one of {list(SQUASH_MODES)}, got {mode!r}")
+    return mode
+
+
+def squash(a: torch.Tensor, mode: str = "sigmoid") -> torch.Tensor:
+    """The action in [0, 1] of the pre-squash action ``a`` (``policy.squash``, module docstring):
+    ``sigmoid(a)`` or ``clamp(0.5 + a / 4, 0, 1)``."""
+    if mode == "sigmoid":
+        return torch.sigmoid(a)
+    if mode == "clip":
+        return (0.5 + CLIP_SLOPE * a).clamp(0.0, 1.0)
+    raise ValueError(f"policy.squash must be one of {list(SQUASH_MODES)}, got {mode!r}")
+
+
+def unsquash(action: torch.Tensor, mode: str = "sigmoid") -> torch.Tensor:
+    """The pre-squash action of an action strictly inside (0, 1) (:func:`squash`'s inverse):
+    ``logit(action)`` or ``(action - 0.5) / 0.25``."""
+    if mode == "sigmoid":
+        return torch.logit(action)
+    if mode == "clip":
+        return (action - 0.5) / CLIP_SLOPE
+    raise ValueError(f"policy.squash must be one of {list(SQUASH_MODES)}, got {mode!r}")
+
+
+def censored_sq_err(loc: torch.Tensor, target: torch.Tensor, mode: str) -> torch.Tensor:
+    """BC's squared error of the deterministic action ``squash(loc)`` against expert actions
+    ``target`` in [0, 1], without a dead zone (``policy.squash=clip``; the sigmoid has none).
+
+    With ``clip`` the error is taken on the pre-clip action ``u = 0.5 + loc / 4``: an expert
+    action at a bound (exactly 0 or 1, a Couzin turn clipped at ``env.max_turn``) is met by any
+    ``u`` at or beyond it (error 0), and any other ``u`` is pulled towards the target, also from
+    beyond the opposite bound, where ``(clamp(u) - target)^2`` has no gradient. Where ``u`` is
+    in [0, 1] this equals the action's squared error."""
+    if mode == "sigmoid":
+        return (torch.sigmoid(loc) - target) ** 2
+    if mode != "clip":
+        raise ValueError(f"policy.squash must be one of {list(SQUASH_MODES)}, got {mode!r}")
+    u = 0.5 + CLIP_SLOPE * loc
+    r = u - target
+    r = torch.where(target >= 1.0, r.clamp(max=0.0), torch.where(target <= 0.0, r.clamp(min=0.0), r))
+    return r * r
 
 
 def check_noise_mode(mode: str, name: str = "policy.noise") -> str:
@@ -133,8 +190,10 @@ def aggregate(
     noise: torch.Tensor | None = None,
     return_attention: bool = False,
     noise_mode: str = "per_neighbour",
+    squash_mode: str = "sigmoid",
 ):
-    """Eq. 6-7: sample the per-neighbour actions, weight by the masked softmax, sigmoid.
+    """Eq. 6-7: sample the per-neighbour actions, weight by the masked softmax, squash
+    (``squash_mode``: :func:`squash`, the sigmoid of eq. 7 by default).
 
     All inputs are ``[..., N]``. ``noise_mode="per_neighbour"`` (the thesis): ``noise``
     (standard normal, ``[..., N]``) replaces the draw from ``generator`` when given.
@@ -156,7 +215,7 @@ def aggregate(
                 raise ValueError(f"pooled noise must have shape {tuple(a.shape)} or "
                                  f"{tuple(mu.shape)}, got {tuple(noise.shape)}")
             a = a + (w * sigma).sum(dim=-1) * noise
-        action = torch.sigmoid(a)
+        action = squash(a, squash_mode)
         return (action, w) if return_attention else action
     check_noise_mode(noise_mode)
     if deterministic:
@@ -173,7 +232,7 @@ def aggregate(
     else:
         w = attention(logits, mask)
         a_i = a_i.masked_fill(~mask, 0.0)
-    action = torch.sigmoid((w * a_i).sum(dim=-1))
+    action = squash((w * a_i).sum(dim=-1), squash_mode)
     return (action, w) if return_attention else action
 
 
@@ -189,6 +248,8 @@ class ModularPolicy(nn.Module):
             after the attention pooling, :func:`gaussian`), in both forward paths.
         inputs: ``"raw"`` (the thesis) or ``"polar"`` (:func:`polar_channels` appended to
             every neighbour row before PIN and AN), in every forward path.
+        squash: ``"sigmoid"`` (eq. 7, the thesis) or ``"clip"`` (:func:`squash`), in every
+            forward path and in :meth:`squash_action`.
     """
 
     def __init__(
@@ -199,9 +260,11 @@ class ModularPolicy(nn.Module):
         block_bytes: int = DEFAULT_BLOCK_BYTES,
         noise: str = "per_neighbour",
         inputs: str = "raw",
+        squash: str = "sigmoid",
     ):
         super().__init__()
         self.noise = check_noise_mode(noise)
+        self.squash = check_squash_mode(squash)
         self.inputs = check_input_mode(inputs)
         hidden = tuple(int(h) for h in hidden)
         if len(hidden) == 0 or any(h <= 0 for h in hidden):
@@ -226,12 +289,12 @@ class ModularPolicy(nn.Module):
         """Constructor arguments (stored in checkpoints)."""
         return {"in_features": self.in_features, "hidden": list(self.hidden),
                 "sigma_min": self.sigma_min, "block_bytes": self.block_bytes,
-                "noise": self.noise, "inputs": self.inputs}
+                "noise": self.noise, "inputs": self.inputs, "squash": self.squash}
 
     @classmethod
     def from_cfg(cls, policy_cfg, in_features: int) -> ModularPolicy:
         """From the ``policy`` config group (``hidden``, ``sigma_min``, optional
-        ``block_bytes``, ``noise`` and ``inputs``)."""
+        ``block_bytes``, ``noise``, ``inputs`` and ``squash``)."""
         return cls(
             in_features,
             hidden=tuple(policy_cfg.hidden),
@@ -239,6 +302,7 @@ class ModularPolicy(nn.Module):
             block_bytes=int(policy_cfg.get("block_bytes", DEFAULT_BLOCK_BYTES)),
             noise=check_noise_mode(str(policy_cfg.get("noise", "per_neighbour"))),
             inputs=check_input_mode(str(policy_cfg.get("inputs", "raw"))),
+            squash=check_squash_mode(str(policy_cfg.get("squash", "sigmoid"))),
         )
 
     # -- flat views (ES perturbs PIN and AN separately) -----------------------------------
@@ -312,11 +376,16 @@ class ModularPolicy(nn.Module):
         pin = self.pin(x)
         logits = self.an(x)[..., 0]
         return aggregate(pin[..., 0], pin[..., 1], logits, mask, self.sigma_min,
-                         deterministic, generator, noise, return_attention, self.noise)
+                         deterministic, generator, noise, return_attention, self.noise,
+                         self.squash)
+
+    def squash_action(self, a: torch.Tensor) -> torch.Tensor:
+        """The action in [0, 1] of pre-squash actions ``a`` (this policy's ``squash``)."""
+        return squash(a, self.squash)
 
     def distribution(self, x: torch.Tensor, mask: torch.Tensor | None = None):
         """The Gaussian of the pre-sigmoid action (eq. 7, :func:`gaussian`) from the module's
-        own parameters: ``(loc [...], scale [...])``. ``action = sigmoid(loc + scale * eps)``
+        own parameters: ``(loc [...], scale [...])``. ``action = squash(loc + scale * eps)``
         has the same law as :meth:`forward` in either noise mode, so ``Normal(loc, scale)``
         gives exact log-probabilities (PPO) and reparameterised samples (BPTT)."""
         self._check(x, mask, lead=0)
@@ -374,7 +443,7 @@ class ModularPolicy(nn.Module):
         sigma_raw = pin_out[:, 1].view(lead_shape)
         logits = an_out[:, 0].view(lead_shape)
         return aggregate(mu, sigma_raw, logits, mask, self.sigma_min, deterministic,
-                         generator, noise, return_attention, self.noise)
+                         generator, noise, return_attention, self.noise, self.squash)
 
 
 def _blocked_mlps(xt: torch.Tensor, nets, step: int) -> list[torch.Tensor]:

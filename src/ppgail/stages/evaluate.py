@@ -116,7 +116,7 @@ def noise_sources(specs) -> dict[str, dict]:
         if not isinstance(spec, dict) or not spec or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in spec.values()):
             raise ValueError(f"evaluate.start_scales: each entry must map roles to positive "
-                             f"pre-sigmoid scales, e.g. {{prey: 1.0}}, got {spec!r}")
+                             f"pre-squash scales, e.g. {{prey: 1.0}}, got {spec!r}")
         out["bc_noise_" + "_".join(f"{r}{float(v):g}" for r, v in sorted(spec.items()))] = spec
     return out
 

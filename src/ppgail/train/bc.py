@@ -2,9 +2,11 @@
 
 Target: the expert action (the dataset's last channel, the heading change scaled to
 [0, 1]); prediction: the policy's deterministic output ``sigmoid(sum_i w_i mu_i)`` (the
-attention-aggregated mean, no sampling: "a stable, deterministic pretraining target").
+attention-aggregated mean, no sampling: "a stable, deterministic pretraining target"; with
+``policy.squash=clip`` the clamp of :func:`ppgail.models.policy.squash` instead of the sigmoid).
 Loss: MSE over the present focal agents (``agent_mask``; non-finite targets are skipped
-too). Adam (``bc.lr``), minibatches of ``bc.batch_size`` *windows*, early stopping with
+too; with ``policy.squash=clip`` the training loss and ``train_mse`` are the censored squared
+error of :func:`frame_loss`, ``val_mse`` the action's plain MSE). Adam (``bc.lr``), minibatches of ``bc.batch_size`` *windows*, early stopping with
 patience ``bc.patience`` on the validation MSE, best weights restored.
 
 Reported: ``bc/<role>/train_mse`` and ``bc/<role>/val_mse`` per epoch, and
@@ -42,7 +44,7 @@ from tqdm.auto import tqdm
 
 from ppgail.config import per_role
 from ppgail.models.critic import stratum_weights
-from ppgail.models.policy import ModularPolicy
+from ppgail.models.policy import ModularPolicy, censored_sq_err
 from ppgail.seeding import build_module
 from ppgail.seeding import generator as named_generator
 from ppgail.train.bc_noise import censored_log_likelihood, fit_noise
@@ -82,22 +84,44 @@ def target_actions(x: torch.Tensor, mask: torch.Tensor,
     return torch.nan_to_num(target), valid
 
 
-BC_LOSSES = ("mse", "nll")
+BC_LOSSES = ("mse", "nll", "tobit")
 
 
 def frame_loss(policy, x: torch.Tensor, mask: torch.Tensor, target: torch.Tensor,
-               loss: str = "mse") -> torch.Tensor:
+               loss: str = "mse", censored: bool = False, scale: float | None = None) -> torch.Tensor:
     """Per-frame BC loss ``[B, T, A]`` of ``policy`` on states ``x`` (no action channel):
     ``mse`` (the thesis) the squared error of the deterministic action; ``nll`` minus the
     log-likelihood of the expert action under the policy's own action law, censored at the
     bounds (:func:`ppgail.train.bc_noise.censored_log_likelihood`): mean, noise and attention
     are fitted together. On the Couzin predator-prey expert it explains the prey's turns at
-    the limit with a large noise, and the sampled prey turn at random (docs/training.md)."""
+    the limit with a large noise, and the sampled prey turn at random (docs/training.md).
+
+    ``censored`` (the training loss): with ``policy.squash=clip`` the ``mse`` is taken on the
+    pre-clip action (:func:`ppgail.models.policy.censored_sq_err`), so a prediction beyond the
+    wrong bound still has a gradient; the validation MSE (``censored=False``) is the action's.
+
+    ``tobit``: minus the censored log-likelihood of the expert action under
+    ``squash(N(loc, scale))`` with the noise ``scale`` *fixed* (the one GAIL will act with,
+    ``train.start_scale``), so only the mean is fitted: inside the bounds it is the squared error
+    of the pre-squash action over ``2 scale^2``; at a bound, ``-log P(a beyond it)``, which
+    pushes the mean beyond the bound until the noise rarely pulls the action back inside.
+    That is the maximum-likelihood mean of a Couzin turn (a desired turn, clipped at
+    ``env.max_turn``) under a known noise; ``nll`` fits the noise too and explains the bounds
+    with it instead."""
     if loss == "mse":
+        if censored and policy.squash == "clip":
+            loc, _ = policy.distribution(x, mask)
+            return censored_sq_err(loc, target, policy.squash)
         return (policy(x, mask, deterministic=True) - target) ** 2
     if loss == "nll":
-        loc, scale = policy.distribution(x, mask)
-        return -censored_log_likelihood(loc, scale, target)
+        loc, sd = policy.distribution(x, mask)
+        return -censored_log_likelihood(loc, sd, target, squash=policy.squash)
+    if loss == "tobit":
+        if scale is None or not float(scale) > 0:
+            raise ValueError(f"bc.loss=tobit needs a positive noise scale, got {scale!r}")
+        loc, _ = policy.distribution(x, mask)
+        return -censored_log_likelihood(loc, torch.full_like(loc, float(scale)), target,
+                                        squash=policy.squash)
     raise ValueError(f"bc.loss must be one of {list(BC_LOSSES)}, got {loss!r}")
 
 
@@ -107,7 +131,7 @@ def window_chunks(b: torch.Tensor, per_chunk: int):
 
 
 def _sq_err_sum(policy, x, mask, agent_mask, idx, per_chunk, attack=None,
-                loss: str = "mse") -> tuple[float, int] | dict:
+                loss: str = "mse", scale: float | None = None) -> tuple[float, int] | dict:
     """Sum of the per-frame ``loss`` (squared errors by default) and count over windows
     ``idx`` (no grad); with ``attack`` (an :class:`AttackFrames`) the sums and counts of the
     attack frames and the others."""
@@ -116,7 +140,7 @@ def _sq_err_sum(policy, x, mask, agent_mask, idx, per_chunk, attack=None,
         for b in window_chunks(idx, per_chunk):
             xb, mb = x[b], mask[b]
             target, valid = target_actions(xb, mb, agent_mask[b])
-            se = frame_loss(policy, xb[..., :-1], mb, target, loss)
+            se = frame_loss(policy, xb[..., :-1], mb, target, loss, scale=scale)
             att = attack.frames(xb, mb) if attack is not None else torch.zeros_like(valid)
             for k, part in enumerate((valid & att, valid & ~att)):
                 total[k] += float(se[part].sum())
@@ -176,6 +200,7 @@ def fit_bc(
     epoch_metrics=None,
     wait: int = 0,
     wait_for=None,
+    tobit_scale: float | None = None,
 ) -> BCResult:
     """Fit ``policy`` (in place) to the expert actions; see the module docstring.
 
@@ -192,9 +217,11 @@ def fit_bc(
     early stopping follows the same stratified validation MSE; ``val_mse`` stays the plain one,
     ``val_attack_mse`` / ``val_rest_mse`` are logged beside it.
 
-    ``loss`` (``bc.loss``): ``mse`` (the thesis) or ``nll`` (:func:`frame_loss`); with ``nll``
-    the minibatch loss, the early-stopping criterion and ``best_val_mse`` are the (stratified)
-    negative log-likelihood, and ``val_mse`` stays the deterministic action's MSE.
+    ``loss`` (``bc.loss``): ``mse`` (the thesis), ``nll`` or ``tobit`` (:func:`frame_loss`;
+    ``tobit`` at the fixed noise ``tobit_scale``); with ``nll`` or ``tobit`` the minibatch loss,
+    the early-stopping criterion and ``best_val_mse`` are the (stratified) negative
+    log-likelihood (``val_nll`` / ``val_tobit``), and ``val_mse`` stays the deterministic
+    action's MSE.
 
     ``wait`` / ``wait_for`` (``bc.turn_wait``): when the best epoch's history row fails
     ``wait_for(row)`` once the loop stops (patience or ``max_epochs``), training goes on from
@@ -214,6 +241,10 @@ def fit_bc(
     """
     if loss not in BC_LOSSES:
         raise ValueError(f"bc.loss must be one of {list(BC_LOSSES)}, got {loss!r}")
+    if loss == "tobit" and not (tobit_scale is not None and float(tobit_scale) > 0):
+        raise ValueError(f"BC ({role}): bc.loss=tobit fits the mean under the noise GAIL starts "
+                         f"from and needs train.start_scale for {role} (a positive pre-squash "
+                         f"scale, e.g. train.start_scale={{{role}: 0.5}}), got {tobit_scale!r}")
     if x.shape[-1] != policy.in_features + 1:
         raise ValueError(
             f"BC expects the dataset tensor [B, T, A, N, {policy.in_features}+1] (state "
@@ -269,7 +300,8 @@ def fit_bc(
             for c, wc in zip(chunks, w_chunks, strict=True):  # the minibatch's gradient, chunk by chunk
                 xb, mb = x[c], mask[c]
                 target, valid = target_actions(xb, mb, agent_mask[c])
-                sq = frame_loss(policy, xb[..., :-1], mb, target, loss)
+                sq = frame_loss(policy, xb[..., :-1], mb, target, loss, censored=True,
+                                scale=tobit_scale)
                 sq = torch.where(valid, sq, torch.zeros((), dtype=sq.dtype, device=sq.device))
                 err = sq[valid].sum()
                 if wc is None:
@@ -293,14 +325,15 @@ def fit_bc(
             row.update(val_mse=(sa + sr) / max(na + nr, 1), val_attack_mse=sa / max(na, 1),
                        val_rest_mse=sr / max(nr, 1))
             crit = attack.mix(parts)
-        if loss != "mse":  # bc.loss=nll: stop on the (stratified) validation NLL
+        if loss != "mse":  # bc.loss=nll|tobit: stop on the (stratified) validation NLL
             if attack is None:
-                ls, ln = _sq_err_sum(policy, x, mask, agent_mask, eval_idx, per_chunk, loss=loss)
-                row["val_nll"] = crit = ls / max(ln, 1)
+                ls, ln = _sq_err_sum(policy, x, mask, agent_mask, eval_idx, per_chunk, loss=loss,
+                                     scale=tobit_scale)
+                row[f"val_{loss}"] = crit = ls / max(ln, 1)
             else:
                 crit = attack.mix(_sq_err_sum(policy, x, mask, agent_mask, eval_idx, per_chunk,
-                                              attack, loss))
-                row["val_nll"] = crit
+                                              attack, loss, tobit_scale))
+                row[f"val_{loss}"] = crit
         if epoch_metrics is not None:  # e.g. the validation turn share (ppgail.analysis.flee.epoch_share)
             with torch.no_grad():
                 row.update(epoch_metrics(policy))
@@ -473,7 +506,7 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
                      role=role, tracker=tracker, generator=gen, progress=progress,
                      attack=attack_frames(cfg.bc, role, ds), loss=str(cfg.bc.get("loss", "mse")),
                      epoch_metrics=metrics, wait=turn_wait(cfg.bc, role, metrics is not None),
-                     wait_for=row_learned)
+                     wait_for=row_learned, tobit_scale=tobit_scale(cfg, role))
         out[role] = policy
         out.results[role] = res
         if bool(cfg.bc.get("fit_noise", False)):  # the noise row only (ppgail.train.bc_noise)
@@ -499,6 +532,17 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
     extra["fingerprint"] = fingerprint
     save_modules(cfg.paths.bc, dict(out), to_container(cfg), dataset_meta(ds), extra=extra)
     return out
+
+
+def tobit_scale(cfg, role: str) -> float | None:
+    """The fixed noise of ``bc.loss=tobit`` for ``role``: its ``train.start_scale`` (None when
+    unset, or when ``bc.loss`` is not ``tobit``)."""
+    from omegaconf import OmegaConf
+
+    if str(OmegaConf.select(cfg, "bc.loss", default="mse")) != "tobit":
+        return None
+    v = per_role(OmegaConf.select(cfg, "train.start_scale", default=None), role, None)
+    return None if v is None else float(v)
 
 
 def _turn_settings(cfg) -> tuple[float, int, int]:

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import torch
 
 from ppgail.models.mlp import MLP
-from ppgail.models.policy import ModularPolicy, gaussian
+from ppgail.models.policy import ModularPolicy, gaussian, unsquash
 
 # An expert action within EPS of 0 or 1 counts as at the bound (censored): a turn within 2 % of
 # env.max_turn. The policy's sigmoid never reaches the bound, so this says how close counts as
@@ -59,12 +59,14 @@ class NoiseFit:
 
 
 def censored_log_likelihood(loc: torch.Tensor, scale: torch.Tensor, target: torch.Tensor,
-                            eps: float = EPS) -> torch.Tensor:
+                            eps: float = EPS, squash: str = "sigmoid") -> torch.Tensor:
     """Per-frame log-likelihood of expert actions ``target`` in [0, 1] under
-    ``sigmoid(N(loc, scale))``, censored at the bounds (module docstring); same shape."""
-    hi = torch.logit(torch.tensor(1.0 - eps, dtype=loc.dtype, device=loc.device))
+    ``squash(N(loc, scale))``, censored at the bounds (module docstring); same shape.
+    ``squash`` is the policy's ``policy.squash`` (:func:`ppgail.models.policy.unsquash`: the
+    logit, or the clip head's linear inverse; both have a constant Jacobian)."""
+    hi = unsquash(torch.tensor(1.0 - eps, dtype=loc.dtype, device=loc.device), squash)
     at_hi, at_lo = target >= 1.0 - eps, target <= eps
-    z = torch.logit(target.clamp(eps, 1.0 - eps))
+    z = unsquash(target.clamp(eps, 1.0 - eps), squash)
     inside = torch.distributions.Normal(loc, scale).log_prob(z)
     upper = torch.special.log_ndtr((loc - hi) / scale)   # P(a >= logit(1 - eps))
     lower = torch.special.log_ndtr((-hi - loc) / scale)  # P(a <= logit(eps))
@@ -142,7 +144,7 @@ def fit_noise(policy: ModularPolicy, x: torch.Tensor, mask: torch.Tensor, agent_
     def val_stats() -> tuple[float, float]:
         with torch.no_grad():
             loc, scale = _law(policy, val, weight, bias)
-            return (float(censored_log_likelihood(loc, scale, val.target, eps).mean()),
+            return (float(censored_log_likelihood(loc, scale, val.target, eps, policy.squash).mean()),
                     float(scale.mean()))
 
     ll0, s0 = val_stats()
@@ -152,7 +154,7 @@ def fit_noise(policy: ModularPolicy, x: torch.Tensor, mask: torch.Tensor, agent_
     def closure():
         opt.zero_grad(set_to_none=True)
         loc, scale = _law(policy, train, weight, bias)
-        loss = -censored_log_likelihood(loc, scale, train.target, eps).mean()
+        loss = -censored_log_likelihood(loc, scale, train.target, eps, policy.squash).mean()
         loss.backward()
         return loss
 
@@ -186,7 +188,7 @@ def set_scale(policy: ModularPolicy, x: torch.Tensor, mask: torch.Tensor, agent_
 
     target = float(target)
     if not target > 0:
-        raise ValueError(f"train.start_scale must be a positive pre-sigmoid scale, got {target!r}")
+        raise ValueError(f"train.start_scale must be a positive pre-squash scale, got {target!r}")
     last = policy.pin.linears[-1]
     dev = last.weight.device
     f = _frames(policy, x, mask, agent_mask, idx, int(n_frames), generator, "train.start_scale")

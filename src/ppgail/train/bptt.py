@@ -4,9 +4,11 @@ The arena's step (:func:`ppgail.sim.arena.advance`) and observation
 (:func:`ppgail.data.features.scene_features`) are torch, so the critic's score of a
 rollout is a differentiable function of the policy parameters:
 
-* **Reparameterised turns.** Each agent's pre-sigmoid action is ``a = loc + scale * eps``
+* **Reparameterised turns.** Each agent's pre-squash action is ``a = loc + scale * eps``
   with ``eps ~ N(0, 1)`` from the trainer's generator (:meth:`ModularPolicy.distribution`,
-  eq. 6-7 in either ``policy.noise`` mode), ``action = sigmoid(a)``.
+  eq. 6-7 in either ``policy.noise`` mode), ``action = squash(a)``: the sigmoid of eq. 7, or
+  with ``policy.squash=clip`` a clamp whose gradient is zero beyond a bound (a turn at the
+  limit then passes no gradient to ``a``, as a wall passes none to the heading).
 * **Differentiable reward.** ``reward_fn`` (frozen encoder + frozen critic, gradients
   flowing to their inputs) scores every agent's transition; role ``r`` maximises the mean
   score of its own valid transitions. Each role's loss is differentiated with respect to
@@ -98,11 +100,14 @@ def check_differentiable(arena: Arena) -> None:
 
 
 def expert_bc_fn(ds, batch: int, split: str = "train", share: dict | None = None,
-                 radius: float = 8.0, dist_scale: float = 1.0, loss: str = "mse") -> BCFn:
+                 radius: float = 8.0, dist_scale: float = 1.0, loss: str = "mse",
+                 scales: dict | None = None) -> BCFn:
     """``fn(policies, generator) -> {role: loss}``: the BC loss of ``policies`` against the
     expert's actions on ``batch`` windows of ``split`` drawn with ``ds.sample`` (the loss of
     :mod:`ppgail.train.bc`, ``bc.loss``: the deterministic actions' mean squared error, or
-    with ``loss="nll"`` the censored negative log-likelihood, :func:`ppgail.train.bc.frame_loss`). Used by
+    with ``loss="nll"`` the censored negative log-likelihood, with ``loss="tobit"`` the same at
+    the fixed noise ``scales[role]``, :func:`ppgail.train.bc.frame_loss`; BC's training loss, so
+    censored for ``policy.squash=clip``). Used by
     :class:`BPTTTrainer` and :class:`ppgail.train.ppo.PPOTrainer` for ``trainer.bc_weight``.
     ``share``: ``{role: s}`` of ``trainer.stratify.bc_share``; that role's error is the
     stratified mean over attack frames (predator within ``radius`` arena units,
@@ -120,7 +125,8 @@ def expert_bc_fn(ds, batch: int, split: str = "train", share: dict | None = None
             t = ds.roles[r]
             x, m, am = t.x[idx], t.mask[idx], t.agent_mask[idx]
             target, valid = target_actions(x, m, am)
-            err = frame_loss(pol, x[..., :-1], m, target, loss)
+            err = frame_loss(pol, x[..., :-1], m, target, loss, censored=True,
+                             scale=(scales or {}).get(r))
             if not valid.any():
                 out[r] = err.sum() * 0.0
             elif r in share:

@@ -40,6 +40,7 @@ def reward_fn(tr):
 
 
 def make_updater(tr):
+    from ppgail.train.bc import tobit_scale
     from ppgail.train.bptt import BPTTTrainer, expert_bc_fn
 
     for r in tr.grad_roles:  # the ES roles (trainer.roles) keep their weights out of autograd
@@ -48,7 +49,8 @@ def make_updater(tr):
     bc_w = role_weights(tcfg.get("bc_weight"), tr.roles, "trainer.bc_weight")
     bc_fn = (expert_bc_fn(tr.ds, int(tcfg.get("bc_batch", 16)), share=tr.bc_share,
                           radius=tr.attack_radius, dist_scale=tr.arena.dist_scale,
-                          loss=str(tr.cfg.bc.get("loss", "mse")))
+                          loss=str(tr.cfg.bc.get("loss", "mse")),
+                          scales={r: tobit_scale(tr.cfg, r) for r in tr.roles})
              if any(bc_w[r] > 0 for r in tr.grad_roles) else None)
 
     def init_fn(n: int, _g):

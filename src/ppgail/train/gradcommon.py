@@ -66,8 +66,9 @@ def role_slices(arena: Arena) -> dict[str, slice]:
 
 def decide(arena: Arena, obs: dict, policies: dict, eps: dict[str, torch.Tensor] | None = None,
            generator: torch.Generator | None = None, deterministic: bool = False):
-    """Pre-sigmoid actions of every role from ``obs`` (``arena.observe``): returns
-    ``(action [..., A] in (0, 1), {role: (a, loc, scale)})`` with ``a = loc + scale * eps``
+    """Pre-squash actions of every role from ``obs`` (``arena.observe``): returns
+    ``(action [..., A] in [0, 1], {role: (a, loc, scale)})`` (each role's ``policy.squash``)
+    with ``a = loc + scale * eps``
     (reparameterised; ``eps`` drawn from ``generator`` unless given, 0 when deterministic)."""
     parts, acts = {}, []
     for role in roles_of(arena.n_predators):
@@ -80,7 +81,7 @@ def decide(arena: Arena, obs: dict, policies: dict, eps: dict[str, torch.Tensor]
                 loc.shape, generator=generator, device=loc.device, dtype=loc.dtype)
             a = loc + scale * e
         parts[role] = (a, loc, scale)
-        acts.append(torch.sigmoid(a))
+        acts.append(policies[role].squash_action(a))
     return torch.cat(acts, dim=-1), parts
 
 

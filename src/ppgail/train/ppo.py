@@ -9,9 +9,10 @@ One iteration (:meth:`PPOTrainer.step`):
    states up to ``world_steps`` steps deep, as the long-horizon judge does (200 steps),
    instead of only the first ``horizon`` steps after an expert state. A world only restarts
    between iterations, so every trajectory is still one truncated piece. Every agent
-   samples its pre-sigmoid turn ``a ~ N(loc, scale)`` from its role's policy
+   samples its pre-squash turn ``a ~ N(loc, scale)`` from its role's policy
    (:meth:`ModularPolicy.distribution`, the exact law of eq. 6-7 in either ``policy.noise``
-   mode) and acts with ``sigmoid(a)``.
+   mode) and acts with ``squash(a)`` (``policy.squash``: the sigmoid, or a clamp; the
+   log-probabilities are those of ``a`` either way, as for an action clipped by the env).
    Parameters are shared within a role; every agent is its own trajectory.
 2. **Reward.** ``reward_fn`` scores each agent's own transition ``t -> t+1`` (the critic
    score of its transition embedding): ``reward [W, H, A_r]``. There is no member-averaged
