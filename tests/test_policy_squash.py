@@ -185,3 +185,31 @@ def test_tobit_takes_its_noise_from_the_start_scale(make_cfg, tmp_path):
     other = expected(make_cfg(*PP, "bc.loss=tobit", "train.start_scale={predator: 0.5, prey: 0.8}"), "bc")
     assert other.digest != fp.digest
     assert "train.start_scale.prey" not in expected(make_cfg(*PP, "train.start_scale={prey: 1.0}"), "bc").items
+
+
+def test_the_bc_stage_and_the_kept_bc_term_run_with_clip_and_tobit(make_cfg):
+    """Through the stage: the saved policies carry the clip head, the history holds the
+    validation Tobit loss beside the action MSE, and PPO's kept BC term takes the same noise."""
+    import pandas as pd
+
+    from ppgail.stages import bc as bc_stage
+    from ppgail.stages.inputs import expert_dataset
+    from ppgail.train.bc import load_bc
+    from ppgail.train.bptt import expert_bc_fn
+
+    cfg = make_cfg(*PP, "trainer=ppo", "bc.max_epochs={predator:2,prey:2}", "policy.squash=clip",
+                   "bc.loss=tobit", "train.start_scale={predator: 0.5, prey: 1.0}")
+    res = bc_stage.run(cfg)
+    hist = pd.read_csv(res.curves["history"])
+    assert hist["val_tobit"].notna().all() and hist["val_mse"].between(0, 1).all()
+    ds = expert_dataset(cfg, "cpu")
+    pols = load_bc(cfg.paths.bc, ds, "cpu")
+    assert {p.squash for p in pols.values()} == {"clip"}
+    fn = expert_bc_fn(ds, 4, loss="tobit", scales={"predator": 0.5, "prey": 1.0})
+    out = fn(pols, torch.Generator().manual_seed(0))
+    assert all(torch.isfinite(v) and v > 0 for v in out.values())
+    with pytest.raises(ValueError, match="bc.loss=tobit needs a positive noise scale"):
+        expert_bc_fn(ds, 4, loss="tobit")(pols, torch.Generator().manual_seed(0))
+    cfg.train.start_scale = None
+    with pytest.raises(ValueError, match=r"bc.loss=tobit .* needs train.start_scale for predator"):
+        bc_stage.run(cfg)
