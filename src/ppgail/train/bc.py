@@ -108,20 +108,21 @@ def frame_loss(policy, x: torch.Tensor, mask: torch.Tensor, target: torch.Tensor
     That is the maximum-likelihood mean of a Couzin turn (a desired turn, clipped at
     ``env.max_turn``) under a known noise; ``nll`` fits the noise too and explains the bounds
     with it instead."""
+    head = getattr(policy, "squash", "sigmoid")  # any module with the policy's call works
     if loss == "mse":
-        if censored and policy.squash == "clip":
+        if censored and head == "clip":
             loc, _ = policy.distribution(x, mask)
-            return censored_sq_err(loc, target, policy.squash)
+            return censored_sq_err(loc, target, head)
         return (policy(x, mask, deterministic=True) - target) ** 2
     if loss == "nll":
         loc, sd = policy.distribution(x, mask)
-        return -censored_log_likelihood(loc, sd, target, squash=policy.squash)
+        return -censored_log_likelihood(loc, sd, target, squash=head)
     if loss == "tobit":
         if scale is None or not float(scale) > 0:
             raise ValueError(f"bc.loss=tobit needs a positive noise scale, got {scale!r}")
         loc, _ = policy.distribution(x, mask)
         return -censored_log_likelihood(loc, torch.full_like(loc, float(scale)), target,
-                                        squash=policy.squash)
+                                        squash=head)
     raise ValueError(f"bc.loss must be one of {list(BC_LOSSES)}, got {loss!r}")
 
 
