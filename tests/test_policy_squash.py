@@ -202,6 +202,7 @@ def test_the_bc_stage_and_the_kept_bc_term_run_with_clip_and_tobit(make_cfg):
     res = bc_stage.run(cfg)
     hist = pd.read_csv(res.curves["history"])
     assert hist["val_tobit"].notna().all() and hist["val_mse"].between(0, 1).all()
+    assert {"best_val_tobit", "best_val_mse"} <= set(res.summary["prey"])
     ds = expert_dataset(cfg, "cpu")
     pols = load_bc(cfg.paths.bc, ds, "cpu")
     assert {p.squash for p in pols.values()} == {"clip"}

@@ -158,7 +158,7 @@ def gaussian(
     sigma_min: float,
     noise_mode: str = "per_neighbour",
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The Gaussian of the pre-sigmoid action ``a`` of eq. 7: ``(loc [...], scale [...], w)``.
+    """The Gaussian of the pre-squash action ``a`` of eq. 7: ``(loc [...], scale [...], w)``.
 
     ``loc = sum_i w_i mu_i`` in both modes. ``per_neighbour`` (eq. 6-7): ``a`` is a weighted
     sum of independent ``N(mu_i, sigma_i)``, so ``scale = sqrt(sum_i w_i^2 sigma_i^2)`` (a
@@ -384,7 +384,7 @@ class ModularPolicy(nn.Module):
         return squash(a, self.squash)
 
     def distribution(self, x: torch.Tensor, mask: torch.Tensor | None = None):
-        """The Gaussian of the pre-sigmoid action (eq. 7, :func:`gaussian`) from the module's
+        """The Gaussian of the pre-squash action (eq. 7, :func:`gaussian`) from the module's
         own parameters: ``(loc [...], scale [...])``. ``action = squash(loc + scale * eps)``
         has the same law as :meth:`forward` in either noise mode, so ``Normal(loc, scale)``
         gives exact log-probabilities (PPO) and reparameterised samples (BPTT)."""

@@ -60,7 +60,7 @@ def run(cfg: DictConfig) -> BCStageResult:
                        "best_val_attack_mse": r.best_row["val_attack_mse"],
                        "best_val_rest_mse": r.best_row["val_rest_mse"],
                        "best_stratified_val_mse": r.best_val_mse}),
-                   **({} if "val_nll" not in r.best_row else {"best_val_nll": r.best_row["val_nll"]}),
+                   **{f"best_{k}": r.best_row[k] for k in ("val_nll", "val_tobit") if k in r.best_row},
                    **({} if role not in policies.noise else {"noise": policies.noise[role]})}
             for role, r in policies.results.items()
         }

@@ -6,8 +6,9 @@ attention-aggregated mean, no sampling: "a stable, deterministic pretraining tar
 ``policy.squash=clip`` the clamp of :func:`ppgail.models.policy.squash` instead of the sigmoid).
 Loss: MSE over the present focal agents (``agent_mask``; non-finite targets are skipped
 too; with ``policy.squash=clip`` the training loss and ``train_mse`` are the censored squared
-error of :func:`frame_loss`, ``val_mse`` the action's plain MSE). Adam (``bc.lr``), minibatches of ``bc.batch_size`` *windows*, early stopping with
-patience ``bc.patience`` on the validation MSE, best weights restored.
+error of :func:`frame_loss`, ``val_mse`` the action's plain MSE). Adam (``bc.lr``), minibatches
+of ``bc.batch_size`` *windows*, early stopping with patience ``bc.patience`` on the validation
+MSE, best weights restored.
 
 Reported: ``bc/<role>/train_mse`` and ``bc/<role>/val_mse`` per epoch, and
 ``bc/<role>/baseline_mse``: the validation MSE of the constant action equal to the mean
