@@ -96,21 +96,17 @@ def check_squash_mode(mode: str, name: str = "policy.squash") -> str:
 def squash(a: torch.Tensor, mode: str = "sigmoid") -> torch.Tensor:
     """The action in [0, 1] of the pre-squash action ``a`` (``policy.squash``, module docstring):
     ``sigmoid(a)`` or ``clamp(0.5 + a / 4, 0, 1)``."""
-    if mode == "sigmoid":
+    if check_squash_mode(mode) == "sigmoid":
         return torch.sigmoid(a)
-    if mode == "clip":
-        return (0.5 + CLIP_SLOPE * a).clamp(0.0, 1.0)
-    raise ValueError(f"policy.squash must be one of {list(SQUASH_MODES)}, got {mode!r}")
+    return (0.5 + CLIP_SLOPE * a).clamp(0.0, 1.0)
 
 
 def unsquash(action: torch.Tensor, mode: str = "sigmoid") -> torch.Tensor:
     """The pre-squash action of an action strictly inside (0, 1) (:func:`squash`'s inverse):
     ``logit(action)`` or ``(action - 0.5) / 0.25``."""
-    if mode == "sigmoid":
+    if check_squash_mode(mode) == "sigmoid":
         return torch.logit(action)
-    if mode == "clip":
-        return (action - 0.5) / CLIP_SLOPE
-    raise ValueError(f"policy.squash must be one of {list(SQUASH_MODES)}, got {mode!r}")
+    return (action - 0.5) / CLIP_SLOPE
 
 
 def censored_sq_err(loc: torch.Tensor, target: torch.Tensor, mode: str) -> torch.Tensor:
@@ -122,10 +118,8 @@ def censored_sq_err(loc: torch.Tensor, target: torch.Tensor, mode: str) -> torch
     ``u`` at or beyond it (error 0), and any other ``u`` is pulled towards the target, also from
     beyond the opposite bound, where ``(clamp(u) - target)^2`` has no gradient. Where ``u`` is
     in [0, 1] this equals the action's squared error."""
-    if mode == "sigmoid":
+    if check_squash_mode(mode) == "sigmoid":
         return (torch.sigmoid(loc) - target) ** 2
-    if mode != "clip":
-        raise ValueError(f"policy.squash must be one of {list(SQUASH_MODES)}, got {mode!r}")
     u = 0.5 + CLIP_SLOPE * loc
     r = u - target
     r = torch.where(target >= 1.0, r.clamp(max=0.0), torch.where(target <= 0.0, r.clamp(min=0.0), r))

@@ -68,8 +68,8 @@ def censored_log_likelihood(loc: torch.Tensor, scale: torch.Tensor, target: torc
     at_hi, at_lo = target >= 1.0 - eps, target <= eps
     z = unsquash(target.clamp(eps, 1.0 - eps), squash)
     inside = torch.distributions.Normal(loc, scale).log_prob(z)
-    upper = torch.special.log_ndtr((loc - hi) / scale)   # P(a >= logit(1 - eps))
-    lower = torch.special.log_ndtr((-hi - loc) / scale)  # P(a <= logit(eps))
+    upper = torch.special.log_ndtr((loc - hi) / scale)   # P(a >= unsquash(1 - eps))
+    lower = torch.special.log_ndtr((-hi - loc) / scale)  # P(a <= unsquash(eps)) = P(a <= -hi)
     return torch.where(at_hi, upper, torch.where(at_lo, lower, inside))
 
 

@@ -68,8 +68,8 @@ def decide(arena: Arena, obs: dict, policies: dict, eps: dict[str, torch.Tensor]
            generator: torch.Generator | None = None, deterministic: bool = False):
     """Pre-squash actions of every role from ``obs`` (``arena.observe``): returns
     ``(action [..., A] in [0, 1], {role: (a, loc, scale)})`` (each role's ``policy.squash``)
-    with ``a = loc + scale * eps``
-    (reparameterised; ``eps`` drawn from ``generator`` unless given, 0 when deterministic)."""
+    with ``a = loc + scale * eps`` (reparameterised; ``eps`` drawn from ``generator`` unless
+    given, 0 when deterministic)."""
     parts, acts = {}, []
     for role in roles_of(arena.n_predators):
         f = obs[role]
