@@ -1,5 +1,8 @@
 # Modular policy (§4.1.1-4.1.2, fig. 6): PIN and AN, three hidden layers of decreasing width.
 hidden: [64, 32, 16]
+# one role's widths when they differ from `hidden` (null: `hidden`), e.g.
+# policy.hidden_by_role.prey=[128,64,32] (ppgail.models.policy.role_hidden; docs/training.md)
+hidden_by_role: {predator: null, prey: null}
 sigma_min: 1.0e-3         # small constant added after softplus
 # CPU cache block of the population-batched forward (bytes of activations per block;
 # ~2 x L2). Ignored on CUDA (one block). See benchmarks/README.md "Policy forward".

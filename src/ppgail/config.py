@@ -85,6 +85,12 @@ def role_weights(value, roles, key: str) -> dict[str, float]:
     return {r: float(per_role(value, r, 0.0) or 0.0) for r in roles}
 
 
+def _widths(v) -> bool:
+    """Whether ``v`` is a non-empty list of layer widths >= 1 (``policy.hidden``)."""
+    return (isinstance(v, Sequence) and not isinstance(v, str) and len(v) > 0
+            and all(_int(e) >= 1 for e in v))
+
+
 def per_role_ok(v, ok) -> bool:
     """``ok`` holds for ``v``, or for every value of a per-role mapping naming only roles."""
     if isinstance(v, Mapping):
@@ -146,6 +152,11 @@ def validate_config(cfg: DictConfig) -> None:
     _check(cfg, "train.start_scale",
            lambda v: isinstance(v, Mapping) and all(e is None or float(e) > 0 for e in v.values()),
            "null, or a positive pre-squash noise scale per role, e.g. {predator: 0.5}")
+    _check(cfg, "policy.hidden", _widths, "a non-empty list of integers >= 1, e.g. [64, 32, 16]",
+           allow_null=False)
+    _check(cfg, "policy.hidden_by_role",
+           lambda v: per_role_ok(v, lambda e: e is None or _widths(e)) and isinstance(v, Mapping),
+           "null per role, or the role's hidden widths, e.g. {prey: [128, 64, 32]}")
     _check(cfg, "bc.patience", lambda v: _int(v) >= 1, pos_int)
     _check(cfg, "bc.turn_wait", lambda v: per_role_ok(v, lambda e: e is None or _int(e) >= 0),
            "an integer >= 0 (epochs), or one per role ({prey: N})")

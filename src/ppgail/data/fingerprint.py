@@ -217,6 +217,9 @@ def expected(cfg: DictConfig, kind: str) -> Fingerprint:
             off += list(BC_WARMUP_KEYS)
         if OmegaConf.select(cfg, "policy.squash", default="sigmoid") == "sigmoid":  # policy.squash
             off.append("policy.squash")
+        by_role = OmegaConf.select(cfg, "policy.hidden_by_role", default=None) or {}
+        if all(v is None for v in by_role.values()):  # and policy.hidden_by_role
+            off.append("policy.hidden_by_role")
         keys = ["policy", "bc", "seed"]
         if OmegaConf.select(cfg, "bc.loss", default="mse") == "tobit":  # its fixed noise
             keys.append("train.start_scale")

@@ -264,7 +264,7 @@ def build_policies(state: Mapping, ds, policy_cfg, device, where: str,
             pol = build_module(entries[role])
         else:
             pol = (ModularPolicy(**kwargs[role]) if role in kwargs
-                   else ModularPolicy.from_cfg(policy_cfg, f_in))
+                   else ModularPolicy.from_cfg(policy_cfg, f_in, role))
         if not isinstance(pol, ModularPolicy) or pol.in_features != f_in:
             raise CheckpointError(
                 f"{where}: the {role} entry is a {type(pol).__name__} with "

@@ -230,6 +230,15 @@ def aggregate(
     return (action, w) if return_attention else action
 
 
+def role_hidden(policy_cfg, role: str | None) -> tuple[int, ...]:
+    """The hidden widths of ``role``'s PIN and AN: ``policy.hidden_by_role[role]`` when it is
+    set, else ``policy.hidden`` (also for ``role=None``). The thesis gives both roles the same
+    widths (§4.1.2); a role-specific width is an option (docs/training.md)."""
+    by_role = policy_cfg.get("hidden_by_role") or {}
+    own = by_role.get(role) if role is not None else None
+    return tuple(int(h) for h in (own if own is not None else policy_cfg.hidden))
+
+
 class ModularPolicy(nn.Module):
     """PIN + AN policy of one role (thesis §4.1, fig. 6); see the module docstring.
 
@@ -286,12 +295,13 @@ class ModularPolicy(nn.Module):
                 "noise": self.noise, "inputs": self.inputs, "squash": self.squash}
 
     @classmethod
-    def from_cfg(cls, policy_cfg, in_features: int) -> ModularPolicy:
-        """From the ``policy`` config group (``hidden``, ``sigma_min``, optional
-        ``block_bytes``, ``noise``, ``inputs`` and ``squash``)."""
+    def from_cfg(cls, policy_cfg, in_features: int, role: str | None = None) -> ModularPolicy:
+        """From the ``policy`` config group (``hidden``, or ``hidden_by_role`` for ``role``,
+        :func:`role_hidden`; ``sigma_min``; optional ``block_bytes``, ``noise``, ``inputs``
+        and ``squash``)."""
         return cls(
             in_features,
-            hidden=tuple(policy_cfg.hidden),
+            hidden=role_hidden(policy_cfg, role),
             sigma_min=float(policy_cfg.sigma_min),
             block_bytes=int(policy_cfg.get("block_bytes", DEFAULT_BLOCK_BYTES)),
             noise=check_noise_mode(str(policy_cfg.get("noise", "per_neighbour"))),

@@ -498,8 +498,9 @@ def train_bc(cfg, ds, device: torch.device | str | None = None, tracker=None,
     for role, t in ds.roles.items():
         gen = named_generator(int(cfg.seed), f"bc/{role}", "cpu")
         n_in = int(t.x.shape[-1]) - 1
-        policy = build_module(lambda n_in=n_in: ModularPolicy.from_cfg(cfg.policy, n_in),
-                              named_generator(int(cfg.seed), f"bc/{role}/init", "cpu"))
+        policy = build_module(
+            lambda n_in=n_in, role=role: ModularPolicy.from_cfg(cfg.policy, n_in, role),
+            named_generator(int(cfg.seed), f"bc/{role}/init", "cpu"))
         policy = policy.to(device)
         metrics = epoch_share(ds, role, *_turn_settings(cfg))
         res = fit_bc(policy, t.x, t.mask, t.agent_mask, ds.split["train"], ds.split.get("val"),

@@ -152,7 +152,7 @@ class GailTrainer:
         self.flag = {r: flag_channel(ds.roles[r].channels[: ds.roles[r].x.shape[-1] - 1]) for r in self.roles}
         self.policies = {
             r: seeded(seed, f"policy/{r}", lambda r=r: ModularPolicy.from_cfg(
-                cfg.policy, int(ds.roles[r].x.shape[-1]) - 1)).to(device)
+                cfg.policy, int(ds.roles[r].x.shape[-1]) - 1, r)).to(device)
             for r in self.roles
         }
         if "bc_pretrain" in self.stab:
