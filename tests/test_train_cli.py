@@ -105,6 +105,8 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     t5 = compose(["experiment=thesis_video"])
     assert {t.policy.inputs for t in (t3, t4, t5)} == {"raw"}
     assert {t.policy.squash for t in (t3, t4, t5, chase)} == {"sigmoid"}  # eq. 7's squash
+    # §4.1.2: one set of widths for both roles
+    assert {tuple(t.policy.hidden_by_role.values()) for t in (t3, t4, t5, chase)} == {(None, None)}
     assert {t.train.start_scale for t in (t3, t4, t5)} == {None}  # BC's noise as the thesis leaves it
     assert {t.bc.turn_wait for t in (t3, t4, t5)} == {0}  # the thesis' BC stops where it stops
     assert dict(chase.bc.turn_wait) == {"prey": 30}
