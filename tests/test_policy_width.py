@@ -51,7 +51,7 @@ def test_the_bc_fingerprint_holds_the_role_widths_only_when_set(make_cfg):
 def test_bc_and_gail_build_each_role_at_its_own_width(make_cfg):
     """The BC stage fits the prey at its own width, GAIL (ES, with bc_pretrain) starts from those
     weights, runs its population forward per role, and its checkpoint reads back at the widths."""
-    from ppgail.models.checkpoint import load_policies
+    from ppgail.models.checkpoint import build_policies, load_policies
     from ppgail.stages import bc as bc_stage
     from ppgail.stages import gail as job
     from ppgail.stages import inputs
@@ -71,6 +71,7 @@ def test_bc_and_gail_build_each_role_at_its_own_width(make_cfg):
     pols, _ = load_policies(res.run_dir + "/last.pt", ds, cfg.policy)
     assert widths(pols["prey"]) == [24, 12, 6] and widths(pols["predator"]) == [16, 8, 4]
     # a checkpoint without stored kwargs rebuilds each role from the config, at its width
-    plain = ModularPolicy.from_cfg(cfg.policy, int(ds.roles["prey"].x.shape[-1]) - 1, "prey")
-    assert plain.flat_dim("pin") == bc["prey"].flat_dim("pin") > ModularPolicy.from_cfg(
-        cfg.policy, int(ds.roles["prey"].x.shape[-1]) - 1).flat_dim("pin")
+    bare = {"policies": {r: p.state_dict() for r, p in bc.items()}}
+    rebuilt = build_policies(bare, ds, cfg.policy, "cpu", "a checkpoint without policy_kwargs")
+    assert widths(rebuilt["prey"]) == [24, 12, 6] and widths(rebuilt["predator"]) == [16, 8, 4]
+    assert torch.equal(rebuilt["prey"].get_flat("an"), bc["prey"].get_flat("an"))

@@ -59,6 +59,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ppgail.config import per_role
 from ppgail.models.mlp import MLP, batched_layers, batched_mlp, matmul_flops
 
 SUBMODULES = ("pin", "an")
@@ -234,8 +235,7 @@ def role_hidden(policy_cfg, role: str | None) -> tuple[int, ...]:
     """The hidden widths of ``role``'s PIN and AN: ``policy.hidden_by_role[role]`` when it is
     set, else ``policy.hidden`` (also for ``role=None``). The thesis gives both roles the same
     widths (§4.1.2); a role-specific width is an option (docs/training.md)."""
-    by_role = policy_cfg.get("hidden_by_role") or {}
-    own = by_role.get(role) if role is not None else None
+    own = None if role is None else per_role(policy_cfg.get("hidden_by_role") or {}, role, None)
     return tuple(int(h) for h in (own if own is not None else policy_cfg.hidden))
 
 
