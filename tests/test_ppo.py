@@ -271,6 +271,33 @@ def test_ppo_per_role_learning_rate_moves_only_the_roles_given_one():
     assert not torch.equal(torch.nn.utils.parameters_to_vector(pols["prey"].parameters()), prey0)
 
 
+def test_ppo_per_role_minibatch_gives_the_lone_predator_more_adam_steps():
+    # 24 worlds x 12 steps: 288 predator transitions (1 per world), 1152 prey transitions (4)
+    _, pols, one = make(minibatch=288, epochs=2)
+    s = one.step()
+    assert s["ppo/predator/adam_steps"] == 2 * 1 and s["ppo/prey/adam_steps"] == 2 * (1152 // 288)
+    _, pols_b, split = make(minibatch={"predator": 32, "prey": 288}, epochs=2)
+    s = split.step()
+    assert s["ppo/predator/adam_steps"] == 2 * (288 // 32) and s["ppo/prey/adam_steps"] == 2 * 4
+    # the prey's update is the same; the predator's is not
+    torch.testing.assert_close(flat_params({"prey": pols_b["prey"]}), flat_params({"prey": pols["prey"]}))
+    assert not torch.equal(flat_params({"predator": pols_b["predator"]}),
+                           flat_params({"predator": pols["predator"]}))
+
+
+@pytest.mark.parametrize("bad", [0, 2.5, {"prey": 0}, {"fish": 64}, True])
+def test_ppo_bad_minibatch_names_the_key(bad):
+    with pytest.raises(ValueError, match="trainer.minibatch"):
+        PPOConfig.from_cfg({"minibatch": bad})
+
+
+def test_ppo_minibatch_mapping_must_size_every_trained_role():
+    with pytest.raises(ValueError, match=r"trainer.minibatch = .* names no size for \['prey'\]"):
+        make(minibatch={"predator": 32})
+    _, _, tr = make(minibatch={"predator": 32}, roles=["predator"])  # the prey not trained here
+    assert tr.step()["ppo/predator/adam_steps"] == 8 * (288 // 32)
+
+
 @pytest.mark.parametrize("bad", [-1.0, {"prey": -1e-3}, {"fish": 1e-3}, "fast"])
 def test_ppo_bad_learning_rate_names_the_key(bad):
     with pytest.raises(ValueError, match="trainer.lr"):

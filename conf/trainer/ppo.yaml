@@ -6,7 +6,7 @@ worlds: 64               # parallel arena worlds per iteration
 horizon: 32              # steps per world per iteration (truncated, bootstrapped by GAE)
 world_steps: null        # a multiple of horizon: worlds live on across iterations for up to this many steps; null = restart every iteration
 epochs: 4                # PPO epochs over each batch
-minibatch: 2048          # transitions per Adam step
+minibatch: 2048          # transitions per Adam step; or per role {predator: a, prey: b}
 max_transitions: null    # per iteration and role, a random subset the epochs use (after GAE on all), e.g. {prey: 8192}; null = all
 target_kl: null          # per role: a role's epochs stop before the step whose approx. KL exceeds 1.5 x this (SB3/cleanrl), e.g. {prey: 0.02}; null = never
 clip: 0.2                # PPO ratio clip epsilon

@@ -79,7 +79,7 @@ class PPOConfig:
     worlds: int = 32
     horizon: int = 32
     epochs: int = 4
-    minibatch: int = 1024
+    minibatch: int | dict = 1024   # one size, or {predator: a, prey: b}
     clip: float = 0.2
     gamma: float = 0.99
     lmbda: float = 0.95
@@ -108,9 +108,13 @@ class PPOConfig:
                     v = tuple(str(r) for r in v)
                 kw[k] = v
         c = cls(**kw)
-        for k in ("worlds", "horizon", "epochs", "minibatch"):
+        for k in ("worlds", "horizon", "epochs"):
             if int(getattr(c, k)) < 1:
                 raise ValueError(f"trainer.{k} must be >= 1, got {getattr(c, k)}")
+        if not per_role_ok(c.minibatch, lambda v: isinstance(v, int) and not isinstance(v, bool)
+                           and v >= 1):
+            raise ValueError(f"trainer.minibatch = {c.minibatch!r}: expected an integer >= 1, "
+                             "or one per role ({predator: a, prey: b})")
         if not float(c.clip) >= 0:
             raise ValueError(f"trainer.clip must be >= 0, got {c.clip}")
         if not per_role_ok(c.lr, lambda v: isinstance(v, (int, float)) and v >= 0):
@@ -218,6 +222,11 @@ class PPOTrainer:
         if missing:
             raise ValueError(f"PPOTrainer needs a policy for every role {self.roles}, missing {missing}")
         c = self.cfg
+        self.minibatch = {r: per_role(c.minibatch, r, None) for r in self.train_roles}
+        unsized = [r for r, v in self.minibatch.items() if v is None]
+        if unsized:
+            raise ValueError(f"trainer.minibatch = {c.minibatch!r} names no size for {unsized}: give "
+                             "one number, or a size for every role this trainer updates")
         self.iteration = 0
         self.last_windows: list = []  # {role: Windows [W, H+1, ...]} of the last step
         self.worlds = None  # trainer.world_steps: the live worlds and their iterations left
@@ -335,7 +344,7 @@ class PPOTrainer:
             if cap is not None and n > int(cap):  # GAE saw every transition; the epochs see a subset
                 keep = torch.randperm(n, generator=self.g, device=self.g.device)[:int(cap)]
                 flat, n = flat[keep.to(flat.device)], int(cap)
-            mb = min(int(c.minibatch), n)
+            mb = min(int(self.minibatch[r]), n)
             sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0}
             steps, gnorm, stopped = 0, 0.0, False
             params = [p for g in self.opts[r].param_groups for p in g["params"]]
