@@ -16,6 +16,9 @@
 # 600 s changed no chase metric on average; alone on the 2-core VM this command took 29.6 min.
 # Session 24: bc=per_role now warms the prey up on the attack frames (bc.attack_warmup={prey: 20});
 # BC with the set noise then met the chase and both Sinkhorns on three held-out seeds of four (old BC: one).
+# Session 27: the lone predator's PPO took 4 Adam steps per iteration (2048 transitions, one minibatch);
+# with 8 minibatches of 256 (32 steps) GAIL from that BC met the goal on seeds 22-25 (the start:
+# three) with no paired metric further; on fresh seed 26 it changed nothing (docs/results.md).
 defaults:
   - override /expert: couzin_predator_prey
 policy:
@@ -25,3 +28,4 @@ train:
   time_budget_s: 600
 trainer:
   anchor_kl: {predator: 1.0, prey: 1.0}
+  minibatch: {predator: 256, prey: 2048}
