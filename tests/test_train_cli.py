@@ -119,6 +119,7 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     assert dict(cn.trainer.anchor_kl) == {"predator": 1.0, "prey": 1.0} and cn.train.time_budget_s == 600
     # session 27: 8 predator minibatches per PPO epoch (its 2048 transitions); the default keeps one
     assert dict(cn.trainer.minibatch) == {"predator": 256, "prey": 2048} and chase.trainer.minibatch == 2048
+    assert compose(["experiment=chase_noise", "trainer.minibatch=2048"]).trainer.minibatch == 2048  # the control
     assert dict(cn.bc.attack_share) == {"prey": 0.5} and dict(cn.bc.turn_wait) == {"prey": 30}
     assert dict(cn.bc.attack_warmup) == {"prey": 20} and cn.bc.attack_warmup_share == 0.9
     assert {t.bc.attack_warmup for t in (t3, t4, t5)} == {None}  # not in the thesis' BC
