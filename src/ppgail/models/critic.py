@@ -5,7 +5,8 @@
   ``[B, T-1, A, 2z] -> [B, T-1, A]``.
 * :func:`gradient_penalty` (eq. 12): ``E[(||grad_tau D(tau)||_2 - 1)^2]`` on random
   interpolates ``tau = e * real + (1 - e) * fake``, ``e ~ U[0, 1]`` per transition vector
-  (the critic scores each vector independently, so the per-vector gradient is exact).
+  (the critic scores each vector independently, so the per-vector gradient is exact), in the
+  critic's standardised input space (``critic.standardise``; the identity by default).
 * :func:`critic_loss` (eq. 13). **Sign convention:** the critic gives the *expert* higher
   scores (§4.3: "assigning higher scores to transition patterns that resemble expert
   behavior"), so it minimises ``E[D(fake)] - E[D(real)] + lambda * L_GP`` (Gulrajani et
@@ -53,7 +54,16 @@ def critic_in_dim(mode: str, embed_dim: int) -> int:
 
 class Critic(nn.Module):
     """``h [..., in_dim] -> score [...]``; three hidden layers + ReLU, linear output.
-    ``input``: the ``critic.input`` mode the width was built for (kept in checkpoints)."""
+    ``input``: the ``critic.input`` mode the width was built for (kept in checkpoints).
+
+    ``in_shift`` / ``in_scale`` (buffers, saved with the weights): the fixed per-channel
+    standardisation ``z = (h - in_shift) / in_scale`` that the network sees
+    (``critic.standardise``, :meth:`set_standardisation`). They are the identity unless set,
+    so the thesis' critic is unchanged; checkpoints written before they existed load as the
+    identity. The gradient penalty (eq. 12) is taken with respect to ``z``, so the unit
+    Lipschitz bound holds in standard deviations of the expert's channels rather than in raw
+    units: a raw channel with a small spread (the relational ``range``, in arena diagonals)
+    is then as visible to the critic as any other."""
 
     def __init__(self, in_dim: int, hidden: Sequence[int] = (64, 32, 16), input: str = "embedding"):
         super().__init__()
@@ -61,6 +71,27 @@ class Critic(nn.Module):
         self.hidden = tuple(int(h) for h in hidden)
         self.input = check_critic_input(input)
         self.net = MLP(self.in_dim, self.hidden, 1)
+        self.register_buffer("in_shift", torch.zeros(self.in_dim))
+        self.register_buffer("in_scale", torch.ones(self.in_dim))
+        self.register_load_state_dict_pre_hook(_identity_if_missing)
+
+    def set_standardisation(self, shift: torch.Tensor, scale: torch.Tensor) -> None:
+        """Fix ``z = (h - shift) / scale``; both ``[in_dim]``, ``scale`` > 0."""
+        shift, scale = torch.as_tensor(shift).flatten(), torch.as_tensor(scale).flatten()
+        if shift.shape != (self.in_dim,) or scale.shape != (self.in_dim,):
+            raise ValueError(f"critic standardisation needs shift and scale of shape [{self.in_dim}], "
+                             f"got {tuple(shift.shape)} and {tuple(scale.shape)}")
+        if not bool(torch.isfinite(shift).all() & torch.isfinite(scale).all() & (scale > 0).all()):
+            raise ValueError("critic standardisation: shift must be finite and scale finite and > 0")
+        self.in_shift.copy_(shift)
+        self.in_scale.copy_(scale)
+
+    def standardise(self, h: torch.Tensor) -> torch.Tensor:
+        return (h - self.in_shift) / self.in_scale
+
+    def score(self, z: torch.Tensor) -> torch.Tensor:
+        """The score of already standardised inputs ``z [..., in_dim]``."""
+        return self.net(z)[..., 0]
 
     @classmethod
     def for_input(cls, mode: str, embed_dim: int, hidden: Sequence[int] = (64, 32, 16)) -> Critic:
@@ -76,7 +107,28 @@ class Critic(nn.Module):
                 f"critic (critic.input={self.input}) expects transition features "
                 f"[..., {self.in_dim}], got {tuple(h.shape)}"
             )
-        return self.net(h)[..., 0]
+        return self.score(self.standardise(h))
+
+
+def _identity_if_missing(module, state_dict, prefix, *args) -> None:
+    """Load-time hook: a critic saved before ``in_shift`` / ``in_scale`` existed is the identity."""
+    for name, fill in (("in_shift", 0.0), ("in_scale", 1.0)):
+        key = prefix + name
+        if key not in state_dict and (prefix + "net.0.weight") in state_dict:
+            state_dict[key] = torch.full_like(getattr(module, name), fill)
+
+
+def input_standardisation(h: torch.Tensor, valid: torch.Tensor | None = None,
+                          min_scale: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-channel ``(mean, sd)`` of the valid vectors of ``h [..., d]`` (the expert's
+    transitions, for :meth:`Critic.set_standardisation`); a channel with ``sd < min_scale``
+    (constant) keeps scale 1. Needs at least two valid vectors."""
+    v = _valid_vectors(h, valid).double()
+    if v.shape[0] < 2:
+        raise ValueError(f"critic.standardise needs at least 2 valid expert transitions, got {v.shape[0]}")
+    mean, sd = v.mean(0), v.std(0)
+    sd = torch.where(sd < min_scale, torch.ones_like(sd), sd)
+    return mean.to(h.dtype), sd.to(h.dtype)
 
 
 def _valid_vectors(h: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
@@ -143,9 +195,14 @@ def gradient_penalty(
     if f.shape[0] != n:
         f = f[torch.randperm(f.shape[0], generator=generator, device=f.device)[:n]]
     eps = torch.rand(n, 1, generator=generator, device=r.device, dtype=r.dtype)
-    tau = (eps * r + (1 - eps) * f).requires_grad_(True)
+    tau = eps * r + (1 - eps) * f
+    if isinstance(critic, Critic):  # the penalty acts on the standardised input (Critic docstring)
+        tau, head = critic.standardise(tau).detach(), critic.score
+    else:
+        head = critic
+    tau = tau.requires_grad_(True)
     with torch.enable_grad():
-        score = critic(tau)
+        score = head(tau)
         (grad,) = torch.autograd.grad(score.sum(), tau, create_graph=True)
     return ((grad.norm(dim=-1) - 1.0) ** 2).mean()
 

@@ -53,7 +53,7 @@ import time
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from ppgail.config import per_role, per_role_ok, role_weights
 from ppgail.metrics.swarm import swarm_means
@@ -173,6 +173,7 @@ class GailTrainer:
             c = seeded(seed, f"critic/{k}", lambda d=in_dim: Critic(d, tuple(cfg.critic.hidden))).to(device)
             self.critics[k] = c
             self.optims[k] = torch.optim.RMSprop(c.parameters(), lr=float(self.critic_cfg(k).lr))
+        self.standardised = self._standardise_critics(cfg.critic.get("standardise", False))
         # critic.replay: past generations' policy windows in the critics' batches (replay.py)
         self.replay = CriticReplay.from_cfg(cfg.critic.get("replay"))
         self.es = {
@@ -294,6 +295,35 @@ class GailTrainer:
             node, self.ds, self.cfg.critic.hidden, self.arena.dist_scale, self.device))
 
     # -- configuration per critic ---------------------------------------------------------
+    def _standardise_critics(self, value) -> tuple[str, ...]:
+        """``critic.standardise`` (a bool, or per role ``{predator: true}``): fix each named
+        critic's input standardisation to the per-channel mean / sd of its inputs on up to
+        ``critic.standardise_windows`` expert train windows, evenly spaced (no random draw,
+        so every other stream is unchanged), without ``disc_noise``. The WGAN-GP bound is then
+        in expert standard deviations (:class:`ppgail.models.critic.Critic`). Returns the keys set."""
+        from ppgail.models.critic import input_standardisation
+
+        value = False if value is None else value
+        value = OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
+        if not per_role_ok(value, lambda v: isinstance(v, bool)):
+            raise ValueError(f"critic.standardise = {value!r}: expected true / false, or one per role "
+                             "({predator: true, prey: false})")
+        keys = tuple(k for k in self.critic_keys if per_role(value, "prey" if k == "joint" else k, False))
+        if not keys:
+            return ()
+        n_win = int(self.cfg.critic.get("standardise_windows", 512))
+        if n_win < 2:
+            raise ValueError(f"critic.standardise_windows = {n_win}: expected an integer >= 2")
+        train = self.ds.split["train"]
+        idx = train[torch.linspace(0, train.numel() - 1, min(n_win, train.numel())).round().long().unique()]
+        for k in keys:
+            roles = self.key_roles(k)
+            h, wn = self.embed(roles, {r: self.expert_windows(r, idx) for r in roles})
+            with torch.no_grad():
+                x, v = self.critic_input(k, h, wn)
+                self.critics[k].set_standardisation(*input_standardisation(x, v))
+        return keys
+
     def critic_cfg(self, key: str):
         return self.cfg.critic["prey" if key == "joint" else key]
 
