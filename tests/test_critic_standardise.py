@@ -4,7 +4,13 @@ standardised units, old checkpoints, and the trainer wiring (docs/training.md)."
 import pytest
 import torch
 
-from ppgail.models.critic import Critic, critic_loss, gradient_penalty, input_standardisation, make_optimizer
+from ppgail.models.critic import (
+    Critic,
+    critic_loss,
+    gradient_penalty,
+    input_standardisation,
+    make_optimizer,
+)
 from ppgail.stages import gail as job
 from ppgail.train.relational import relational_features
 
