@@ -22,7 +22,13 @@ ARGS ?=
 .PHONY: venv train test ui repro sweep ablation bench lint clean
 venv: $(STAMP)
 
+# The install (torch's CUDA build from this machine's disk) takes about 6.7 GB in .venv.
+NEED_GB ?= 7
 $(STAMP): pyproject.toml
+	@free=$$(df -Pk . | awk 'NR==2 {print int($$4 / 1048576)}'); \
+	  if [ -n "$$free" ] && [ "$$free" -lt $(NEED_GB) ] && [ ! -x $(BIN)/python ]; then \
+	    echo "make: the install needs about $(NEED_GB) GB free beside $(CURDIR); df shows $$free GB" \
+	         "(free some space, or set NEED_GB=0 to try anyway)" >&2; exit 1; fi
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q -U "pip<26.2"
 	$(BIN)/python -m pip install -q -e ".[dev]"
