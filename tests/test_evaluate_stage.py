@@ -81,7 +81,7 @@ def test_evaluate_writes_summary_and_figures(root, trained):
     assert "Couzin model" in text
     for name in ("long_pursuit.png", "long_pursuit_alignment.png", "long_horizon.csv",
                  "long_threatened_escape_alignment.png", "tracks/gail_last.parquet",
-                 "long_horizon_paired.csv", "long_paired.png"):
+                 "long_horizon_paired.csv", "long_paired.png", "long_horizon_chase.csv"):
         assert name in links, f"summary.md does not link {name}"
     assert "Paired against `bc`" in text and re.search(r"gail_best: \d+ closer / \d+ tie / \d+ further", text)
     lt = pd.read_csv(res.out_dir / "long_horizon.csv")
@@ -149,6 +149,17 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
     tw = pair[pair.source == "bc_again"]
     assert (tw.gain.fillna(0) == 0).all() and (tw.verdict == "tie").all()
     assert "final/long/gail_best/pursuit_alignment_gain_lo" in out.metrics
+    # the chase metrics against the expert's half-split band on the same starts
+    ch = pd.read_csv(root / "lh" / "long_horizon_chase.csv")
+    assert set(ch.source) == {"gail_best", "gail_last", "bc", "random", "bc_again"}
+    assert {"contact_rate", "nearest_prey_distance_mean", "polarization"} <= set(ch.metric)
+    assert (ch.band > 0).all() and (ch.in_band == (ch.ratio <= 1)).all()
+    assert ch.expert.nunique() == ch.metric.nunique()  # one reference value per metric
+    twin = ch.set_index(["source", "metric"]).ratio
+    for m in ch.metric.unique():
+        assert twin[("bc_again", m)] == pytest.approx(twin[("bc", m)], nan_ok=True)
+    assert out.metrics["final/long/bc/nearest_prey_distance_mean_band_ratio"] == pytest.approx(
+        float(twin[("bc", "nearest_prey_distance_mean")]))
     assert (root / "lh" / "long_paired.png").stat().st_size > 0
     with pytest.raises(ValueError, match=r"evaluate.paired_base='bc_start'.*policy sources"):
         long_horizon.report(Context(at(root, EXPERT, *SMALL, "evaluate.paired_base=bc_start"),

@@ -193,3 +193,33 @@ def test_role_swaps_take_one_role_from_each_source():
                   "gail_predator_bc_prey": {"predator": "gP", "prey": "bY"}}
     assert lh.role_swaps({"gail_last": {"prey": "gY"}, "bc": {"prey": "bY"}}) == {}   # prey only
     assert lh.role_swaps({"gail_last": src["gail_last"]}) == {}                        # no BC
+
+
+def test_scalar_bands_are_the_spread_of_expert_halves():
+    """Known values: a per-episode scalar whose halves differ by a computable amount."""
+    from ppgail.analysis.long_horizon import chase_table, half_split, scalar_bands
+
+    e = 8
+    st = {"pos": torch.arange(e, dtype=torch.float64).view(e, 1, 1, 1).expand(e, 2, 1, 2).clone(),
+          "heading": torch.zeros(e, 2, 1), "present": torch.ones(e, 2, 1, dtype=torch.bool)}
+
+    def summarise(x):
+        return {"m": float(x["pos"][..., 0].mean()), "const": 1.0}
+
+    got = scalar_bands(st, summarise, ["m", "const", "absent"], 5, torch.Generator().manual_seed(3))
+    g = torch.Generator().manual_seed(3)
+    diffs = []
+    for _ in range(5):
+        a, b = half_split(e, g)
+        diffs.append(abs(float(torch.tensor(a, dtype=torch.float64).mean() - torch.tensor(b, dtype=torch.float64).mean())))
+    d = torch.tensor(diffs, dtype=torch.float64)
+    assert set(got) == {"m", "const"}                      # a metric summarise lacks is left out
+    assert got["m"][0] == pytest.approx(3.5)
+    assert got["m"][1] == pytest.approx(float(d.mean() + 2 * d.std()))
+    assert got["const"] == (1.0, 0.0)
+    far = {"pos": st["pos"] + 10, "heading": st["heading"], "present": st["present"]}
+    tab = chase_table({"expert": st, "same": st, "far": far}, {"m": got["m"]}, summarise)
+    row = tab.set_index("source").loc
+    assert row["same"].ratio == 0 and bool(row["same"].in_band)
+    assert row["far"].ratio == pytest.approx(10 / got["m"][1]) and not bool(row["far"].in_band)
+    assert "expert" not in set(tab.source)

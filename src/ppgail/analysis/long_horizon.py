@@ -206,6 +206,50 @@ def half_split(e: int, generator: torch.Generator) -> tuple[list[int], list[int]
     return perm[: e // 2], perm[e // 2: 2 * (e // 2)]
 
 
+def scalar_bands(st: dict, summarise, names, splits: int,
+                 generator: torch.Generator) -> dict[str, tuple[float, float]]:
+    """``{metric: (reference value, band)}`` of the scalar metrics ``names`` of the reference
+    states ``st`` (``summarise(states) -> {metric: value}``). The band is mean + 2 sd, over
+    ``splits`` random half splits of the reference episodes (:func:`half_split`), of
+    ``|metric(half A) - metric(half B)|``: how far two expert samples of half the size lie
+    apart, the scalar twin of the feature Sinkhorn's band. Shared by the in-run judge
+    (``ppgail.train.long_eval``, training states) and the evaluate stage (held-out states).
+    A metric ``summarise`` does not give is left out."""
+    full = summarise(st)
+    names = [m for m in names if m in full]
+    diffs = {m: [] for m in names}
+    for _ in range(int(splits) if names else 0):
+        a, b = half_split(int(st["pos"].shape[0]), generator)
+        sa = summarise({k: v[a] for k, v in st.items()})
+        sb = summarise({k: v[b] for k, v in st.items()})
+        for m in names:
+            if m in sa and m in sb:
+                diffs[m].append(abs(sa[m] - sb[m]))
+    band = {}
+    for m in names:
+        d = torch.tensor(diffs[m], dtype=torch.float64)
+        band[m] = (float(full[m]), float(d.mean() + 2 * d.std()) if d.numel() >= 2 else math.nan)
+    return band
+
+
+def chase_table(states: dict, bands: dict, summarise, ref_key: str = "expert") -> pd.DataFrame:
+    """Rows (source, metric): the source's value, the reference's, the band of
+    :func:`scalar_bands`, ``ratio = |value - reference| / band`` and ``in_band`` (ratio <= 1),
+    for every source but the reference. The goal's "within the expert band" for a scalar
+    chase metric (contact rate, distance to the nearest prey)."""
+    rows = []
+    for src, st in states.items():
+        if src == ref_key:
+            continue
+        vals = summarise(st)
+        for m, (ref, band) in bands.items():
+            v = float(vals.get(m, math.nan))
+            ratio = abs(v - ref) / band if band > 0 else math.nan
+            rows.append({"source": src, "metric": m, "value": v, "expert": ref, "band": band,
+                         "ratio": ratio, "in_band": bool(ratio <= 1.0)})
+    return pd.DataFrame(rows)
+
+
 def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points: int,
                   generator: torch.Generator, band: dict | None = None,
                   feats: dict | None = None) -> pd.DataFrame:
@@ -251,6 +295,39 @@ def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points
                              for r, d in zip(tab.role, tab.distance, strict=True)]
         tab["in_band"] = (tab["mean"] <= tab["band_upper"]).astype(float)
     return tab
+
+
+def held_out_chase(ctx, states: dict, npred: int, radius: float, contact: float) -> pd.DataFrame:
+    """:func:`chase_table` of ``train.long_eval.chase_metrics`` on these (held-out) states,
+    with the bands of the expert's own episodes (``train.long_eval.chase_splits`` half
+    splits, stream ``evaluate/long_horizon/chase_band``). Empty without a predator."""
+    from ppgail.train.long_eval import summary
+
+    node = ctx.cfg.train.get("long_eval") or {}
+    names = [str(x) for x in (node.get("chase_metrics") or ())]
+    if not npred or not names:
+        return pd.DataFrame(columns=["source", "metric", "value", "expert", "band", "ratio", "in_band"])
+
+    def summarise(st):
+        return summary(st, npred, radius, contact)
+
+    bands = scalar_bands(states["expert"], summarise, names, int(node.get("chase_splits", 20)),
+                         ctx.generator("long_horizon/chase_band", "cpu"))
+    return chase_table(states, bands, summarise)
+
+
+def chase_text(chase: pd.DataFrame) -> str:
+    if chase.empty:
+        return ""
+    from ppgail.analysis.report import markdown_table
+
+    ratio = chase.pivot(index="metric", columns="source", values="ratio").reset_index()
+    band = chase.drop_duplicates("metric")[["metric", "expert", "band"]]
+    return ("\n\nThe chase metrics against the expert's band on these starts (`ratio` = |source − "
+            "expert| / band, inside at <= 1; the band is mean + 2 sd of |half A − half B| over "
+            "half splits of the expert's own episodes, as the in-run judge's; "
+            "[csv](long_horizon_chase.csv)):\n\n" + markdown_table(band, ".3g") + "\n\n"
+            + markdown_table(ratio, ".2f"))
 
 
 def paired_base(ev, sources) -> str | None:
@@ -366,8 +443,10 @@ def report(ctx, out) -> None:
     per_source = {s: {r: torch.cat([ep[r] for ep in eps]) for r in eps[0]}
                   for s, eps in per_episode.items()}
     marg = marginals.marginal_table(per_source, stdz)
+    chase = held_out_chase(ctx, states, npred, radius, contact)
     for df, name in ((tab, "long_horizon.csv"), (summ, "long_horizon_summary.csv"),
-                     (feat, "long_horizon_features.csv"), (marg, "long_horizon_marginals.csv")):
+                     (feat, "long_horizon_features.csv"), (marg, "long_horizon_marginals.csv"),
+                     (chase, "long_horizon_chase.csv")):
         out.csv(df, name)
     pair = pd.DataFrame()
     if base:
@@ -389,6 +468,8 @@ def report(ctx, out) -> None:
     for r in pair.itertuples():
         for f in ("gain", "gain_lo", "gain_hi", "delta"):
             m[f"final/long/{r.source}/{r.metric}_{f}"] = float(getattr(r, f))
+    for r in chase.itertuples():
+        m[f"final/long/{r.source}/{r.metric}_band_ratio"] = float(r.ratio)
     out.log(m)
     metrics = [k for k in metric_names(npred) + PLOT_SERIES if k in series["expert"]]
     links = []
@@ -438,6 +519,7 @@ def report(ctx, out) -> None:
         + "\n\nInter-group summary ([csv](long_horizon_summary.csv); time to first contact in "
         "steps over the worlds that make contact, `contact_worlds` their fraction; NaN = never):"
         "\n\n" + markdown_table(summ[cols], ".3g")
+        + chase_text(chase)
         + "\n\nEncoder-free feature distances (mean over half splits; `expert` = the band; "
         "[csv](long_horizon_features.csv)):\n\n" + markdown_table(feat_show, ".3g")
         + paired_text(pair, base, shown)

@@ -212,23 +212,11 @@ class LongHorizon:
                     f"train.long_eval.chase_metrics {missing} are not among the reference "
                     f"rollouts' metrics (train.select_on=long/{CHASE}); they have: "
                     f"{sorted(full)}")
-            names = [m for m in self.chase_metrics if m in full]
-            from ppgail.analysis.long_horizon import half_split
+            from ppgail.analysis.long_horizon import scalar_bands
 
-            g = generator(int(self.t.cfg.seed), "long/chase_band")
-            diffs = {m: [] for m in names}
-            for _ in range(self.chase_splits if names else 0):
-                a, b = half_split(int(st["pos"].shape[0]), g)
-                sa = summary({k: v[a] for k, v in st.items()}, npred, self.radius, self.contact)
-                sb = summary({k: v[b] for k, v in st.items()}, npred, self.radius, self.contact)
-                for m in names:
-                    if m in sa and m in sb:
-                        diffs[m].append(abs(sa[m] - sb[m]))
-            band = {}
-            for m in names:
-                d = torch.tensor(diffs[m], dtype=torch.float64)
-                band[m] = (float(full[m]), float(d.mean() + 2 * d.std()) if d.numel() >= 2 else math.nan)
-            self._chase_band = band
+            self._chase_band = scalar_bands(
+                st, lambda x: summary(x, npred, self.radius, self.contact), self.chase_metrics,
+                self.chase_splits, generator(int(self.t.cfg.seed), "long/chase_band"))
         return self._chase_band
 
     def chase_ratios(self, values: dict) -> dict:
