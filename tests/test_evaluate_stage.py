@@ -243,3 +243,21 @@ def test_unknown_evaluate_section_is_named():
     assert [m.__name__.rsplit(".", 1)[1] for m in selected_sections(compose(["evaluate.sections=[long_horizon]"]))] == ["long_horizon"]
     with pytest.raises(EvaluateError, match=r"unknown section\(s\) \['nope'\]"):
         selected_sections(compose(["evaluate.sections=[nope]"]))
+
+
+def test_critic_probe_script_reads_a_run(root, trained, tmp_path, capsys):
+    """scripts/critic_probe.py on the tiny run: the relational predator critic's scores,
+    gradients and partial dependence, and its figure; a critic on the embedding is refused."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "critic_probe", Path(__file__).parents[1] / "scripts" / "critic_probe.py")
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    out = tmp_path / "pd.png"
+    assert probe.main([f"tiny={trained.run_dir}", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert re.search(r"expert +n= *\d+ score [+-]\d", text) and "last " in text
+    assert "partial dependence on range" in text and out.stat().st_size > 0
+    with pytest.raises(SystemExit, match="critic.input=embedding"):
+        probe.main([f"tiny={trained.run_dir}", "--role", "prey"])
