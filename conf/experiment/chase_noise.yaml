@@ -19,6 +19,8 @@
 # Session 27: the lone predator's PPO took 4 Adam steps per iteration (2048 transitions, one minibatch);
 # with 8 minibatches of 256 (32 steps) GAIL from that BC met the goal on seeds 22-25 (the start:
 # three) with no paired metric further; on fresh seed 26 it changed nothing (docs/results.md).
+# Session 28, with the goal's band for contact and distance on held-out starts: the last policies
+# met the whole goal on seeds 22-28 five times of seven (the BC start: twice), fresh 27 and 28 included.
 defaults:
   - override /expert: couzin_predator_prey
 policy:
