@@ -29,6 +29,7 @@ import torch
 from omegaconf import OmegaConf
 
 from ppgail.analysis.style import save_figure
+from ppgail.config import per_role
 from ppgail.data.tensors import load_dataset
 from ppgail.models.checkpoint import load_policies
 from ppgail.models.critic import Critic
@@ -46,8 +47,7 @@ def load_run(run: Path, role: str):
         raise SystemExit(f"{path}: no last.pt in this GAIL run directory")
     blob = torch.load(path, weights_only=False, map_location="cpu")
     cfg = OmegaConf.create(blob["config"])
-    mode = OmegaConf.select(cfg, f"critic.input.{role}") if OmegaConf.is_dict(cfg.critic.input) \
-        else cfg.critic.input
+    mode = per_role(cfg.critic.get("input", "embedding"), role, "embedding")
     if mode != "features":
         raise SystemExit(f"{path}: the {role} critic reads critic.input={mode}; this probe needs 'features'")
     ds = load_dataset(cfg.paths.tensors, "cpu")
@@ -64,8 +64,7 @@ def feature_sets(cfg, ds, run: Path, role: str, bc: Path | None, starts: int = 1
     pols = {"last": load_policies(run / "last.pt", ds, cfg.policy, "cpu", str(run))[0]}
     if bc is not None:
         pols["bc_start"] = load_policies(bc, ds, cfg.policy, "cpu", str(bc))[0]
-        start_scale(pols["bc_start"], ds, OmegaConf.to_container(cfg.train.start_scale)
-                    if cfg.train.get("start_scale") is not None else None, int(cfg.seed))
+        start_scale(pols["bc_start"], ds, cfg.train.get("start_scale"), int(cfg.seed))
     arena = Arena.from_cfg(cfg.env, int(ds.n_prey), int(ds.n_predators), "cpu")
     idx = ds.sample("train", starts, torch.Generator().manual_seed(0))
     for name, p in pols.items():
