@@ -75,6 +75,8 @@ train:
   sinkhorn_blur: 0.05        # geomloss blur (entropic regularisation scale)
   score_chunk: 256           # windows per encoder/critic call (memory bound of the ES rollout)
   time_budget_s: null        # stop after this many seconds of training (equal wall-clock ablations); null = no limit
+  snapshot_every: 0          # k > 0: also keep the rollout policies every k generations (snapshots/g<gen>.pt), so
+                             # the evaluate stage judges the last 20 % of training on held-out starts; not in the run key
   run_dir: null              # checkpoints; null = ${paths.gail}/<run_name or expert-confighash>
   bc_weight: 0.0            # >0: ES fitness minus bc_weight x BC MSE of each candidate (BC loss kept); or per role {predator: a, prey: b}
   start_scale: null          # per role, e.g. {predator: 0.5}: the starting (BC) policy's noise row is shifted so its mean

@@ -33,12 +33,13 @@ def at(root, *overrides):
 @pytest.fixture(scope="module")
 def trained(root):
     torch.set_num_threads(1)
-    return gail.run(at(root, EXPERT))
+    return gail.run(at(root, EXPERT, "train.snapshot_every=1"))  # not in the run key
 
 
 @pytest.mark.slow
 def test_evaluate_writes_summary_and_figures(root, trained):
-    cfg = at(root, EXPERT, *SMALL)
+    assert Path(trained.run_dir) == gail.run_dir(at(root, EXPERT))  # snapshot_every: same run
+    cfg = at(root, EXPERT, *SMALL, "evaluate.goal.last_share=1.0")
     res = evaluate.run(cfg)  # neither run_id nor checkpoint: the latest finished GAIL run
     assert res.checkpoint == Path(trained.run_dir) / "best.pt"
     assert res.out_dir == Path(cfg.paths.evaluate)
@@ -104,6 +105,23 @@ def test_evaluate_writes_summary_and_figures(root, trained):
               "final/long/expert/prey/feat_sinkhorn_mean",
               "final/long/gail_last/predator/feat_energy_in_band"):
         assert k in res.metrics, k
+    # the goal per source, and held-out "sustained": snapshots 1, 2 and last.pt (generation 3)
+    goals = pd.read_csv(res.out_dir / "long_horizon_goal.csv")
+    assert set(goals.source) == {"gail_best", "gail_last", "bc", "random"}
+    assert list(goals[goals.source == "bc"].criterion) == [
+        "pursuit_alignment_mean", "threatened_escape_alignment_mean", "contact_rate",
+        "nearest_prey_distance_mean", "predator/feat_sinkhorn", "prey/feat_sinkhorn", "goal"]
+    sus = pd.read_csv(res.out_dir / "long_horizon_sustained.csv")
+    assert sorted(sus.generation.unique()) == [1, 2, 3]
+    last = goals[goals.source == "gail_last"].set_index("criterion")
+    end = sus[sus.generation == 3].set_index("criterion")
+    assert (end.ratio - last.ratio).abs().max() == pytest.approx(0.0, abs=1e-5)
+    share = sus[sus.criterion == "goal"].met.mean()
+    assert res.metrics["final/sustained/goal_share"] == pytest.approx(share)
+    assert res.metrics["final/sustained/points"] == 3
+    for name in ("long_horizon_goal.csv", "long_horizon_sustained.csv", "long_sustained.png"):
+        assert name in links, f"summary.md does not link {name}"
+    assert "Sustained over the last part of training" in text
     for src in ("expert", "gail_best", "gail_last", "bc", "random"):
         df, meta = read_tracks(res.out_dir / "tracks" / f"{src}.parquet")
         assert df.recording.nunique() == 4 and df.frame.max() == 20
@@ -161,6 +179,25 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
     assert out.metrics["final/long/bc/nearest_prey_distance_mean_band_ratio"] == pytest.approx(
         float(twin[("bc", "nearest_prey_distance_mean")]))
     assert (root / "lh" / "long_paired.png").stat().st_size > 0
+    # snapshots are judged as the sources: one with last.pt's weights scores as gail_last,
+    # one with BC's as bc (the same starts, noise draws, bands and splits); last.pt closes
+    goals = pd.read_csv(root / "lh" / "long_horizon_goal.csv")
+    assert {"base_met", "verdict"} <= set(goals.columns) and set(goals.verdict) <= {"better", "worse", "same"}
+    assert (goals[goals.source == "bc_again"].verdict == "same").all()
+    snaps = {5: {r: copy.deepcopy(p) for r, p in sources["gail_last"].items()},
+             7: {r: copy.deepcopy(p) for r, p in sources["bc"].items()}}
+    sctx = Context(cfg, ds, arena, named, "arena units", torch.device("cpu"), sources, snaps, 9)
+    long_horizon.report(sctx, out)
+    sus = pd.read_csv(root / "lh" / "long_horizon_sustained.csv")
+    goals = pd.read_csv(root / "lh" / "long_horizon_goal.csv").set_index(["source", "criterion"])
+    assert sorted(sus.generation.unique()) == [5, 7, 9]
+    for gen, src in ((5, "gail_last"), (7, "bc"), (9, "gail_last")):
+        for row in sus[sus.generation == gen].itertuples():
+            assert row.ratio == pytest.approx(goals.ratio[(src, row.criterion)], abs=1e-5,
+                                              nan_ok=True), (gen, row.criterion)
+            assert row.met == goals.met[(src, row.criterion)]
+    want = (2 * goals.met[("gail_last", "goal")] + goals.met[("bc", "goal")]) / 3
+    assert out.metrics["final/sustained/goal_share"] == pytest.approx(want)
     with pytest.raises(ValueError, match=r"evaluate.paired_base='bc_start'.*policy sources"):
         long_horizon.report(Context(at(root, EXPERT, *SMALL, "evaluate.paired_base=bc_start"),
                                     ds, arena, named, "arena units", torch.device("cpu"),

@@ -57,6 +57,10 @@ evaluate:
                             # (bc_noise_predator0.5_prey1; train.start_scale's shift, no GAIL)
   paired_base: null         # baseline of the paired table (long_horizon_paired.csv): a source name; null = bc_start, else bc
   paired_resamples: 2000    # paired bootstrap resamples over the initial states (95 % percentile interval)
+  goal:                     # the chase goal on these starts (ppgail.analysis.goal): long_horizon_goal.csv
+    tolerance: {pursuit_alignment_mean: 0.05, threatened_escape_alignment_mean: 0.05}  # |source - expert| <= this
+    bands: [contact_rate, nearest_prey_distance_mean]   # inside the expert's half-split band on these starts
+    last_share: 0.2         # sustained: the run's snapshots (train.snapshot_every) of its last 20 % of generations
   expert_swap: false        # also roll out last.pt's prey against the Couzin predator rule and last.pt's
                             # predator against Couzin prey (Couzin experts; expert_predator_gail_prey,
                             # gail_predator_expert_prey; ppgail.sim.mixed)

@@ -28,6 +28,7 @@ policy:
 train:
   start_scale: {predator: 0.5, prey: 1.0}
   time_budget_s: 600
+  snapshot_every: 2          # the evaluate stage's held-out "sustained over the last 20 %"
 trainer:
   anchor_kl: {predator: 1.0, prey: 1.0}
   minibatch: {predator: 256, prey: 2048}

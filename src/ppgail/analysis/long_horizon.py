@@ -48,7 +48,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from ppgail.analysis import paired
+from ppgail.analysis import goal, paired
 from ppgail.analysis.compare import couzin_rollout, metric_names, metric_series, policy_rollout
 from ppgail.metrics import intergroup
 from ppgail.metrics.transition_features import distances, fit_standardiser
@@ -297,20 +297,25 @@ def feature_table(states: dict, ref_key: str, standardiser, repeats: int, points
     return tab
 
 
-def held_out_chase(ctx, states: dict, npred: int, radius: float, contact: float) -> pd.DataFrame:
-    """:func:`chase_table` of ``train.long_eval.chase_metrics`` on these (held-out) states,
-    with the bands of the expert's own episodes (``train.long_eval.chase_splits`` half
-    splits, stream ``evaluate/long_horizon/chase_band``). Empty without a predator."""
+def chase_summariser(npred: int, radius: float, contact: float):
+    """``summarise(states) -> {metric: value}`` of the chase tables (the in-run judge's)."""
     from ppgail.train.long_eval import summary
-
-    node = ctx.cfg.train.get("long_eval") or {}
-    names = [str(x) for x in (node.get("chase_metrics") or ())]
-    if not npred or not names:
-        return pd.DataFrame(columns=["source", "metric", "value", "expert", "band", "ratio", "in_band"])
 
     def summarise(st):
         return summary(st, npred, radius, contact)
 
+    return summarise
+
+
+def held_out_chase(ctx, states: dict, npred: int, radius: float, contact: float) -> pd.DataFrame:
+    """:func:`chase_table` of ``train.long_eval.chase_metrics`` on these (held-out) states,
+    with the bands of the expert's own episodes (``train.long_eval.chase_splits`` half
+    splits, stream ``evaluate/long_horizon/chase_band``). Empty without a predator."""
+    node = ctx.cfg.train.get("long_eval") or {}
+    names = [str(x) for x in (node.get("chase_metrics") or ())]
+    if not npred or not names:
+        return pd.DataFrame(columns=["source", "metric", "value", "expert", "band", "ratio", "in_band"])
+    summarise = chase_summariser(npred, radius, contact)
     bands = scalar_bands(states["expert"], summarise, names, int(node.get("chase_splits", 20)),
                          ctx.generator("long_horizon/chase_band", "cpu"))
     return chase_table(states, bands, summarise)
@@ -328,6 +333,20 @@ def chase_text(chase: pd.DataFrame) -> str:
             "half splits of the expert's own episodes, as the in-run judge's; "
             "[csv](long_horizon_chase.csv)):\n\n" + markdown_table(band, ".3g") + "\n\n"
             + markdown_table(ratio, ".2f"))
+
+
+def sustained_text(sus: pd.DataFrame, final) -> str:
+    if sus.empty:
+        return ""
+    from ppgail.analysis.report import markdown_table
+
+    gens = sorted(sus.generation.unique())
+    shares = pd.DataFrame([{"criterion": c, "share met": v}
+                           for c, v in goal.sustained_shares(sus).items()])
+    return (f"\n\nSustained over the last part of training, on these starts: the run's "
+            f"snapshots at generations {gens[:-1]} and last.pt (generation {final}), each judged "
+            "as above ([csv](long_horizon_sustained.csv), ![sustained](long_sustained.png)):\n\n"
+            + markdown_table(shares, ".2f"))
 
 
 def paired_base(ev, sources) -> str | None:
@@ -444,10 +463,23 @@ def report(ctx, out) -> None:
                   for s, eps in per_episode.items()}
     marg = marginals.marginal_table(per_source, stdz)
     chase = held_out_chase(ctx, states, npred, radius, contact)
+    tol, goal_bands, _ = goal.settings(cfg)
+    goals = goal.against(goal.goal_table(chase, feat, tol, goal_bands, sorted(stdz.mean)), base)
     for df, name in ((tab, "long_horizon.csv"), (summ, "long_horizon_summary.csv"),
                      (feat, "long_horizon_features.csv"), (marg, "long_horizon_marginals.csv"),
-                     (chase, "long_horizon_chase.csv")):
+                     (chase, "long_horizon_chase.csv"), (goals, "long_horizon_goal.csv")):
         out.csv(df, name)
+    sus = pd.DataFrame()
+    if ctx.snapshots and "gail_last" in states and not chase.empty:
+        per = goal.snapshot_goals(ctx, init, steps, ref, stdz, chase, feat,
+                                  chase_summariser(npred, radius, contact), tol, goal_bands)
+        final = goals[goals.source == "gail_last"][goal.COLUMNS].drop(columns="source")
+        per[int(ctx.final_generation)] = final  # last.pt: the final point
+        sus = goal.sustained_table(per)
+        out.csv(sus, "long_horizon_sustained.csv")
+        out.fig(goal.sustained_plot(sus), "long_sustained.png")
+    elif ctx.snapshots:
+        out.skipped["sustained"] = "the snapshots need gail_last (last.pt) and a predator"
     pair = pd.DataFrame()
     if base:
         pair = paired.paired_table(series, base, resamples=int(ev.get("paired_resamples", 2000)),
@@ -470,6 +502,12 @@ def report(ctx, out) -> None:
             m[f"final/long/{r.source}/{r.metric}_{f}"] = float(getattr(r, f))
     for r in chase.itertuples():
         m[f"final/long/{r.source}/{r.metric}_band_ratio"] = float(r.ratio)
+    for r in goals.itertuples():
+        m[f"final/goal/{r.source}/{r.criterion}_met"] = float(r.met)
+        m[f"final/goal/{r.source}/{r.criterion}_ratio"] = float(r.ratio)
+    if not sus.empty:
+        m["final/sustained/points"] = float(sus.generation.nunique())
+        m.update({f"final/sustained/{c}_share": v for c, v in goal.sustained_shares(sus).items()})
     out.log(m)
     metrics = [k for k in metric_names(npred) + PLOT_SERIES if k in series["expert"]]
     links = []
@@ -520,6 +558,8 @@ def report(ctx, out) -> None:
         "steps over the worlds that make contact, `contact_worlds` their fraction; NaN = never):"
         "\n\n" + markdown_table(summ[cols], ".3g")
         + chase_text(chase)
+        + goal.goal_text(goals, base)
+        + sustained_text(sus, ctx.final_generation)
         + "\n\nEncoder-free feature distances (mean over half splits; `expert` = the band; "
         "[csv](long_horizon_features.csv)):\n\n" + markdown_table(feat_show, ".3g")
         + paired_text(pair, base, shown)

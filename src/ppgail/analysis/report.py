@@ -30,6 +30,8 @@ class Context:
     units: str
     device: torch.device
     sources: dict = field(default_factory=dict)
+    snapshots: dict = field(default_factory=dict)  # {generation: policies} of the run's last 20 %
+    final_generation: int | None = None             # last.pt's generation (with snapshots)
 
     def generator(self, name: str, device=None) -> torch.Generator:
         """The section's named random stream (``ppgail.seeding``)."""

@@ -52,6 +52,7 @@ from ppgail.analysis import (
     clusters,
     compare,
     flee,
+    goal,
     leadership,
     long_horizon,
     movies,
@@ -183,7 +184,9 @@ def run(cfg: DictConfig) -> EvaluateResult:
         tracker.set_tags(tags)
         out = Outputs(out_dir, tracker)
         out.skipped.update(skipped)
-        ctx = Context(ecfg, ds, arena, named, units_of(ecfg), device, sources)
+        snaps, final = goal.snapshot_sources(ckpt, ds, ecfg.policy, device, goal.settings(ecfg)[2],
+                                             f"the expert dataset {ecfg.paths.tensors}")
+        ctx = Context(ecfg, ds, arena, named, units_of(ecfg), device, sources, snaps, final)
         with torch.no_grad():
             for section in selected_sections(ecfg):
                 section.report(ctx, out)

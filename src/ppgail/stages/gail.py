@@ -179,6 +179,9 @@ def run(cfg: DictConfig, callback=None) -> Summary:
     ev = Evaluator(trainer, "train")
     rs = RunState()
     rdir.mkdir(parents=True, exist_ok=True)
+    if not resume:  # a fresh run in an old folder: no snapshot of another run may stay
+        for p in rs_mod.snapshot_paths(rdir).values():
+            p.unlink()
     if resume:
         rs = rs_mod.load_trainer_state(trainer, ev, rs_mod.load(last_path)["state"], last_path)
         print(f"[gail] resuming {rdir} at generation {trainer.generation} (MLflow run {rs.run_id})")
@@ -245,6 +248,9 @@ def run(cfg: DictConfig, callback=None) -> Summary:
                     rs.best = {"score": score, "generation": gen, "values": evals}
                     rs_mod.save_best(rdir / "best.pt", trainer, snap, gen, evals, cfg)
                 trainer.generation = gen + 1
+                every = int(cfg.train.get("snapshot_every") or 0)
+                if every > 0 and trainer.generation % every == 0:  # before last.pt: a resumed
+                    rs_mod.save_snapshot(rdir, trainer, cfg)        # run rewrites it, never skips it
                 if trainer.generation % int(cfg.train.checkpoint_every) == 0 or trainer.generation == M:
                     _checkpoint(trainer, ev, rs, rdir, cfg, tracker)
                 post = {}

@@ -45,6 +45,7 @@ def run_key(cfg: DictConfig) -> str:
     for k in _NOT_RUN:
         c.pop(k, None)
     c.get("train", {}).pop("run_dir", None)
+    c.get("train", {}).pop("snapshot_every", None)  # what is kept, not what is computed
     c = _unrooted(c, root)
     h = hashlib.sha1(json.dumps(c, sort_keys=True, default=str).encode()).hexdigest()[:10]
     return f"{cfg.expert.name}-{h}"
@@ -186,6 +187,33 @@ def save_best(path: Path, trainer, snap: dict, generation: int, values: dict, cf
     }
     meta = {"kind": "gail_best", "generation": generation, **dataset_meta(trainer.ds)}
     return save(path, state, cfg, meta)
+
+
+SNAPSHOTS = "snapshots"  # folder of a run dir holding the train.snapshot_every policy snapshots
+
+
+def save_snapshot(rdir: Path, trainer, cfg: DictConfig) -> Path:
+    """``snapshots/g<generation>.pt``: the rollout policies after ``trainer.generation``
+    generations (what ``last.pt`` would give the evaluate stage at that moment), so that the
+    evaluate stage can judge the last 20 % of training on held-out starts
+    (``ppgail.analysis.goal``). A policies-only payload in ``best.pt``'s format."""
+    from ppgail.models.checkpoint import dataset_meta
+
+    gen = int(trainer.generation)
+    state = {"generation": gen, "policies": trainer.snapshot(),
+             "policy_kwargs": {r: p.init_kwargs() for r, p in trainer.policies.items()}}
+    meta = {"kind": "gail_snapshot", "generation": gen, **dataset_meta(trainer.ds)}
+    return save(Path(rdir) / SNAPSHOTS / f"g{gen:06d}.pt", state, cfg, meta)
+
+
+def snapshot_paths(rdir: Path) -> dict[int, Path]:
+    """``{generation: path}`` of the snapshots in a run dir (empty when there are none)."""
+    d = Path(rdir) / SNAPSHOTS
+    out = {}
+    for p in sorted(d.glob("g*.pt")) if d.is_dir() else ():
+        if p.stem[1:].isdigit():
+            out[int(p.stem[1:])] = p
+    return out
 
 
 def policies_from(trainer, state: dict) -> dict:
