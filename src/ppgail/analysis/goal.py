@@ -207,10 +207,12 @@ def sustained_plot(table: pd.DataFrame):
 
     use_style()
     fig, ax = plt.subplots(figsize=(8.0, 4.0))
-    for c, g in table.groupby("criterion", sort=False):
-        lw, ls = (2.2, "-") if c == GOAL else (1.2, "--")
-        ax.plot(g.generation, g.ratio, marker="o", lw=lw, ls=ls, label=c)
+    for c, g in table.groupby("criterion", sort=False):  # the goal (the worst) wide, beneath
+        kw = dict(lw=6, alpha=0.3, color="k", zorder=1) if c == GOAL else dict(lw=1.2, ls="--", marker="o")
+        ax.plot(g.generation, g.ratio, label=f"{c} (the worst)" if c == GOAL else c, **kw)
     ax.axhline(1.0, color="k", lw=0.8)
+    top = float(np.nanmax(table.ratio.to_numpy(float), initial=1.0))
+    ax.set_ylim(0, max(1.1, 1.05 * top))
     ax.set_xlabel("generation (snapshots of the last part of training; the last point is last.pt)")
     ax.set_ylabel("ratio to the goal's limit (met <= 1)")
     ax.legend(fontsize=7, loc="best")
