@@ -75,6 +75,16 @@ def test_a_perfect_source_meets_everything():
     assert g.met.all() and g.ratio.max() == pytest.approx(0.4)
 
 
+def test_prey_only_goal_is_the_sinkhorn():
+    feat = pd.DataFrame([r for r in feat_rows("expert", 0.3, 0.3) + feat_rows("gail_last", 0.4, 0.6)
+                         if r["role"] == "prey"])
+    for chase in (pd.DataFrame(), pd.DataFrame(columns=["source", "metric", "value", "expert",
+                                                        "band", "ratio", "in_band"])):
+        g = goal.goal_table(chase, feat, TOL, BANDS, ["prey"])
+        assert list(g.criterion) == ["prey/feat_sinkhorn", "goal"] and set(g.source) == {"gail_last"}
+        assert g.ratio.tolist() == pytest.approx([1.2, 1.2]) and not g.met.any()
+
+
 def test_sustained_points_and_shares():
     snaps = {g: None for g in (10, 50, 52, 54, 56, 60, 64)}
     assert goal.last_points(snaps, 64, 0.2) == [52, 54, 56, 60]  # >= 51.2, < 64 (last.pt)
@@ -163,3 +173,15 @@ def test_snapshots_of_a_run_and_a_fresh_start_clears_them(tmp_path):
     for r in end:
         sd = rollout_weights(last, r)
         assert set(sd) == set(end[r]) and all(torch.equal(sd[k], end[r][k]) for k in sd), r
+    # the prey-only expert's held-out "sustained": the prey's Sinkhorn at snapshots 1, 2, last.pt
+    from ppgail.stages import evaluate
+
+    ev = compose(["debug=tiny", "tracker=none", "evaluate.sections=[long_horizon]",
+                  "evaluate.horizon=10", "evaluate.horizon_episodes=4", "evaluate.feature_repeats=2",
+                  "evaluate.feature_points=200", "evaluate.goal.last_share=1.0",
+                  f"checkpoint={rdir}"], root=tmp_path)
+    res = evaluate.run(ev)
+    sus = pd.read_csv(res.out_dir / "long_horizon_sustained.csv")
+    assert sorted(sus.generation.unique()) == [1, 2, 3]
+    assert set(sus.criterion) == {"prey/feat_sinkhorn", "goal"}
+    assert res.metrics["final/sustained/points"] == 3

@@ -53,11 +53,14 @@ def goal_table(chase: pd.DataFrame, feat: pd.DataFrame, tolerance: dict, bands: 
                roles, distance: str = "feat_sinkhorn") -> pd.DataFrame:
     """Rows (source, criterion) of the goal (module docstring) from the long-horizon
     section's chase table (``long_horizon_chase.csv``) and feature table
-    (``long_horizon_features.csv``), for every source of the chase table."""
+    (``long_horizon_features.csv``), for every source of either (but the reference)."""
     rows = []
+    if "source" not in chase:  # no chase metrics at all (an empty table without columns)
+        chase = pd.DataFrame(columns=["source", "metric", "value", "expert", "band", "ratio"])
     f = feat[(feat.distance == distance) & (feat.source != "expert")] if not feat.empty else feat
-    for src, ch in chase.groupby("source", sort=False):
-        ch = ch.set_index("metric")
+    sources = list(dict.fromkeys([*chase.get("source", []), *f.get("source", [])]))
+    for src in sources:  # a prey-only expert has no chase rows: its goal is the Sinkhorn's
+        ch = chase[chase.source == src].set_index("metric")
         own = []
         for m, tol in tolerance.items():
             if m in ch.index:

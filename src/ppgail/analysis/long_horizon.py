@@ -470,7 +470,7 @@ def report(ctx, out) -> None:
                      (chase, "long_horizon_chase.csv"), (goals, "long_horizon_goal.csv")):
         out.csv(df, name)
     sus = pd.DataFrame()
-    if ctx.snapshots and "gail_last" in states and not chase.empty:
+    if ctx.snapshots and "gail_last" in states:
         per = goal.snapshot_goals(ctx, init, steps, ref, stdz, chase, feat,
                                   chase_summariser(npred, radius, contact), tol, goal_bands)
         final = goals[goals.source == "gail_last"][goal.COLUMNS].drop(columns="source")
@@ -479,7 +479,7 @@ def report(ctx, out) -> None:
         out.csv(sus, "long_horizon_sustained.csv")
         out.fig(goal.sustained_plot(sus), "long_sustained.png")
     elif ctx.snapshots:
-        out.skipped["sustained"] = "the snapshots need gail_last (last.pt) and a predator"
+        out.skipped["sustained"] = "the snapshots need gail_last (last.pt beside them)"
     pair = pd.DataFrame()
     if base:
         pair = paired.paired_table(series, base, resamples=int(ev.get("paired_resamples", 2000)),
