@@ -21,8 +21,8 @@
 # three) with no paired metric further; on fresh seed 26 it changed nothing (docs/results.md).
 # Session 28, with the goal's band for contact and distance on held-out starts: the last policies
 # met the whole goal on seeds 22-28 five times of seven (the BC start: twice), fresh 27 and 28 included.
-# Session 29 (snapshot_every: the evaluate stage's held-out "sustained"): on fresh seeds 29-31, alone at
-# the default threads, the goal held at every snapshot of the last 20 %, and for the BC start as well.
+# Session 29 (snapshot_every: the evaluate stage's held-out "sustained"): on fresh seeds 29-31 the goal
+# held at every snapshot of the last 20 % on 29 and 30, at none on 31 (contact), as for the BC start.
 defaults:
   - override /expert: couzin_predator_prey
 policy:
