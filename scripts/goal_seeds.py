@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import pandas as pd
 
 from ppgail.analysis.goal import GOAL
+from ppgail.analysis.runs import EvaluateError, labelled_outputs
 
 
 def missed(goal: pd.DataFrame, source: str) -> str:
@@ -34,19 +34,17 @@ def main(argv=None) -> int:
     ap.add_argument("--sources", nargs="+", default=["bc_start", "gail_best", "gail_last"])
     a = ap.parse_args(argv)
     rows, met = [], {s: 0 for s in a.sources}
-    for spec in a.runs:
-        label, sep, d = spec.partition("=")
-        if not sep:
-            ap.error(f"{spec!r}: expected LABEL=DIR")
-        path = Path(d) / "long_horizon_goal.csv"
-        if not path.is_file():
-            ap.error(f"{label}: no {path} (run the evaluate stage's long_horizon section there)")
+    try:
+        paths = labelled_outputs(a.runs, "long_horizon_goal.csv")
+    except EvaluateError as err:
+        ap.error(str(err))
+    for label, path in paths.items():
         goal = pd.read_csv(path)
         row = {"run": label}
         for s in a.sources:
             row[s] = missed(goal, s)
             met[s] += row[s] == "met"
-        sus = Path(d) / "long_horizon_sustained.csv"
+        sus = path.parent / "long_horizon_sustained.csv"
         if sus.is_file():
             t = pd.read_csv(sus)
             g = t[t.criterion == GOAL]

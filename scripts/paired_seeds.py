@@ -21,6 +21,7 @@ from pathlib import Path
 import pandas as pd
 
 from ppgail.analysis.paired import seeds_plot
+from ppgail.analysis.runs import EvaluateError, labelled_outputs
 
 CHASE = ["pursuit_alignment", "threatened_escape_alignment", "contact", "nearest_prey_distance",
          "polarization"]
@@ -34,13 +35,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="figure path (png)")
     a = ap.parse_args(argv)
     tables = {}
-    for spec in a.runs:
-        label, sep, d = spec.partition("=")
-        if not sep:
-            ap.error(f"{spec!r}: expected LABEL=DIR")
-        path = Path(d) / "long_horizon_paired.csv"
-        if not path.is_file():
-            ap.error(f"{label}: no {path} (run the evaluate stage's long_horizon section there)")
+    try:
+        paths = labelled_outputs(a.runs, "long_horizon_paired.csv")
+    except EvaluateError as err:
+        ap.error(str(err))
+    for label, path in paths.items():
         tables[label] = pd.read_csv(path)
         missing = set(a.metrics) - set(tables[label].metric)
         if missing:

@@ -185,3 +185,16 @@ def test_snapshots_of_a_run_and_a_fresh_start_clears_them(tmp_path):
     assert sorted(sus.generation.unique()) == [1, 2, 3]
     assert set(sus.criterion) == {"prey/feat_sinkhorn", "goal"}
     assert res.metrics["final/sustained/points"] == 3
+
+
+def test_labelled_outputs_name_the_bad_argument(tmp_path):
+    from ppgail.analysis.runs import EvaluateError, labelled_outputs
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "long_horizon_goal.csv").write_text("source\n")
+    assert labelled_outputs([f"s1={tmp_path / 'a'}"], "long_horizon_goal.csv") == {
+        "s1": tmp_path / "a" / "long_horizon_goal.csv"}
+    with pytest.raises(EvaluateError, match="'nolabel': expected LABEL=DIR"):
+        labelled_outputs(["nolabel"], "long_horizon_goal.csv")
+    with pytest.raises(EvaluateError, match=r"s2: no .*b/long_horizon_paired.csv"):
+        labelled_outputs([f"s2={tmp_path / 'b'}"], "long_horizon_paired.csv")

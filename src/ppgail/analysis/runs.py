@@ -100,6 +100,23 @@ def locate(cfg: DictConfig) -> tuple[Path, str | None]:
     return ckpt_in_dir(d, which), summary_run_id(d)
 
 
+def labelled_outputs(specs, name: str) -> dict[str, Path]:
+    """``{label: DIR/name}`` of command-line ``LABEL=DIR`` arguments, one evaluate output
+    directory per run (the cross-seed scripts); :class:`EvaluateError` names a bad argument
+    or a missing file."""
+    out = {}
+    for spec in specs:
+        label, sep, d = str(spec).partition("=")
+        if not sep:
+            raise EvaluateError(f"{spec!r}: expected LABEL=DIR")
+        path = Path(d) / name
+        if not path.is_file():
+            raise EvaluateError(f"{label}: no {path} (run the evaluate stage's long_horizon "
+                                "section there)")
+        out[label] = path
+    return out
+
+
 def sibling(ckpt: Path, name: str) -> Path | None:
     """``best.pt`` / ``last.pt`` beside ``ckpt`` (the other checkpoint of the same run)."""
     p = Path(ckpt).parent / name
