@@ -159,7 +159,7 @@ def chase_bands(chase: pd.DataFrame) -> dict[str, tuple[float, float]]:
             for m, e, b in zip(first.metric, first.expert, first.band, strict=True)}
 
 
-def snapshot_goals(ctx, init, steps: int, ref: dict, stdz, chase: pd.DataFrame,
+def snapshot_goals(ctx, init, steps: int, ref: dict, ref_feats: list, stdz, chase: pd.DataFrame,
                    feat: pd.DataFrame, summarise, tolerance: dict, bands: list,
                    distance: str = "feat_sinkhorn") -> dict[int, pd.DataFrame]:
     """``{generation: goal table}`` of ``ctx.snapshots`` (``{generation: policies}``): each
@@ -167,23 +167,24 @@ def snapshot_goals(ctx, init, steps: int, ref: dict, stdz, chase: pd.DataFrame,
     (common random numbers: a snapshot with ``last.pt``'s weights gives ``gail_last``'s
     rollout), its chase metrics against the bands of ``chase`` and its feature distances
     against the band edges of ``feat`` (the same splits: the same stream, the reference's own
-    rows skipped), so a snapshot is judged exactly as the sources of that section."""
+    rows skipped), so a snapshot is judged exactly as the sources of that section.
+    ``ref_feats``: the reference's :func:`~ppgail.analysis.long_horizon.episode_features`."""
     from ppgail.analysis.compare import policy_rollout
     from ppgail.analysis.long_horizon import chase_table, episode_features, feature_table
 
     if not ctx.snapshots:
         return {}
     ev = ctx.cfg.evaluate
-    states = {"expert": ref}
+    states, feats = {"expert": ref}, {"expert": ref_feats}
     for gen, pols in sorted(ctx.snapshots.items()):
         ro = policy_rollout(ctx.arena, pols, init, steps, ctx.generator("long_horizon/policy"))
         states[f"g{gen}"] = {"pos": ro.pos, "heading": ro.heading, "present": ro.present}
+        feats.update(episode_features({f"g{gen}": states[f"g{gen}"]}, stdz))
     ch = chase_table(states, chase_bands(chase), summarise)
     exp = feat[feat.source == "expert"]
     upper = {(r, d): float(u) for r, d, u in zip(exp.role, exp.distance, exp.band_upper, strict=True)}
     ft = feature_table(states, "expert", stdz, int(ev.feature_repeats), int(ev.feature_points),
-                       ctx.generator("long_horizon/features", "cpu"), band=upper,
-                       feats=episode_features(states, stdz))
+                       ctx.generator("long_horizon/features", "cpu"), band=upper, feats=feats)
     tab = goal_table(ch, ft, tolerance, bands, sorted(stdz.mean), distance)
     return {int(src[1:]): g.drop(columns="source") for src, g in tab.groupby("source", sort=False)}
 
@@ -200,6 +201,21 @@ def sustained_table(goals: dict[int, pd.DataFrame]) -> pd.DataFrame:
 def sustained_shares(table: pd.DataFrame) -> dict[str, float]:
     """``{criterion: share of the points that meet it}`` of :func:`sustained_table`."""
     return {c: float(g.met.mean()) for c, g in table.groupby("criterion", sort=False)}
+
+
+def sustained_text(sus: pd.DataFrame, final) -> str:
+    """The summary's paragraph of :func:`sustained_table` (``final``: ``last.pt``'s generation)."""
+    if sus.empty:
+        return ""
+    from ppgail.analysis.report import markdown_table
+
+    gens = sorted(sus.generation.unique())
+    shares = pd.DataFrame([{"criterion": c, "share met": v}
+                           for c, v in sustained_shares(sus).items()])
+    return (f"\n\nSustained over the last part of training, on these starts: the run's "
+            f"snapshots at generations {gens[:-1]} and last.pt (generation {final}), each judged "
+            "as above ([csv](long_horizon_sustained.csv), ![sustained](long_sustained.png)):\n\n"
+            + markdown_table(shares, ".2f"))
 
 
 def sustained_plot(table: pd.DataFrame):

@@ -335,20 +335,6 @@ def chase_text(chase: pd.DataFrame) -> str:
             + markdown_table(ratio, ".2f"))
 
 
-def sustained_text(sus: pd.DataFrame, final) -> str:
-    if sus.empty:
-        return ""
-    from ppgail.analysis.report import markdown_table
-
-    gens = sorted(sus.generation.unique())
-    shares = pd.DataFrame([{"criterion": c, "share met": v}
-                           for c, v in goal.sustained_shares(sus).items()])
-    return (f"\n\nSustained over the last part of training, on these starts: the run's "
-            f"snapshots at generations {gens[:-1]} and last.pt (generation {final}), each judged "
-            "as above ([csv](long_horizon_sustained.csv), ![sustained](long_sustained.png)):\n\n"
-            + markdown_table(shares, ".2f"))
-
-
 def paired_base(ev, sources) -> str | None:
     """The baseline of the paired table among the policy ``sources``: ``evaluate.paired_base``,
     or (null) ``bc_start`` (GAIL's starting point) if it is a source, else ``bc``, else None. A
@@ -471,7 +457,7 @@ def report(ctx, out) -> None:
         out.csv(df, name)
     sus = pd.DataFrame()
     if ctx.snapshots and "gail_last" in states:
-        per = goal.snapshot_goals(ctx, init, steps, ref, stdz, chase, feat,
+        per = goal.snapshot_goals(ctx, init, steps, ref, per_episode["expert"], stdz, chase, feat,
                                   chase_summariser(npred, radius, contact), tol, goal_bands)
         final = goals[goals.source == "gail_last"][goal.COLUMNS].drop(columns="source")
         per[int(ctx.final_generation)] = final  # last.pt: the final point
@@ -559,7 +545,7 @@ def report(ctx, out) -> None:
         "\n\n" + markdown_table(summ[cols], ".3g")
         + chase_text(chase)
         + goal.goal_text(goals, base)
-        + sustained_text(sus, ctx.final_generation)
+        + goal.sustained_text(sus, ctx.final_generation)
         + "\n\nEncoder-free feature distances (mean over half splits; `expert` = the band; "
         "[csv](long_horizon_features.csv)):\n\n" + markdown_table(feat_show, ".3g")
         + paired_text(pair, base, shown)

@@ -184,11 +184,13 @@ def run(cfg: DictConfig) -> EvaluateResult:
         tracker.set_tags(tags)
         out = Outputs(out_dir, tracker)
         out.skipped.update(skipped)
-        snaps, final = goal.snapshot_sources(ckpt, ds, ecfg.policy, device, goal.settings(ecfg)[2],
-                                             f"the expert dataset {ecfg.paths.tensors}")
+        sections = selected_sections(ecfg)
+        snaps, final = ({}, None) if long_horizon not in sections else goal.snapshot_sources(
+            ckpt, ds, ecfg.policy, device, goal.settings(ecfg)[2],
+            f"the expert dataset {ecfg.paths.tensors}")  # read only by the long-horizon section
         ctx = Context(ecfg, ds, arena, named, units_of(ecfg), device, sources, snaps, final)
         with torch.no_grad():
-            for section in selected_sections(ecfg):
+            for section in sections:
                 section.report(ctx, out)
         summary = write_summary(out, ecfg, ckpt, run_id, meta, time.perf_counter() - t0)
         tracker.log_artifact(summary, artifact_path="evaluate")

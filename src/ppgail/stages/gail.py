@@ -217,6 +217,7 @@ def run(cfg: DictConfig, callback=None) -> Summary:
         budget = cfg.train.get("time_budget_s")
         budget = None if budget is None else float(budget)
         t_start = time.perf_counter() - float(rs.last.get("perf/elapsed_s", 0.0))
+        every = int(cfg.train.get("snapshot_every") or 0)  # train.snapshot_every
         bar = tqdm(total=M, initial=trainer.generation, desc=f"gail {cfg.expert.name}", unit="gen")
         try:
             while trainer.generation < M:
@@ -248,7 +249,6 @@ def run(cfg: DictConfig, callback=None) -> Summary:
                     rs.best = {"score": score, "generation": gen, "values": evals}
                     rs_mod.save_best(rdir / "best.pt", trainer, snap, gen, evals, cfg)
                 trainer.generation = gen + 1
-                every = int(cfg.train.get("snapshot_every") or 0)
                 if every > 0 and trainer.generation % every == 0:  # before last.pt: a resumed
                     rs_mod.save_snapshot(rdir, trainer, cfg)        # run rewrites it, never skips it
                 if trainer.generation % int(cfg.train.checkpoint_every) == 0 or trainer.generation == M:

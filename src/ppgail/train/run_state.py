@@ -174,19 +174,22 @@ def load(path: Path) -> dict:
     return load_checkpoint(path, None)
 
 
-def save_best(path: Path, trainer, snap: dict, generation: int, values: dict, cfg: DictConfig) -> Path:
-    """``best.pt``: the snapshot taken at the start of the selected generation."""
+def _save_policies(path: Path, trainer, policies: dict, generation: int, kind: str,
+                   cfg: DictConfig, **extra) -> Path:
+    """A policies payload (``best.pt``, a snapshot): the weights, their constructors'
+    arguments and ``extra``, with the dataset's layout in the metadata."""
     from ppgail.models.checkpoint import dataset_meta
 
-    state = {
-        "generation": generation,
-        "policies": snap["policies"],
-        "policy_kwargs": {r: p.init_kwargs() for r, p in trainer.policies.items()},
-        "values": values,
-        "rng": {"g_cpu": snap["g_cpu"], "g_dev": snap["g_dev"]},
-    }
-    meta = {"kind": "gail_best", "generation": generation, **dataset_meta(trainer.ds)}
+    state = {"generation": generation, "policies": policies,
+             "policy_kwargs": {r: p.init_kwargs() for r, p in trainer.policies.items()}, **extra}
+    meta = {"kind": kind, "generation": generation, **dataset_meta(trainer.ds)}
     return save(path, state, cfg, meta)
+
+
+def save_best(path: Path, trainer, snap: dict, generation: int, values: dict, cfg: DictConfig) -> Path:
+    """``best.pt``: the snapshot taken at the start of the selected generation."""
+    return _save_policies(path, trainer, snap["policies"], generation, "gail_best", cfg,
+                          values=values, rng={"g_cpu": snap["g_cpu"], "g_dev": snap["g_dev"]})
 
 
 SNAPSHOTS = "snapshots"  # folder of a run dir holding the train.snapshot_every policy snapshots
@@ -197,13 +200,9 @@ def save_snapshot(rdir: Path, trainer, cfg: DictConfig) -> Path:
     generations (what ``last.pt`` would give the evaluate stage at that moment), so that the
     evaluate stage can judge the last 20 % of training on held-out starts
     (``ppgail.analysis.goal``). A policies-only payload in ``best.pt``'s format."""
-    from ppgail.models.checkpoint import dataset_meta
-
     gen = int(trainer.generation)
-    state = {"generation": gen, "policies": trainer.snapshot(),
-             "policy_kwargs": {r: p.init_kwargs() for r, p in trainer.policies.items()}}
-    meta = {"kind": "gail_snapshot", "generation": gen, **dataset_meta(trainer.ds)}
-    return save(Path(rdir) / SNAPSHOTS / f"g{gen:06d}.pt", state, cfg, meta)
+    return _save_policies(Path(rdir) / SNAPSHOTS / f"g{gen:06d}.pt", trainer, trainer.snapshot(),
+                          gen, "gail_snapshot", cfg)
 
 
 def snapshot_paths(rdir: Path) -> dict[int, Path]:
