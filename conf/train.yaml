@@ -11,7 +11,7 @@ defaults:
   - encoder: default
   - critic: default
   - es: default
-  - trainer: es             # es (thesis Algorithm 1) | ppo | bptt (docs/trainers.md)
+  - trainer: es             # es (thesis Algorithm 1) | ppo (the Couzin experts pick it) | bptt (docs/trainers.md)
   - stabiliser: [ema, es_clip, disc_noise, param_decay]   # multi-select (thesis §4.5)
   - reward: mean
   - discriminator: per_role
@@ -23,7 +23,7 @@ defaults:
   - evaluate: default
   - _self_                 # before experiment/ablation/debug so their `# @package _global_` values win
   - lever: none             # one signal lever of the chase ablation (conf/lever, docs/trainers.md)
-  - expert: couzin_prey     # after lever: an expert may pick its default lever (couzin_predator_prey)
+  - expert: couzin_prey     # after lever: an expert may pick its default lever (couzin_prey: prey, couzin_predator_prey: chase)
   - experiment: null
   - ablation: null
   - debug: null
@@ -75,6 +75,8 @@ train:
   sinkhorn_blur: 0.05        # geomloss blur (entropic regularisation scale)
   score_chunk: 256           # windows per encoder/critic call (memory bound of the ES rollout)
   time_budget_s: null        # stop after this many seconds of training (equal wall-clock ablations); null = no limit
+  deadline_s: null           # stop the loop this many seconds after the JOB started (simulation, encoder, BC
+                             # included), so a whole command fits a wall-clock limit; null = no deadline
   snapshot_every: 0          # k > 0: also keep the rollout policies every k generations (snapshots/g<gen>.pt), so
                              # the evaluate stage judges the last 20 % of training on held-out starts; not in the run key
   run_dir: null              # checkpoints; null = ${paths.gail}/<run_name or expert-confighash>

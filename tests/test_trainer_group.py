@@ -85,7 +85,7 @@ def test_bad_trainer_roles_are_named(make_cfg, ov, match):
 
 
 def test_resume_with_another_trainer_is_refused(tmp_path):
-    ov = ["debug=tiny", "tracker=none", "train.num_generations=2", "run_name=x"]
+    ov = ["debug=tiny", "tracker=none", "lever=none", "trainer=es", "train.num_generations=2", "run_name=x"]
     job.run(compose(ov, root=tmp_path))
     with pytest.raises(run_state.ResumeError, match="trainer=ppo"):
         job.run(compose([*ov, "resume=true", "trainer=ppo", *GRAD], root=tmp_path))
@@ -211,6 +211,25 @@ def test_chase_ablation_sweep_runs_on_joblib_with_one_mlflow_run_per_job(tmp_pat
 
 def test_time_budget_stops_the_run_and_still_reports(make_cfg):
     s = job.run(make_cfg("train.num_generations=50", "train.time_budget_s=0"))
+    assert s.generations == 0 and "final/last/prey/feat_sinkhorn_mean" in s.final
+
+
+def test_deadline_counts_from_the_job_start_and_stops_the_run(make_cfg):
+    """train.deadline_s counts the job's inputs (BC, encoder) too; time_budget_s only training."""
+    from omegaconf import OmegaConf
+
+    from ppgail.config import ConfigError, validate_config
+
+    t = OmegaConf.create({"time_budget_s": None, "deadline_s": 100})
+    assert job.stop_reason(t, now=150.0, t_start=60.0, t_job=0.0).startswith("train.deadline_s=100")
+    assert job.stop_reason(t, now=90.0, t_start=60.0, t_job=0.0) is None
+    t.time_budget_s = 20
+    assert job.stop_reason(t, now=90.0, t_start=60.0, t_job=0.0).startswith("train.time_budget_s=20")
+    assert job.stop_reason(OmegaConf.create({}), now=1e9, t_start=0.0, t_job=0.0) is None
+    with pytest.raises(ConfigError, match="train.deadline_s = -1"):
+        validate_config(make_cfg("train.deadline_s=-1"))
+    # the tiny job's inputs take more than 0 s: the loop stops before its first generation
+    s = job.run(make_cfg("train.num_generations=50", "train.deadline_s=0"))
     assert s.generations == 0 and "final/last/prey/feat_sinkhorn_mean" in s.final
 
 

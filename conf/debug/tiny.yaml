@@ -8,6 +8,7 @@ expert:
 train:
   num_generations: 3
   time_budget_s: null     # lever=chase (the predator-prey default) sets 1200 s
+  deadline_s: null        # lever=prey (the prey-only default) sets 720 s
   long_eval: {every: 0}   # ... and the in-run 200-step judge, longer than tiny episodes
   performance_eval: 1
   checkpoint_every: 2

@@ -138,6 +138,8 @@ def validate_config(cfg: DictConfig) -> None:
     _check(cfg, "train.encoder_epochs", lambda v: _int(v) >= 1,
            "an integer >= 1 (VICReg epochs of the encoder a GAIL job trains on first use), or "
            "null for encoder.epochs")
+    for key in ("train.time_budget_s", "train.deadline_s"):
+        _check(cfg, key, lambda v: float(v) >= 0, "null or seconds >= 0")
     _check(cfg, "es.num_perturbations", lambda v: _int(v) >= 1, pos_int)
     _check(cfg, "encoder.epochs", lambda v: _int(v) >= 1,
            "an integer >= 1 (an untrained encoder is never cached)")

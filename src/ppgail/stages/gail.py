@@ -160,6 +160,21 @@ def verdict_text(summary: Summary) -> str:
     return "\n".join(lines)
 
 
+def stop_reason(train, now: float, t_start: float, t_job: float) -> str | None:
+    """Why the generation loop stops before ``train.num_generations``, or None:
+    ``train.time_budget_s`` of training (equal wall-clock comparisons; a resumed run counts its
+    earlier training), or ``train.deadline_s`` since this job started, its inputs (simulation,
+    tensors, encoder, BC) included, so that a whole command fits a wall-clock limit on a slower
+    machine. Either may stop the loop before its first generation (the policies are then the
+    start's)."""
+    budget, deadline = train.get("time_budget_s"), train.get("deadline_s")
+    if budget is not None and now - t_start > float(budget):
+        return f"train.time_budget_s={float(budget):g} (equal wall-clock comparisons)"
+    if deadline is not None and now - t_job > float(deadline):
+        return f"train.deadline_s={float(deadline):g} (since the job started, its inputs included)"
+    return None
+
+
 def run(cfg: DictConfig, callback=None) -> Summary:
     """Train co-evolutionary GAIL per ``cfg``. ``callback(trainer, metrics)`` runs after every
     generation (tests use it to simulate a kill)."""
@@ -168,6 +183,7 @@ def run(cfg: DictConfig, callback=None) -> Summary:
     from ppgail.data.schema import atomic_path
     from ppgail.tracking import make_tracker
 
+    t_job = time.perf_counter()  # train.deadline_s counts from here: the inputs (BC, ...) included
     device = setup_job(cfg)
     rdir = run_dir(cfg)
     last_path = rdir / "last.pt"
@@ -214,16 +230,14 @@ def run(cfg: DictConfig, callback=None) -> Summary:
             print("[gail] expert band (MC, disjoint training-split expert batches of "
                   f"{ev.n_eval} windows): " + ", ".join(f"{k}={v:.4g}" for k, v in base.items()))
         M = trainer.M
-        budget = cfg.train.get("time_budget_s")
-        budget = None if budget is None else float(budget)
         t_start = time.perf_counter() - float(rs.last.get("perf/elapsed_s", 0.0))
         every = int(cfg.train.get("snapshot_every") or 0)  # train.snapshot_every
         bar = tqdm(total=M, initial=trainer.generation, desc=f"gail {cfg.expert.name}", unit="gen")
         try:
             while trainer.generation < M:
-                if budget is not None and time.perf_counter() - t_start > budget:
-                    print(f"\n[gail] train.time_budget_s={budget:g} reached after {trainer.generation} "
-                          "generations: stopping (equal wall-clock comparisons)")
+                reason = stop_reason(cfg.train, time.perf_counter(), t_start, t_job)
+                if reason:
+                    print(f"\n[gail] {reason} reached after {trainer.generation} generations: stopping")
                     trainer.M = M = trainer.generation
                     _checkpoint(trainer, ev, rs, rdir, cfg, tracker)
                     break
@@ -289,7 +303,7 @@ def run(cfg: DictConfig, callback=None) -> Summary:
     return summary
 
 
-__all__ = ["run", "build", "METRICS"]
+__all__ = ["run", "build", "stop_reason", "METRICS"]
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
