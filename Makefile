@@ -52,8 +52,8 @@ ui: $(STAMP)  ## browse every run: MLflow UI on http://$(HOST):$(PORT)
 repro: $(STAMP)  ## the DVC pipeline: render -> detect -> track -> tensors -> encoder -> bc -> gail -> evaluate
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro $(ARGS)
 
-sweep: $(STAMP)  ## an example multirun: stabiliser subsets x seeds, each its own MLflow run
-	$(BIN)/python train.py -m 'stabiliser=[ema],[ema,es_clip]' seed=0,1 $(ARGS)
+sweep: $(STAMP)  ## an example multirun: ES stabiliser subsets x seeds (ES from random policies), each its own MLflow run
+	$(BIN)/python train.py -m lever=none trainer=es 'stabiliser=[ema],[ema,es_clip]' seed=0,1 $(ARGS)
 
 ablation: $(STAMP)  ## the stabiliser ablations, one job per conf/ablation file
 	$(BIN)/python train.py -m 'ablation=glob(*)' $(ARGS)

@@ -43,7 +43,7 @@ from ppgail.train.gail import GailTrainer
 
 CONFIGS = {
     "thesis": ["experiment=thesis_couzin_predator_prey"],
-    "default": [],
+    "default": ["lever=none", "trainer=es"],  # the ES default of sessions 1-29 (couzin_prey now picks PPO from BC)
 }
 
 

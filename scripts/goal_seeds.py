@@ -7,6 +7,8 @@ Each directory is an evaluate stage's output (``paths.evaluate``) holding
 ``train.snapshot_every``, ``long_horizon_sustained.csv``. Prints one row per run: for each
 source the criteria it misses (``met`` when none), and the share of the last 20 % of the
 run's points that met the whole goal; then, per source, the number of runs that met it.
+``--plot out.png`` also draws each source's goal ratio per run (met at <= 1), with the range of
+the last 20 %'s snapshots as a bar.
 """
 
 from __future__ import annotations
@@ -32,15 +34,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("runs", nargs="+", help="LABEL=DIR: an evaluate output directory per run")
     ap.add_argument("--sources", nargs="+", default=["bc_start", "gail_best", "gail_last"])
+    ap.add_argument("--plot", help="a figure of the goal ratio per run and source (PNG path)")
     a = ap.parse_args(argv)
     rows, met = [], {s: 0 for s in a.sources}
     try:
         paths = labelled_outputs(a.runs, "long_horizon_goal.csv")
     except EvaluateError as err:
         ap.error(str(err))
+    ratios, spans = {}, {}
     for label, path in paths.items():
         goal = pd.read_csv(path)
         row = {"run": label}
+        ratios[label] = goal[goal.criterion == GOAL].set_index("source")["ratio"]
         for s in a.sources:
             row[s] = missed(goal, s)
             met[s] += row[s] == "met"
@@ -49,6 +54,7 @@ def main(argv=None) -> int:
             t = pd.read_csv(sus)
             g = t[t.criterion == GOAL]
             row["sustained"] = f"{g.met.mean():.2f} of {len(g)} points (gen {g.generation.min()}–{g.generation.max()})"
+            spans[label] = (float(g.ratio.min()), float(g.ratio.max()))
         else:
             row["sustained"] = "no snapshots"
         rows.append(row)
@@ -58,7 +64,38 @@ def main(argv=None) -> int:
     for r in rows:
         print("| " + " | ".join(str(r[c]) for c in cols) + " |")
     print("\nruns meeting the whole goal: " + ", ".join(f"{s} {n} of {len(rows)}" for s, n in met.items()))
+    if a.plot:
+        plot(ratios, spans, a.sources, a.plot)
+        print(f"figure: {a.plot}")
     return 0
+
+
+def plot(ratios: dict, spans: dict, sources: list[str], out: str) -> None:
+    """Each source's goal ratio per run (dots, met at <= 1) and the last 20 %'s range (a bar)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = list(ratios)
+    fig, ax = plt.subplots(figsize=(1.2 * len(labels) + 3, 3.6))
+    width = 0.7 / max(len(sources), 1)
+    for k, src in enumerate(sources):
+        xs = [i + (k - (len(sources) - 1) / 2) * width for i in range(len(labels))]
+        ys = [float(ratios[lb].get(src, float("nan"))) for lb in labels]
+        ax.plot(xs, ys, "o", label=src)
+    drawn = [lb for lb in labels if lb in spans]
+    for lb in drawn:
+        ax.vlines(labels.index(lb) + 0.45, *spans[lb], color="0.4", lw=4,
+                  label="last 20 % (snapshots)" if lb == drawn[0] else None)
+    ax.axhline(1.0, color="k", lw=1)
+    ax.set_xticks(range(len(labels)), labels)
+    ax.set_xlabel("run")
+    ax.set_ylabel("goal ratio (met at <= 1)")
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

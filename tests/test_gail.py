@@ -23,7 +23,8 @@ def _history(cfg, run_id, key):
 
 @pytest.mark.slow
 def test_resume_after_kill_logs_every_generation_once(tmp_path):
-    ov = ["debug=tiny", "train.num_generations=5", "train.checkpoint_every=2", "train.performance_eval=1"]
+    ov = ["debug=tiny", "lever=none", "trainer=es",  # the ES curves (the prey-only default is PPO from BC)
+          "train.num_generations=5", "train.checkpoint_every=2", "train.performance_eval=1"]
     cfg = compose(ov, root=tmp_path)
 
     class Killed(Exception):
@@ -216,7 +217,8 @@ def test_the_spread_of_each_fitness_term_is_logged_and_the_bc_term_scales_with_i
     # in it and the critic's part is unchanged.
     ms = []
     for w in (1, 10):
-        tr = job.build(make_cfg(f"train.bc_weight={w}", "stabiliser=[]", "es.num_perturbations=4"),
+        tr = job.build(make_cfg("lever=none", "trainer=es", f"train.bc_weight={w}", "stabiliser=[]",
+                                "es.num_perturbations=4"),
                        torch.device("cpu"))
         ms.append(tr.generation_step(None)[0])
     assert ms[0]["es/prey/bc_fitness_std"] > 0 and ms[0]["es/prey/critic_fitness_std"] > 0
@@ -232,7 +234,7 @@ def _bc_mse(tr):
 
 @pytest.mark.parametrize("lr", [0.1, 0.0])
 def test_es_with_a_kept_bc_loss_moves_towards_the_expert_actions(make_cfg, lr):
-    cfg = make_cfg("train.bc_weight=1000", "train.bc_batch=64", f"es.prey.lr={lr}",
+    cfg = make_cfg("lever=none", "trainer=es", "train.bc_weight=1000", "train.bc_batch=64", f"es.prey.lr={lr}",
                    "stabiliser=[]", "es.num_perturbations=8")
     tr = job.build(cfg, torch.device("cpu"))
     start = _bc_mse(tr)

@@ -137,6 +137,8 @@ def test_goal_seeds_script(tables, tmp_path, capsys):
            "misses prey/feat_sinkhorn | no snapshots |" in text
     assert "| s2 | n/a | n/a | met | 0.50 of 2 points (gen 52–64) |" in text
     assert "bc_start 0 of 2, gail_best 0 of 2, gail_last 1 of 2" in text
+    assert mod.main([f"s1={a}", f"s2={b}", "--plot", str(tmp_path / "g.png")]) == 0
+    assert (tmp_path / "g.png").stat().st_size > 5000
     with pytest.raises(SystemExit):
         mod.main([f"s3={tmp_path / 'none'}"])
     assert "s3: no " in capsys.readouterr().err

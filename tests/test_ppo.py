@@ -130,9 +130,9 @@ def test_last_windows_cut_to_expert_length():
 
 def _trainer_cfg(make_cfg, name):
     try:  # the trainer group joins the defaults list when the GAIL core wires it
-        return make_cfg(f"trainer={name}")
+        return make_cfg(f"trainer={name}", "lever=none")  # the trainer settings alone, no lever
     except Exception:  # noqa: BLE001
-        return make_cfg(f"+trainer={name}")
+        return make_cfg(f"+trainer={name}", "lever=none")
 
 
 @pytest.mark.parametrize("name", ["es", "ppo", "bptt"])

@@ -65,9 +65,10 @@ def test_bad_replay_settings_name_the_key(kw, key):
 
 
 def test_off_by_default_and_the_gail_critics_train_on_past_windows(make_cfg):
-    tr = job.build(make_cfg(), torch.device("cpu"))
+    tr = job.build(make_cfg("lever=none", "trainer=es"), torch.device("cpu"))
     assert tr.replay is None
-    cfg = make_cfg("critic.replay.size=40", "critic.replay.add=16", "critic.replay.share=1.0")
+    cfg = make_cfg("lever=none", "trainer=es", "critic.replay.size=40", "critic.replay.add=16",
+                   "critic.replay.share=1.0")
     tr = job.build(cfg, torch.device("cpu"))
     col = tr.collect_policy()
     m = tr.update_critics(col.windows, 0)        # nothing stored yet: the current windows only

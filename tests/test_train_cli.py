@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 def test_train_py_multirun_logs_the_four_curves(tmp_path):
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1", MLFLOW_DISABLE_TELEMETRY="true")
     cmd = [sys.executable, "train.py", "-m", "debug=tiny", f"paths.root={tmp_path}",
-           "stabiliser=[ema],[ema,es_clip]", "train.num_generations=2"]
+           "lever=none", "trainer=es", "stabiliser=[ema],[ema,es_clip]", "train.num_generations=2"]
     out = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "expert band" in out.stdout and "make ui" in out.stdout
@@ -129,3 +129,28 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
         c = compose([f"ablation={name}"])
         assert missing not in active_stabilisers(c) and c.sweep == "ablation"
     assert active_stabilisers(compose(["ablation=none"])) == []
+
+
+def test_the_prey_only_default_is_bc_then_ppo_and_the_thesis_keeps_es():
+    """Session 30: `python train.py` trains BC (polar rows, 30 epochs), then PPO from it with a KL
+    anchor for 210 s (lever=prey); the thesis experiment, the sanity check and the stabiliser
+    ablations stay ES from random policies (Algorithm 1), whatever the expert's default."""
+    from ppgail.config import active_stabilisers, compose
+
+    d = compose([])
+    assert (d.expert.name, d.lever_name, d.trainer.name, d.policy.inputs) == ("couzin_prey", "prey", "ppo", "polar")
+    assert "bc_pretrain" in active_stabilisers(d) and d.bc.max_epochs == 30
+    assert dict(d.train.start_scale) == {"prey": 1.0} and dict(d.trainer.anchor_kl) == {"prey": 1.0}
+    assert (d.train.time_budget_s, d.train.deadline_s, d.train.snapshot_every, d.trainer.bc_weight) == (210, 720, 2, 1.0)
+    assert (d.train.init_steps, d.train.init_episodes, d.trainer.world_steps) == (200, 4, 192)  # lever=chase's
+    old = compose(["lever=none", "trainer=es"])  # sessions 1-29's default
+    assert (old.policy.inputs, old.train.start_scale, old.train.time_budget_s, old.train.bc_weight) == (
+        "raw", None, None, 0.0)
+    assert "bc_pretrain" not in active_stabilisers(old)
+    for ov in (["experiment=thesis_prey_only"], ["experiment=sanity_straight"],
+               *([f"ablation={a}"] for a in ("full", "none", "no_ema", "with_bc_pretrain")),
+               ["ablation=full", "expert=couzin_predator_prey"]):
+        c = compose(ov)
+        assert (c.lever_name, c.trainer.name, c.policy.inputs, c.train.start_scale) == (
+            "none", "es", "raw", None), ov
+    assert "bc_pretrain" in active_stabilisers(compose(["ablation=with_bc_pretrain"]))

@@ -3,5 +3,7 @@
 # Run them all with `python train.py -m 'ablation=glob(*)'` (`make ablation`).
 defaults:
   - override /stabiliser: [es_clip, disc_noise, param_decay]
+  - override /lever: none        # the thesis' ES (Algorithm 1) with these stabilisers, whatever the expert's default
+  - override /trainer: es
 sweep: ablation
 run_name: ablation-no_ema-s${seed}

@@ -12,6 +12,8 @@
 # generations (docs/results.md, "Sanity: learning to swim straight").
 defaults:
   - override /stabiliser: [es_clip]
+  - override /lever: none          # ES from random policies (couzin_prey's default is lever=prey, PPO from BC)
+  - override /trainer: es
 env:
   boundary: none
 expert:

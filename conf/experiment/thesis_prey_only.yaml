@@ -7,6 +7,8 @@ defaults:
   - override /reward: mean                  # prey_update_mode: mean
   - override /discriminator: per_role
   - override /stabiliser: [ema, es_clip, disc_noise, param_decay]   # pretrain: False
+  - override /lever: none                   # the thesis has no lever (the expert's default is lever=prey)
+  - override /trainer: es                   # Algorithm 1 (the expert's default is ppo)
 
 expert:
   max_steps: 500                            # max_steps

@@ -6,6 +6,11 @@
 # sparsity ~7 units after ~100 steps) that the 50 x 50 walls keep turning.
 defaults:
   - override /env@_global_.env: couzin
+  # The prey-only default since session 30 (docs/results.md "The prey-only default from BC"): BC
+  # (polar rows, 30 epochs), then PPO from it with a KL anchor, 210 s (lever=prey). `lever=none
+  # trainer=es` is ES from random policies, the default until then (outside the band held out).
+  - override /lever@_global_.lever: prey
+  - override /trainer@_global_.trainer: ppo
 name: couzin_prey
 source: couzin
 n_prey: 32
