@@ -7,7 +7,7 @@ Each directory is an evaluate stage's output (``paths.evaluate``) holding
 ``train.snapshot_every``, ``long_horizon_sustained.csv``. Prints one row per run: for each
 source the criteria it misses (``met`` when none), and the share of the last 20 % of the
 run's points that met the whole goal; then, per source, the number of runs that met it.
-``--plot out.png`` also draws each source's goal ratio per run (met at <= 1), with the range of
+``--plot out.png`` also draws (:func:`ppgail.analysis.goal.seeds_plot`) each source's goal ratio per run (met at <= 1), with the range of
 the last 20 %'s snapshots as a bar.
 """
 
@@ -18,8 +18,9 @@ import sys
 
 import pandas as pd
 
-from ppgail.analysis.goal import GOAL
+from ppgail.analysis.goal import GOAL, seeds_plot
 from ppgail.analysis.runs import EvaluateError, labelled_outputs
+from ppgail.analysis.style import save_figure
 
 
 def missed(goal: pd.DataFrame, source: str) -> str:
@@ -65,37 +66,8 @@ def main(argv=None) -> int:
         print("| " + " | ".join(str(r[c]) for c in cols) + " |")
     print("\nruns meeting the whole goal: " + ", ".join(f"{s} {n} of {len(rows)}" for s, n in met.items()))
     if a.plot:
-        plot(ratios, spans, a.sources, a.plot)
-        print(f"figure: {a.plot}")
+        print(f"figure: {save_figure(seeds_plot(ratios, spans, a.sources), a.plot)}")
     return 0
-
-
-def plot(ratios: dict, spans: dict, sources: list[str], out: str) -> None:
-    """Each source's goal ratio per run (dots, met at <= 1) and the last 20 %'s range (a bar)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    labels = list(ratios)
-    fig, ax = plt.subplots(figsize=(1.2 * len(labels) + 3, 3.6))
-    width = 0.7 / max(len(sources), 1)
-    for k, src in enumerate(sources):
-        xs = [i + (k - (len(sources) - 1) / 2) * width for i in range(len(labels))]
-        ys = [float(ratios[lb].get(src, float("nan"))) for lb in labels]
-        ax.plot(xs, ys, "o", label=src)
-    drawn = [lb for lb in labels if lb in spans]
-    for lb in drawn:
-        ax.vlines(labels.index(lb) + 0.45, *spans[lb], color="0.4", lw=4,
-                  label="last 20 % (snapshots)" if lb == drawn[0] else None)
-    ax.axhline(1.0, color="k", lw=1)
-    ax.set_xticks(range(len(labels)), labels)
-    ax.set_xlabel("run")
-    ax.set_ylabel("goal ratio (met at <= 1)")
-    ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -218,6 +218,34 @@ def sustained_text(sus: pd.DataFrame, final) -> str:
             + markdown_table(shares, ".2f"))
 
 
+def seeds_plot(ratios: dict, spans: dict, sources: list[str]):
+    """Over runs (``scripts/goal_seeds.py``): each source's goal ratio per run (``ratios``:
+    ``{label: ratio by source}``; met at <= 1) and, beside it, the range of the run's last 20 %
+    of snapshots (``spans``: ``{label: (min, max)}``, runs with snapshots only)."""
+    import matplotlib.pyplot as plt
+
+    from ppgail.analysis.style import use_style
+
+    use_style()
+    labels = list(ratios)
+    fig, ax = plt.subplots(figsize=(1.2 * len(labels) + 3, 3.6))
+    width = 0.7 / max(len(sources), 1)
+    for k, src in enumerate(sources):
+        xs = np.arange(len(labels)) + (k - (len(sources) - 1) / 2) * width
+        ax.plot(xs, [float(ratios[lb].get(src, np.nan)) for lb in labels], "o", label=src)
+    drawn = [lb for lb in labels if lb in spans]
+    for lb in drawn:
+        ax.vlines(labels.index(lb) + 0.45, *spans[lb], color="0.4", lw=4,
+                  label="last 20 % (snapshots)" if lb == drawn[0] else None)
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_xticks(range(len(labels)), labels)
+    ax.set_xlabel("run")
+    ax.set_ylabel("goal ratio (met at <= 1)")
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return fig
+
+
 def sustained_plot(table: pd.DataFrame):
     """Each criterion's ratio against the generation (met below the line at 1)."""
     import matplotlib.pyplot as plt
