@@ -216,7 +216,8 @@ def test_trainer_starts_from_bc_with_the_chosen_predator_noise(make_cfg, capsys)
     from ppgail.stages import inputs
     from ppgail.train.gail import GailTrainer
 
-    cfg = make_cfg("expert=couzin_predator_prey", "stabiliser=[bc_pretrain]", "train.start_scale={predator: 0.37}")
+    cfg = make_cfg("expert=couzin_predator_prey", "lever=chase", "stabiliser=[bc_pretrain]",
+                   "train.start_scale={predator: 0.37}")
     ds = inputs.expert_dataset(cfg, "cpu")
     bc = inputs.bc_policies(cfg, ds, "cpu")
     tr = GailTrainer(cfg, ds, inputs.encoders(cfg, ds, "cpu"), torch.device("cpu"), bc=bc)
@@ -229,17 +230,17 @@ def test_trainer_starts_from_bc_with_the_chosen_predator_noise(make_cfg, capsys)
     assert scale[valid].mean().item() == pytest.approx(0.37, rel=0.02)  # every training frame, not only the 20000
     assert torch.equal(tr.policies["prey"].get_flat("pin"), bc["prey"].get_flat("pin"))
     with pytest.raises(ValueError, match=r"names role\(s\) \['pike'\]"):
-        GailTrainer(make_cfg("expert=couzin_predator_prey", "stabiliser=[bc_pretrain]", "train.start_scale={pike: 0.5}"),
+        GailTrainer(make_cfg("expert=couzin_predator_prey", "lever=chase", "stabiliser=[bc_pretrain]", "train.start_scale={pike: 0.5}"),
                     ds, inputs.encoders(cfg, ds, "cpu"), torch.device("cpu"), bc=bc)
     with pytest.raises(ValueError, match="must be null or per role"):
-        GailTrainer(make_cfg("expert=couzin_predator_prey", "stabiliser=[bc_pretrain]", "train.start_scale=0.5"),
+        GailTrainer(make_cfg("expert=couzin_predator_prey", "lever=chase", "stabiliser=[bc_pretrain]", "train.start_scale=0.5"),
                     ds, inputs.encoders(cfg, ds, "cpu"), torch.device("cpu"), bc=bc)
     from ppgail.config import ConfigError, validate_config
 
     for bad in ("train.start_scale=0.5", "train.start_scale={predator: -1}"):
         with pytest.raises(ConfigError, match="train.start_scale"):
-            validate_config(make_cfg("expert=couzin_predator_prey", bad))
+            validate_config(make_cfg("expert=couzin_predator_prey", "lever=chase", bad))
     capsys.readouterr()
-    job.run(make_cfg("expert=couzin_predator_prey", "stabiliser=[bc_pretrain]", "train.num_generations=1",
+    job.run(make_cfg("expert=couzin_predator_prey", "lever=chase", "stabiliser=[bc_pretrain]", "train.num_generations=1",
                      "train.start_scale={predator: 0.37}"))
     assert "start/predator/noise_scale=0.37," in capsys.readouterr().out  # logged at step 0 with the band

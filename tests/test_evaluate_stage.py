@@ -13,7 +13,7 @@ from ppgail.config import compose
 from ppgail.data.schema import read_tracks
 from ppgail.stages import evaluate, gail
 
-EXPERT = "expert=couzin_predator_prey"
+EXPERT = ("expert=couzin_predator_prey", "lever=chase")  # the settings these tests were written for (no set noise)
 SMALL = ["evaluate.mc_samples=40", "evaluate.leadership_steps=4", "evaluate.movie_steps=12",
          "evaluate.map_grid=9", "evaluate.map_dirs=4", "evaluate.episodes=3",
          "evaluate.cluster_points=200", "evaluate.horizon=20", "evaluate.horizon_episodes=4",
@@ -33,13 +33,13 @@ def at(root, *overrides):
 @pytest.fixture(scope="module")
 def trained(root):
     torch.set_num_threads(1)
-    return gail.run(at(root, EXPERT, "train.snapshot_every=1"))  # not in the run key
+    return gail.run(at(root, *EXPERT, "train.snapshot_every=1"))  # not in the run key
 
 
 @pytest.mark.slow
 def test_evaluate_writes_summary_and_figures(root, trained):
-    assert Path(trained.run_dir) == gail.run_dir(at(root, EXPERT))  # snapshot_every: same run
-    cfg = at(root, EXPERT, *SMALL, "evaluate.goal.last_share=1.0")
+    assert Path(trained.run_dir) == gail.run_dir(at(root, *EXPERT))  # snapshot_every: same run
+    cfg = at(root, *EXPERT, *SMALL, "evaluate.goal.last_share=1.0")
     res = evaluate.run(cfg)  # neither run_id nor checkpoint: the latest finished GAIL run
     assert res.checkpoint == Path(trained.run_dir) / "best.pt"
     assert res.out_dir == Path(cfg.paths.evaluate)
@@ -138,8 +138,8 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
     from ppgail.stages import bc
     from ppgail.tracking import make_tracker
 
-    bc.run(at(root, EXPERT))
-    cfg = at(root, EXPERT, *SMALL, "evaluate.horizon=8")
+    bc.run(at(root, *EXPERT))
+    cfg = at(root, *EXPERT, *SMALL, "evaluate.horizon=8")
     ds = load_dataset(cfg.paths.tensors)
     ckpt = Path(trained.run_dir) / "last.pt"
     named, sources, meta, skipped = evaluate.policy_sets(cfg, ds, ckpt, torch.device("cpu"))
@@ -199,11 +199,11 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
     want = (2 * goals.met[("gail_last", "goal")] + goals.met[("bc", "goal")]) / 3
     assert out.metrics["final/sustained/goal_share"] == pytest.approx(want)
     with pytest.raises(ValueError, match=r"evaluate.paired_base='bc_start'.*policy sources"):
-        long_horizon.report(Context(at(root, EXPERT, *SMALL, "evaluate.paired_base=bc_start"),
+        long_horizon.report(Context(at(root, *EXPERT, *SMALL, "evaluate.paired_base=bc_start"),
                                     ds, arena, named, "arena units", torch.device("cpu"),
                                     sources), out)
     # evaluate.role_swap: last.pt's prey with the BC predator, and the other way round
-    swap = at(root, EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.role_swap=true")
+    swap = at(root, *EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.role_swap=true")
     _, sw, _, sk = evaluate.policy_sets(swap, ds, ckpt, torch.device("cpu"))
     assert list(sw)[-2:] == ["bc_predator_gail_prey", "gail_predator_bc_prey"] and not sk
     assert sw["bc_predator_gail_prey"]["predator"] is sw["bc"]["predator"]
@@ -212,7 +212,7 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
     long_horizon.report(Context(swap, ds, arena, named, "arena units", torch.device("cpu"), sw), out)
     assert "final/long/gail_predator_bc_prey/contact_rate" in out.metrics
     # evaluate.expert_swap: last.pt's prey against the Couzin predator rule, and the other way
-    ex = at(root, EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.expert_swap=true")
+    ex = at(root, *EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.expert_swap=true")
     long_horizon.report(Context(ex, ds, arena, named, "arena units", torch.device("cpu"),
                                 sources), out)
     for src in ("expert_predator_gail_prey", "gail_predator_expert_prey"):
@@ -221,7 +221,7 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
     lt = pd.read_csv(root / "lh" / "long_horizon.csv")
     assert {"expert_predator_gail_prey", "gail_predator_expert_prey"} <= set(lt.source)
     # train.start_scale (the run's, via the checkpoint's config): BC with that noise, GAIL's start
-    st = at(root, EXPERT, *SMALL, "train.start_scale={predator: 0.3}")
+    st = at(root, *EXPERT, *SMALL, "train.start_scale={predator: 0.3}")
     _, ss, _, _ = evaluate.policy_sets(st, ds, ckpt, torch.device("cpu"))
     assert list(ss) == ["gail_best", "gail_last", "bc", "bc_start", "random"]
     t, idx = ds.roles["predator"], ds.split["train"]
@@ -238,7 +238,7 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
                            ss["bc"]["predator"](x, m, deterministic=True))
     assert ss["bc_start"]["prey"] is not ss["bc"]["prey"]
     # evaluate.start_scales: BC at other noises, one source each (the train node stays the run's)
-    ns = at(root, EXPERT, *SMALL, "evaluate.start_scales=[{prey: 0.4},{predator: 0.3, prey: 0.6}]")
+    ns = at(root, *EXPERT, *SMALL, "evaluate.start_scales=[{prey: 0.4},{predator: 0.3, prey: 0.6}]")
     _, sn, _, _ = evaluate.policy_sets(ns, ds, ckpt, torch.device("cpu"))
     assert list(sn)[-3:] == ["bc_noise_prey0.4", "bc_noise_predator0.3_prey0.6", "random"]
     tp, ip = ds.roles["prey"], ds.split["train"]
@@ -255,7 +255,7 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
     for bad_spec in ({"prey": 1.0}, [{"prey": -1.0}], [{}], [{"prey": True}]):
         with pytest.raises(ValueError, match="evaluate.start_scales"):
             evaluate.noise_sources(bad_spec)
-    bad = at(root, EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.threat_radius=0")
+    bad = at(root, *EXPERT, *SMALL, "evaluate.horizon=8", "evaluate.threat_radius=0")
     with pytest.raises(ValueError, match="evaluate.threat_radius"):
         long_horizon.report(Context(bad, ds, arena, named, "arena units", torch.device("cpu"),
                                     sources), out)
@@ -263,15 +263,15 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
 
 def test_locate_checkpoint(root, trained, tmp_path):
     rdir = Path(trained.run_dir)
-    ckpt, run_id = evaluate.locate(at(root, EXPERT, f"checkpoint={rdir}", "evaluate.which=last"))
+    ckpt, run_id = evaluate.locate(at(root, *EXPERT, f"checkpoint={rdir}", "evaluate.which=last"))
     assert ckpt == rdir / "last.pt" and run_id == trained.run_id
-    assert evaluate.locate(at(root, EXPERT, f"checkpoint={rdir / 'best.pt'}"))[0] == rdir / "best.pt"
+    assert evaluate.locate(at(root, *EXPERT, f"checkpoint={rdir / 'best.pt'}"))[0] == rdir / "best.pt"
     with pytest.raises(evaluate.EvaluateError, match="no such file"):
-        evaluate.locate(at(root, EXPERT, f"checkpoint={tmp_path / 'nope.pt'}"))
+        evaluate.locate(at(root, *EXPERT, f"checkpoint={tmp_path / 'nope.pt'}"))
     with pytest.raises(evaluate.EvaluateError, match="no finished GAIL run"):
         evaluate.locate(at(root, "expert=couzin_prey"))
     with pytest.raises(evaluate.EvaluateError, match="which"):
-        evaluate.locate(at(root, EXPERT, "evaluate.which=middle"))
+        evaluate.locate(at(root, *EXPERT, "evaluate.which=middle"))
 
 
 def test_unknown_evaluate_section_is_named():

@@ -8,7 +8,7 @@ from ppgail.config import ConfigError, validate_config
 from ppgail.data.fingerprint import expected
 from ppgail.models.policy import ModularPolicy, role_hidden
 
-PP = ("expert=couzin_predator_prey",)
+PP = ("expert=couzin_predator_prey", "lever=chase")  # BC's noise as fitted: GAIL starts at BC's weights
 WIDE = "policy.hidden_by_role.prey=[24,12,6]"
 
 

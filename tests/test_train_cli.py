@@ -84,7 +84,7 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     # the expert's chase default (ES from BC, BC loss kept, per-role BC epochs) is not the thesis'
     assert (t4.lever_name, t4.train.bc_weight, t4.bc.max_epochs) == ("none", 0.0, 500)
     assert "bc_pretrain" not in active_stabilisers(t4)
-    chase = compose(["expert=couzin_predator_prey"])
+    chase = compose(["expert=couzin_predator_prey", "lever=chase"])  # the default of sessions 15-30
     assert (chase.lever_name, chase.train.bc_weight) == ("chase", 10.0)
     assert "bc_pretrain" in active_stabilisers(chase)
     assert dict(chase.bc.max_epochs) == {"predator": 500, "prey": 30}
@@ -93,8 +93,7 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     assert dict(chase.trainer.max_transitions) == {"prey": 8192} and chase.trainer.world_steps == 192
     assert (chase.train.init_steps, chase.train.init_episodes, chase.train.time_budget_s) == (200, 4, 1200)
     assert chase.train.long_eval.every == 10 and dict(chase.critic.input) == {"predator": "features", "prey": "embedding"}
-    # polar neighbour rows are an option (session 18); the chase default and every thesis
-    # experiment keep the rows of eq. 2-4
+    # polar neighbour rows (session 18): lever=chase and every thesis experiment keep the rows of eq. 2-4
     assert chase.policy.inputs == "raw"
     assert compose(["expert=couzin_predator_prey", "policy.inputs=polar"]).policy.inputs == "polar"
     old = compose(["expert=couzin_predator_prey", "trainer=ppo_predator", "lever=bc_kept"])
@@ -110,11 +109,17 @@ def test_experiments_reproduce_appendix_c_and_ablations_tag_the_sweep():
     assert {t.train.start_scale for t in (t3, t4, t5)} == {None}  # BC's noise as the thesis leaves it
     assert {t.bc.turn_wait for t in (t3, t4, t5)} == {0}  # the thesis' BC stops where it stops
     assert dict(chase.bc.turn_wait) == {"prey": 30}
-    # experiment=chase_noise (session 21): the chase default plus polar rows, both noises set,
-    # a KL anchor to that start and 600 s; everything else stays the default's
-    cn = compose(["experiment=chase_noise"])
+    # lever=chase_noise, the predator-prey default since session 31 (it was experiment=chase_noise,
+    # session 21, which is now its alias): lever=chase plus polar rows, both noises set, a KL anchor
+    # to that start, the predator's minibatches and 600 s; everything else stays lever=chase's
+    cn = compose(["expert=couzin_predator_prey"])
     assert (cn.expert.name, cn.lever_name, cn.trainer.name, cn.policy.inputs) == (
-        "couzin_predator_prey", "chase", "ppo", "polar")
+        "couzin_predator_prey", "chase_noise", "ppo", "polar")
+    alias = compose(["experiment=chase_noise"])
+    assert {k: alias[k] for k in alias if k != "hydra"} == {k: cn[k] for k in cn if k != "hydra"}
+    assert (cn.train.init_steps, cn.train.init_episodes, cn.trainer.world_steps, cn.train.snapshot_every) == (
+        200, 4, 192, 2)
+    assert dict(cn.critic.input) == dict(chase.critic.input) and cn.trainer.bc_weight == chase.trainer.bc_weight
     assert dict(cn.train.start_scale) == {"predator": 0.5, "prey": 1.0}
     assert dict(cn.trainer.anchor_kl) == {"predator": 1.0, "prey": 1.0} and cn.train.time_budget_s == 600
     # session 27: 8 predator minibatches per PPO epoch (its 2048 transitions); the default keeps one

@@ -7,7 +7,7 @@ expert:
   max_steps: 40
 train:
   num_generations: 3
-  time_budget_s: null     # lever=chase (the predator-prey default) sets 1200 s
+  time_budget_s: null     # lever=chase_noise (the predator-prey default) sets 600 s
   deadline_s: null        # lever=prey (the prey-only default) sets 720 s
   long_eval: {every: 0}   # ... and the in-run 200-step judge, longer than tiny episodes
   performance_eval: 1

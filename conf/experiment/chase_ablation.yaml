@@ -16,5 +16,5 @@ hydra:
   sweeper:
     params:
       trainer: es,ppo,bptt,ppo_predator
-      lever: none,protect_aug,critic_features,stratified,bc_start,bc_kept,pooled_noise,chase
+      lever: none,protect_aug,critic_features,stratified,bc_start,bc_kept,pooled_noise,chase,chase_noise
       seed: 0,1,2

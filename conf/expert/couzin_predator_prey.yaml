@@ -7,13 +7,13 @@
 # fleeing prey at a roughly constant distance).
 defaults:
   - override /env@_global_.env: couzin
-  # The chase default (docs/results.md "PPO prey keep the flee", session 15): BC with the
-  # predator trained to convergence and half of the prey's loss on the frames near the
-  # predator (bc: per_role), then GAIL from it with the BC loss kept, PPO for both roles
-  # (lever=chase: the prey's PPO epochs on 8192 transitions, critics on 200-step rollouts,
-  # 1200 s). `trainer=ppo_predator` gives ES for the prey (the default until session 14),
-  # `trainer=es` ES for both roles (the thesis), `lever=none` ES/PPO from random policies.
-  - override /lever@_global_.lever: chase
+  # The chase default (docs/results.md "The chase default from the set noise", session 31): BC
+  # with the predator trained to convergence and the prey's loss weighted towards the frames near
+  # the predator (bc: per_role), then PPO-GAIL for both roles from it (lever=chase_noise: polar
+  # rows, BC's noise set, a KL anchor, 600 s; it was experiment=chase_noise). `lever=chase` is the
+  # default of sessions 15-30, `trainer=ppo_predator` gives ES for the prey (the default until
+  # session 14), `trainer=es` ES for both roles (the thesis), `lever=none` ES/PPO from random policies.
+  - override /lever@_global_.lever: chase_noise
   - override /bc@_global_.bc: per_role
   - override /trainer@_global_.trainer: ppo
 name: couzin_predator_prey
