@@ -200,3 +200,33 @@ def test_labelled_outputs_name_the_bad_argument(tmp_path):
         labelled_outputs(["nolabel"], "long_horizon_goal.csv")
     with pytest.raises(EvaluateError, match=r"s2: no .*b/long_horizon_paired.csv"):
         labelled_outputs([f"s2={tmp_path / 'b'}"], "long_horizon_paired.csv")
+
+
+def test_the_online_source_is_last_pt_s_online_weights_not_the_ema(tmp_path):
+    """``evaluate.online``: a ``gail_online`` source with the weights the trainer updated, beside
+    ``gail_last`` (the EMA's, which the run rolls out and its snapshots hold)."""
+    import torch
+
+    from ppgail.data.tensors import load_dataset
+    from ppgail.models.checkpoint import load_checkpoint, load_online_policies, load_policies
+    from ppgail.stages import evaluate, gail
+
+    torch.set_num_threads(1)
+    ov = ["debug=tiny", "tracker=none", "lever=none", "trainer=es", "stabiliser=[ema]",
+          "stabiliser.ema.start=1", "stabiliser.ema.every=1"]
+    cfg = compose(ov, root=tmp_path)
+    gail.run(cfg)
+    last = gail.run_dir(cfg) / "last.pt"
+    ds = load_dataset(cfg.paths.tensors, "cpu")
+    ema, online = load_policies(last, ds, cfg.policy)[0]["prey"], load_online_policies(last, ds, cfg.policy)["prey"]
+    saved = load_checkpoint(last, None)["state"]["policies"]["prey"]
+    assert all(torch.equal(online.state_dict()[k], v) for k, v in saved.items())  # the online weights
+    assert not torch.equal(ema.get_flat("pin"), online.get_flat("pin"))  # the EMA holds an average
+    ev = compose([*ov, "evaluate.sections=[long_horizon]", "evaluate.horizon=10", "evaluate.horizon_episodes=4",
+                  "evaluate.feature_repeats=2", "evaluate.feature_points=200", "evaluate.online=true",
+                  f"checkpoint={gail.run_dir(cfg)}"], root=tmp_path)
+    lh = pd.read_csv(evaluate.run(ev).out_dir / "long_horizon.csv").set_index(["source", "metric"])["mean"]
+    assert lh["gail_online"].to_dict() != lh["gail_last"].to_dict()
+    assert set(lh["gail_online"].index) == set(lh["gail_last"].index)
+    off = compose([*ov, "evaluate.sections=[long_horizon]", f"checkpoint={gail.run_dir(cfg)}"], root=tmp_path)
+    assert "gail_online" not in evaluate.policy_sets(off, ds, last, "cpu")[1]  # off by default

@@ -53,6 +53,8 @@ evaluate:
   feature_repeats: 10       # half splits of the initial states (mean ± sd; the band)
   role_swap: false          # also roll out last.pt's prey with the BC predator and last.pt's predator
                             # with the BC prey (sources bc_predator_gail_prey, gail_predator_bc_prey)
+  online: false             # also roll out last.pt's online weights (source gail_online), beside the EMA's
+                            # that the run rolls out (gail_last, gail_best and the snapshots)
   start_scales: null        # BC at other noises, one long-horizon source each, e.g. [{predator: 0.5, prey: 1.0}]
                             # (bc_noise_predator0.5_prey1; train.start_scale's shift, no GAIL)
   paired_base: null         # baseline of the paired table (long_horizon_paired.csv): a source name; null = bc_start, else bc

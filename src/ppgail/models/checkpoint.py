@@ -284,6 +284,17 @@ def load_policies(path: str | os.PathLike, ds, policy_cfg=None, device="cpu",
     return build_policies(state, ds, policy_cfg, device, str(path), dataset), meta
 
 
+def load_online_policies(path: str | os.PathLike, ds, policy_cfg=None, device="cpu",
+                         dataset: str = "the dataset") -> dict[str, nn.Module]:
+    """``{role: ModularPolicy}`` of a GAIL checkpoint's *online* weights, the ones the trainer
+    updates, where :func:`load_policies` gives the EMA's the run rolls out (stabiliser ``ema``:
+    thesis §4.5, beta 0.9 every 5th generation, so it lags the online policies by about 50
+    generations). Without an EMA holding weights the two are the same."""
+    state, _, _ = read_checkpoint(path, ds, dataset)
+    online = {k: v for k, v in state.items() if k != "emas"}
+    return build_policies(online, ds, policy_cfg, device, str(path), dataset)
+
+
 @torch.no_grad()
 def random_policies(ref: Mapping[str, nn.Module], generator: torch.Generator,
                     device=None) -> dict[str, nn.Module]:

@@ -64,6 +64,7 @@ from ppgail.analysis.runs import EvaluateError, eval_config, latest_gail_run, lo
 from ppgail.config import CONF_DIR, setup_job
 from ppgail.models.checkpoint import (
     CheckpointError,
+    load_online_policies,
     load_policies,
     random_policies,
     read_checkpoint,
@@ -125,6 +126,7 @@ def noise_sources(specs) -> dict[str, dict]:
 def policy_sets(cfg, ds, ckpt: Path, device) -> tuple[dict, dict, dict, dict]:
     """``(named, sources, meta, skipped)``: the located checkpoint (``named["gail"]``), BC when
     ``paths.bc`` exists, and the long-horizon sources gail_best / gail_last / bc / random (and
+    ``gail_online``, ``last.pt``'s online weights, with ``evaluate.online``; and
     ``bc_start``, BC with ``train.start_scale``'s noise, when that is set, and one source per
     entry of ``evaluate.start_scales``, :func:`noise_sources`)."""
     where = f"the expert dataset {cfg.paths.tensors}"
@@ -138,6 +140,12 @@ def policy_sets(cfg, ds, ckpt: Path, device) -> tuple[dict, dict, dict, dict]:
         else:
             sources[f"gail_{name}"] = gail if p == ckpt else load_policies(
                 p, ds, cfg.policy, device, where)[0]
+    if cfg.evaluate.get("online", False):  # last.pt's online weights beside the EMA's (gail_last)
+        p = ckpt if ckpt.name == "last.pt" else sibling(ckpt, "last.pt")
+        if p is None:
+            skipped["gail_online"] = f"no last.pt beside {ckpt}"
+        else:
+            sources["gail_online"] = load_online_policies(p, ds, cfg.policy, device, where)
     bc_path = Path(cfg.paths.bc)
     if bc_path.exists():
         try:
