@@ -7,8 +7,8 @@ Each directory is an evaluate stage's output (``paths.evaluate``) holding
 ``train.snapshot_every``, ``long_horizon_sustained.csv``. Prints one row per run: for each
 source the criteria it misses (``met`` when none), and the share of the last 20 % of the
 run's points that met the whole goal; then, per source, the number of runs that met it.
-``--plot out.png`` also draws (:func:`ppgail.analysis.goal.seeds_plot`) each source's goal ratio per run (met at <= 1), with the range of
-the last 20 %'s snapshots as a bar.
+``--plot out.png`` also draws (:func:`ppgail.analysis.goal.seeds_plot`) each source's goal
+ratio per run (met at <= 1), with the range of the last 20 %'s snapshots as a bar.
 """
 
 from __future__ import annotations

@@ -208,7 +208,7 @@ def test_the_online_source_is_last_pt_s_online_weights_not_the_ema(tmp_path):
     import torch
 
     from ppgail.data.tensors import load_dataset
-    from ppgail.models.checkpoint import load_checkpoint, load_online_policies, load_policies
+    from ppgail.models.checkpoint import load_checkpoint, load_policies
     from ppgail.stages import evaluate, gail
 
     torch.set_num_threads(1)
@@ -218,7 +218,7 @@ def test_the_online_source_is_last_pt_s_online_weights_not_the_ema(tmp_path):
     gail.run(cfg)
     last = gail.run_dir(cfg) / "last.pt"
     ds = load_dataset(cfg.paths.tensors, "cpu")
-    ema, online = load_policies(last, ds, cfg.policy)[0]["prey"], load_online_policies(last, ds, cfg.policy)["prey"]
+    ema, online = (load_policies(last, ds, cfg.policy, online=o)[0]["prey"] for o in (False, True))
     saved = load_checkpoint(last, None)["state"]["policies"]["prey"]
     assert all(torch.equal(online.state_dict()[k], v) for k, v in saved.items())  # the online weights
     assert not torch.equal(ema.get_flat("pin"), online.get_flat("pin"))  # the EMA holds an average

@@ -277,22 +277,17 @@ def build_policies(state: Mapping, ds, policy_cfg, device, where: str,
 
 
 def load_policies(path: str | os.PathLike, ds, policy_cfg=None, device="cpu",
-                  dataset: str = "the dataset") -> tuple[dict[str, nn.Module], dict]:
+                  dataset: str = "the dataset", online: bool = False
+                  ) -> tuple[dict[str, nn.Module], dict]:
     """``({role: ModularPolicy}, meta)`` of a GAIL (``best.pt`` / ``last.pt``) or BC checkpoint,
-    checked against ``ds`` (:func:`read_checkpoint`, :func:`build_policies`)."""
+    checked against ``ds`` (:func:`read_checkpoint`, :func:`build_policies`). A GAIL checkpoint
+    gives the weights the run rolls out (:func:`rollout_weights`: the EMA's once it holds
+    weights), or with ``online`` the ones the trainer updates. The thesis' EMA (stabiliser
+    ``ema``, §4.5: beta 0.9 every 5th generation) lags those by about 50 generations."""
     state, _, meta = read_checkpoint(path, ds, dataset)
+    if online:
+        state = {k: v for k, v in state.items() if k != "emas"}
     return build_policies(state, ds, policy_cfg, device, str(path), dataset), meta
-
-
-def load_online_policies(path: str | os.PathLike, ds, policy_cfg=None, device="cpu",
-                         dataset: str = "the dataset") -> dict[str, nn.Module]:
-    """``{role: ModularPolicy}`` of a GAIL checkpoint's *online* weights, the ones the trainer
-    updates, where :func:`load_policies` gives the EMA's the run rolls out (stabiliser ``ema``:
-    thesis §4.5, beta 0.9 every 5th generation, so it lags the online policies by about 50
-    generations). Without an EMA holding weights the two are the same."""
-    state, _, _ = read_checkpoint(path, ds, dataset)
-    online = {k: v for k, v in state.items() if k != "emas"}
-    return build_policies(online, ds, policy_cfg, device, str(path), dataset)
 
 
 @torch.no_grad()

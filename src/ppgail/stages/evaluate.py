@@ -64,7 +64,6 @@ from ppgail.analysis.runs import EvaluateError, eval_config, latest_gail_run, lo
 from ppgail.config import CONF_DIR, setup_job
 from ppgail.models.checkpoint import (
     CheckpointError,
-    load_online_policies,
     load_policies,
     random_policies,
     read_checkpoint,
@@ -145,7 +144,7 @@ def policy_sets(cfg, ds, ckpt: Path, device) -> tuple[dict, dict, dict, dict]:
         if p is None:
             skipped["gail_online"] = f"no last.pt beside {ckpt}"
         else:
-            sources["gail_online"] = load_online_policies(p, ds, cfg.policy, device, where)
+            sources["gail_online"] = load_policies(p, ds, cfg.policy, device, where, online=True)[0]
     bc_path = Path(cfg.paths.bc)
     if bc_path.exists():
         try:
