@@ -398,3 +398,37 @@ def test_ppo_resume_keeps_the_anchor():
     tr_b.load_state_dict(state)
     for k, v in start.items():
         assert torch.equal(tr_b.anchors["prey"].state_dict()[k], v)
+
+
+def test_ppo_anchor_kl_reuses_the_loss_forward_and_matches_a_recomputed_kl(monkeypatch):
+    """The KL anchor reads the law the PPO loss computed on the minibatch and the start's law
+    computed once per iteration; the update equals one that runs both policies again on every
+    minibatch (the implementation before session 32), up to float rounding. Plain SGD stands in
+    for Adam here, so that equal gradients give equal weights (Adam's normalised step turns
+    rounding-level differences of near-zero gradients into steps of the learning rate)."""
+    def recomputed(self, role, td):
+        loc, scale = self.policies[role].distribution(td["x"], td["mask"])
+        with torch.no_grad():
+            loc0, scale0 = self.anchors[role].distribution(td["x"], td["mask"])
+        n = torch.distributions.Normal
+        return torch.distributions.kl_divergence(n(loc, scale), n(loc0, scale0)).mean()
+
+    monkeypatch.setattr(torch.optim, "Adam", lambda params, lr: torch.optim.SGD(params, lr=lr))
+    w = {"predator": 0.5, "prey": 5.0}
+    _, p0, _ = make(anchor_kl=w)
+    _, pa, ta = make(anchor_kl=w)
+    sa = [ta.step() for _ in range(3)]
+    with monkeypatch.context() as m:
+        m.setattr(PPOTrainer, "_anchor_kl", recomputed)
+        _, pb, tb = make(anchor_kl=w)
+        sb = [tb.step() for _ in range(3)]
+    moved = float((flat_params(pa) - flat_params(p0)).abs().max())
+    assert moved > 1e-3  # the update ran
+    torch.testing.assert_close(flat_params(pa), flat_params(pb), rtol=0, atol=1e-6)
+    for r in ("predator", "prey"):
+        assert sa[-1][f"ppo/{r}/anchor_kl"] > 0
+        assert sa[-1][f"ppo/{r}/anchor_kl"] == pytest.approx(sb[-1][f"ppo/{r}/anchor_kl"], rel=1e-4)
+    # a loss that never ran its actor on the minibatch is an error, not a stale KL
+    ta.gaussians["prey"].last = None
+    with pytest.raises(RuntimeError, match="did not run its actor"):
+        ta._anchor_kl("prey", {"anchor_loc": torch.zeros(3, 1)})

@@ -178,10 +178,12 @@ class _Gaussian(nn.Module):
     def __init__(self, policy):
         super().__init__()
         self.policy = policy
+        self.last = None  # (loc, scale) of the last call, for the KL anchor (PPOTrainer._anchor_kl)
 
     def forward(self, x, mask):
         loc, scale = self.policy.distribution(x, mask)
-        return loc[..., None], scale[..., None]
+        self.last = (loc[..., None], scale[..., None])
+        return self.last
 
 
 class PPOTrainer:
@@ -230,7 +232,7 @@ class PPOTrainer:
         self.iteration = 0
         self.last_windows: list = []  # {role: Windows [W, H+1, ...]} of the last step
         self.worlds = None  # trainer.world_steps: the live worlds and their iterations left
-        self.values, self.losses, self.gae, self.opts = {}, {}, {}, {}
+        self.values, self.losses, self.gae, self.opts, self.gaussians = {}, {}, {}, {}, {}
         self.anchor_w = role_weights(c.anchor_kl, self.roles, "trainer.anchor_kl")
         self.anchors = {}  # trainer.anchor_kl: the frozen starting policies
         for r in self.train_roles:
@@ -238,8 +240,9 @@ class PPOTrainer:
             if self.anchor_w[r] > 0:
                 self.anchors[r] = copy.deepcopy(pol).requires_grad_(False).eval()
             value = ValueNet(pol.in_features, c.value_hidden).to(arena.device)
+            self.gaussians[r] = _Gaussian(pol)
             actor = ProbabilisticActor(
-                TensorDictModule(_Gaussian(pol), in_keys=["x", "mask"], out_keys=["loc", "scale"]),
+                TensorDictModule(self.gaussians[r], in_keys=["x", "mask"], out_keys=["loc", "scale"]),
                 in_keys=["loc", "scale"], distribution_class=torch.distributions.Normal,
                 return_log_prob=True)
             critic = ValueOperator(value, in_keys=["x", "mask"])
@@ -344,6 +347,8 @@ class PPOTrainer:
             if cap is not None and n > int(cap):  # GAE saw every transition; the epochs see a subset
                 keep = torch.randperm(n, generator=self.g, device=self.g.device)[:int(cap)]
                 flat, n = flat[keep.to(flat.device)], int(cap)
+            if r in self.anchors:  # the frozen start's law, once per transition (not per epoch)
+                flat["anchor_loc"], flat["anchor_scale"] = self._anchor_law(r, flat)
             mb = min(int(self.minibatch[r]), n)
             sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0}
             steps, gnorm, stopped = 0, 0.0, False
@@ -389,13 +394,26 @@ class PPOTrainer:
             stats[f"ppo/{r}/value_target"] = float(flat["value_target"].mean())
         return stats
 
+    @torch.no_grad()
+    def _anchor_law(self, role: str, flat, chunk: int = 8192) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(loc_0, scale_0) [n, 1]`` of the frozen starting policy on the states of ``flat``."""
+        out = [self.anchors[role].distribution(flat["x"][s:s + chunk], flat["mask"][s:s + chunk])
+               for s in range(0, flat.shape[0], chunk)]
+        return (torch.cat([o[0] for o in out])[..., None], torch.cat([o[1] for o in out])[..., None])
+
     def _anchor_kl(self, role: str, td) -> torch.Tensor:
-        """Mean ``KL(pi || pi_0)`` over the states of minibatch ``td`` (``trainer.anchor_kl``)."""
-        loc, scale = self.policies[role].distribution(td["x"], td["mask"])
-        with torch.no_grad():
-            loc0, scale0 = self.anchors[role].distribution(td["x"], td["mask"])
+        """Mean ``KL(pi || pi_0)`` over the states of minibatch ``td`` (``trainer.anchor_kl``).
+
+        ``pi`` is the law the PPO loss just computed on ``td`` (its actor's last call, so the
+        policy runs once per minibatch and the gradient flows through one graph); ``pi_0`` was
+        computed once per iteration (:meth:`_anchor_law`)."""
+        last = self.gaussians[role].last
+        if last is None or last[0].shape != td["anchor_loc"].shape:
+            raise RuntimeError(f"the {role} PPO loss did not run its actor on this minibatch "
+                               f"(expected loc of shape {tuple(td['anchor_loc'].shape)})")
         normal = torch.distributions.Normal
-        return torch.distributions.kl_divergence(normal(loc, scale), normal(loc0, scale0)).mean()
+        return torch.distributions.kl_divergence(
+            normal(*last), normal(td["anchor_loc"], td["anchor_scale"])).mean()
 
     def step(self) -> dict[str, float]:
         """One iteration: collect, reward, GAE, PPO epochs. Returns scalar stats."""
