@@ -187,6 +187,17 @@ def test_snapshots_of_a_run_and_a_fresh_start_clears_them(tmp_path):
     assert sorted(sus.generation.unique()) == [1, 2, 3]
     assert set(sus.criterion) == {"prey/feat_sinkhorn", "goal"}
     assert res.metrics["final/sustained/points"] == 3
+    # checkpoint=<a snapshot file>: the snapshot is a source of its own, beside the run's best/last
+    from ppgail.data.tensors import load_dataset
+
+    ds = load_dataset(cfg.paths.tensors, "cpu")
+    _, sources, _, skipped = evaluate.policy_sets(ev, ds, paths[2], "cpu")
+    assert {"gail_g000002", "gail_best", "gail_last"} <= set(sources) and not {"gail_best", "gail_last"} & set(skipped)
+    snap2 = load_checkpoint(paths[2], None)["state"]["policies"]["prey"]
+    assert all(torch.equal(sources["gail_g000002"]["prey"].state_dict()[k], v) for k, v in snap2.items())
+    assert not all(torch.equal(sources["gail_last"]["prey"].state_dict()[k], v) for k, v in snap2.items())
+    assert "gail_last" in evaluate.policy_sets(ev, ds, rdir / "last.pt", "cpu")[1]
+    assert not any(k.startswith("gail_g") for k in evaluate.policy_sets(ev, ds, rdir / "last.pt", "cpu")[1])
 
 
 def test_labelled_outputs_name_the_bad_argument(tmp_path):

@@ -118,8 +118,10 @@ def labelled_outputs(specs, name: str) -> dict[str, Path]:
 
 
 def sibling(ckpt: Path, name: str) -> Path | None:
-    """``best.pt`` / ``last.pt`` beside ``ckpt`` (the other checkpoint of the same run)."""
-    p = Path(ckpt).parent / name
+    """``best.pt`` / ``last.pt`` beside ``ckpt`` (the other checkpoint of the same run); for a
+    snapshot (``<run>/snapshots/g*.pt``), the run's own."""
+    d = Path(ckpt).parent
+    p = (d.parent if d.name == "snapshots" else d) / name
     return p if p.exists() else None
 
 

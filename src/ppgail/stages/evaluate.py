@@ -124,7 +124,9 @@ def noise_sources(specs) -> dict[str, dict]:
 
 def policy_sets(cfg, ds, ckpt: Path, device) -> tuple[dict, dict, dict, dict]:
     """``(named, sources, meta, skipped)``: the located checkpoint (``named["gail"]``), BC when
-    ``paths.bc`` exists, and the long-horizon sources gail_best / gail_last / bc / random (and
+    ``paths.bc`` exists, and the long-horizon sources gail_best / gail_last / bc / random (a
+    checkpoint file named otherwise, such as the snapshot ``snapshots/g000064.pt``, is the source
+    ``gail_g000064`` beside its run's best.pt and last.pt when they exist; and
     ``gail_online``, ``last.pt``'s online weights, with ``evaluate.online``; and
     ``bc_start``, BC with ``train.start_scale``'s noise, when that is set, and one source per
     entry of ``evaluate.start_scales``, :func:`noise_sources`)."""
@@ -139,6 +141,8 @@ def policy_sets(cfg, ds, ckpt: Path, device) -> tuple[dict, dict, dict, dict]:
         else:
             sources[f"gail_{name}"] = gail if p == ckpt else load_policies(
                 p, ds, cfg.policy, device, where)[0]
+    if ckpt.name not in ("best.pt", "last.pt"):  # a snapshot or a renamed file: a source of its own
+        sources[f"gail_{ckpt.stem}"] = gail
     if cfg.evaluate.get("online", False):  # last.pt's online weights beside the EMA's (gail_last)
         p = ckpt if ckpt.name == "last.pt" else sibling(ckpt, "last.pt")
         if p is None:
