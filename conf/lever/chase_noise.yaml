@@ -14,8 +14,9 @@
 # held-out starts: no chase metric changed on average; session 24's BC warmup on the attack frames
 # made the start meet the chase on three held-out seeds of four; session 27 split the predator's
 # minibatch; sessions 28-29 measured the goal's own bands and "sustained over the last 20 %".
-# Held out (96 starts x 200 steps), the last policies met the whole chase goal on seeds 22-33 eight
-# times of twelve (22-28: five of seven; 29, 30 and fresh 32, at every snapshot of the last 20 %;
+# Held out (96 starts x 200 steps), the last policies met the whole chase goal on seeds 22-34 nine
+# times of thirteen (22-28: five of seven; 29, 30 and fresh 32, at every snapshot of the last 20 %;
+# fresh 34 at last.pt and 4 of the 7 snapshots;
 # not 31, where every source misses the contact band, nor fresh 33, where start and GAIL pursue too
 # little), `bc_start` five times; paired against it, GAIL's gains are ties on almost every metric and seed.
 # Session 31: on held-out seed 29 the default of sessions 15-30 (`lever=chase`) met 2 of the goal's 6
