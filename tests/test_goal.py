@@ -196,8 +196,8 @@ def test_snapshots_of_a_run_and_a_fresh_start_clears_them(tmp_path):
     snap2 = load_checkpoint(paths[2], None)["state"]["policies"]["prey"]
     assert all(torch.equal(sources["gail_g000002"]["prey"].state_dict()[k], v) for k, v in snap2.items())
     assert not all(torch.equal(sources["gail_last"]["prey"].state_dict()[k], v) for k, v in snap2.items())
-    assert "gail_last" in evaluate.policy_sets(ev, ds, rdir / "last.pt", "cpu")[1]
-    assert not any(k.startswith("gail_g") for k in evaluate.policy_sets(ev, ds, rdir / "last.pt", "cpu")[1])
+    at_last = evaluate.policy_sets(ev, ds, rdir / "last.pt", "cpu")[1]
+    assert "gail_last" in at_last and not any(k.startswith("gail_g") for k in at_last)
 
 
 def test_labelled_outputs_name_the_bad_argument(tmp_path):

@@ -134,17 +134,17 @@ def policy_sets(cfg, ds, ckpt: Path, device) -> tuple[dict, dict, dict, dict]:
     gail, meta = load_policies(ckpt, ds, cfg.policy, device, where)
     named, skipped = {"gail": gail}, {}
     sources = {}
-    for name in ("best", "last"):
-        p = ckpt if ckpt.name == f"{name}.pt" else sibling(ckpt, f"{name}.pt")
+    run = {n: ckpt if ckpt.name == f"{n}.pt" else sibling(ckpt, f"{n}.pt") for n in ("best", "last")}
+    for name, p in run.items():
         if p is None:
             skipped[f"gail_{name}"] = f"no {name}.pt beside {ckpt}"
         else:
             sources[f"gail_{name}"] = gail if p == ckpt else load_policies(
                 p, ds, cfg.policy, device, where)[0]
-    if ckpt.name not in ("best.pt", "last.pt"):  # a snapshot or a renamed file: a source of its own
+    if ckpt not in run.values():  # a snapshot or a renamed file: a source of its own
         sources[f"gail_{ckpt.stem}"] = gail
     if cfg.evaluate.get("online", False):  # last.pt's online weights beside the EMA's (gail_last)
-        p = ckpt if ckpt.name == "last.pt" else sibling(ckpt, "last.pt")
+        p = run["last"]
         if p is None:
             skipped["gail_online"] = f"no last.pt beside {ckpt}"
         else:

@@ -407,7 +407,7 @@ class PPOTrainer:
         ``pi`` is the law the PPO loss just computed on ``td`` (its actor's last call, so the
         policy runs once per minibatch and the gradient flows through one graph); ``pi_0`` was
         computed once per iteration (:meth:`_anchor_law`)."""
-        last = self.gaussians[role].last
+        last, self.gaussians[role].last = self.gaussians[role].last, None  # read once: never stale
         if last is None or last[0].shape != td["anchor_loc"].shape:
             raise RuntimeError(f"the {role} PPO loss did not run its actor on this minibatch "
                                f"(expected loc of shape {tuple(td['anchor_loc'].shape)})")
