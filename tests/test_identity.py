@@ -334,3 +334,35 @@ def test_overlay_rings_interpolated_rows(tmp_path):
 
     assert saturated_below(7, 1) >= 3
     assert saturated_below(3, 1) == 0 and saturated_below(7, 2) == 0
+
+
+def test_appearance_probe_script_learns_and_names_bad_keys(bounce, tmp_path, capsys):
+    """scripts/appearance_probe.py on a bench-style episode dir: a trained CNN beats an
+    untrained one on held-out and other-frame crops; an unknown option is named."""
+    import importlib.util
+    import re
+    import shutil
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "appearance_probe", Path(__file__).parents[1] / "scripts" / "appearance_probe.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    video, gt, bl = bounce
+    ep = tmp_path / "1_4_individual"
+    (ep / "s1_n4_individual_reports").mkdir(parents=True)
+    shutil.copy(video, ep / "s1_n4_individual.mp4")
+    gt.to_parquet(ep / "s1_n4_individual_gt.parquet")
+    (ep / "s1_n4_individual_reports" / "identity.json").write_text(
+        json.dumps({"recordings": {"s1_n4_individual": {"body_length_px": bl}}}))
+    assert mod.main([str(ep), "--start", "0", "--window", "50", "--variant", "epochs=0",
+                     "--variant", "epochs=30"]) == 0
+    acc = [tuple(map(float, m)) for m in
+           re.findall(r"held-out ([0-9.]+), other frames ([0-9.]+)", capsys.readouterr().out)]
+    assert len(acc) == 2
+    (h0, o0), (h1, o1) = acc
+    assert h1 >= 0.7 and h1 > h0 + 0.3 and o1 > o0 + 0.2
+    with pytest.raises(SystemExit, match="unknown key 'epoch'"):
+        mod.main([str(ep), "--variant", "epoch=3"])
+    with pytest.raises(SystemExit, match="no \\*_gt.parquet"):
+        mod.main([str(tmp_path)])

@@ -6,13 +6,13 @@ report: ${video.reports}/identity.json     # + identity.md beside it
 n_prey: ${oc.select:video.n_prey,null}     # the known number of prey; null = the modal count
 split_distance: 1.0           # cut fragments where two prey are closer than this many body lengths
 crop_px: 20                   # crop side in px (the CNN's input)
-crop_bl: 1.6                  # body lengths the crop covers
+crop_bl: 1.2                  # body lengths the crop covers (1.6 until session 33)
 crops_per_fragment: 16        # crops classified per fragment
 train_crops_per_fragment: 60  # crops per member of a global fragment (training)
 min_crops_per_identity: 20    # fewer in the best global fragment -> motion-only assignment
 holdout: 0.2                  # last part (in time) of each training fragment held out
 min_accuracy: 0.5             # held-out accuracy below this -> motion-only (the model cannot tell them apart)
-epochs: 20
+epochs: 60                    # 20 until session 33: the CNN underfit (held-out accuracy 0.27-0.36 on 300-frame tuning looks)
 batch: 128
 lr: 0.01
 width: 16                     # channels of the first conv block

@@ -55,7 +55,7 @@ def headings(rows: pd.DataFrame, span: int = 2) -> np.ndarray:
 
 
 def extract_crops(video: str | Path, req: pd.DataFrame, body_length: float, crop_px: int = 24,
-                  crop_bl: float = 1.6) -> np.ndarray:
+                  crop_bl: float = 1.2) -> np.ndarray:
     """Crops ``[len(req), crop_px, crop_px]`` float32 for rows ``frame, x, y, angle`` (one
     sequential pass over the video; frames without a request are decoded but not converted)."""
     out = np.zeros((len(req), crop_px, crop_px), np.float32)
