@@ -14,11 +14,12 @@
 # held-out starts: no chase metric changed on average; session 24's BC warmup on the attack frames
 # made the start meet the chase on three held-out seeds of four; session 27 split the predator's
 # minibatch; sessions 28-29 measured the goal's own bands and "sustained over the last 20 %".
-# Held out (96 starts x 200 steps), the last policies met the whole chase goal on seeds 22-34 nine
-# times of thirteen (22-28: five of seven; 29, 30 and fresh 32, at every snapshot of the last 20 %;
-# fresh 34 at last.pt and 4 of the 7 snapshots;
+# Held out (96 starts x 200 steps), the last policies met the whole chase goal on seeds 22-36 eleven
+# times of fifteen (22-28: five of seven; 29, 30, fresh 32 and 35 at every snapshot of the last 20 %;
+# fresh 34 and 36 at last.pt and 4 and 5 of the 7 snapshots;
 # not 31, where every source misses the contact band, nor fresh 33, where start and GAIL pursue too
-# little), `bc_start` five times; paired against it, GAIL's gains are ties on almost every metric and seed.
+# little), `bc_start` six times; paired against it, GAIL's gains are ties on almost every metric and
+# seed, and pooled over seeds 29-36 no chase metric's mean gain excludes zero (session 33).
 # Session 31: on held-out seed 29 the default of sessions 15-30 (`lever=chase`) met 2 of the goal's 6
 # criteria (pursuit 0.40 and escape 0.34 against the expert's 0.64 and 0.53), this lever 6 of 6.
 # `lever=chase` gives that old default (raw rows, BC's noise as fitted, 1200 s).
