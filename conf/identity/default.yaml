@@ -19,7 +19,7 @@ width: 16                     # channels of the first conv block
 threads: 1                    # torch threads while training (a tiny CNN: more threads only wait on each other)
 accumulate: 8                 # further global fragments tried for more training crops
 accumulate_certainty: 0.8     # each member's mean class probability needed to accept one
-evidence_crops: 8             # appearance evidence of a fragment counts as at most this many crops
+evidence_crops: 4             # appearance evidence of a fragment counts as at most this many crops (8 until session 33: overconfident)
 appearance_weight: 1.0
 motion_sigma_bl: 0.5          # motion cost: Gaussian spread (body lengths) at a gap of 0 frames
 motion_sigma_growth: 0.3      # ... growing by this many body lengths per frame of gap

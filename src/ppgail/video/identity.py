@@ -64,7 +64,7 @@ DEFAULTS: dict[str, Any] = {
     "n_prey": None, "split_distance": 1.0, "crop_px": 20, "crop_bl": 1.2,
     "crops_per_fragment": 16, "train_crops_per_fragment": 60, "min_crops_per_identity": 20,
     "holdout": 0.2, "min_accuracy": 0.5, "epochs": 60, "batch": 128, "lr": 1e-2, "width": 16, "threads": 1, "accumulate": 8,
-    "accumulate_certainty": 0.8, "evidence_crops": 8, "appearance_weight": 1.0,
+    "accumulate_certainty": 0.8, "evidence_crops": 4, "appearance_weight": 1.0,
     "motion_sigma_bl": 0.5, "motion_sigma_growth": 0.3, "max_extrapolation": 10,
     "new_identity_cost": 12.0, "same_track_bonus": 2.0, "group_window": 3, "min_confidence": 0.6, "edge_frames": 30,
     "max_listed": 200, "fill_gap": 15,
