@@ -35,14 +35,14 @@ from ppgail.video.appearance import (
     predict_logits,
     train_idnet,
 )
-from ppgail.video.identity import DEFAULTS
+from ppgail.video.identity import DEFAULTS, _spaced
 
 KEYS = ("crop_px", "crop_bl", "width", "epochs", "lr", "batch")
 
 
-def _spaced(df: pd.DataFrame, k: int) -> pd.DataFrame:
-    idx = [df.index.to_numpy()[ix[np.linspace(0, len(ix) - 1, k).astype(int)]]
-           for ix in df.groupby("track_id").indices.values()]
+def _per_fish(df: pd.DataFrame, k: int) -> pd.DataFrame:
+    """Up to ``k`` rows per fish, spaced in time as the identity stage spaces its crops."""
+    idx = [df.index.to_numpy()[_spaced(ix, k)] for ix in df.groupby("track_id").indices.values()]
     return df.loc[np.concatenate(idx)]
 
 
@@ -80,8 +80,8 @@ def main(argv=None) -> int:
     if not inside.any() or (~inside).sum() == 0:
         raise SystemExit(f"frames [{a.start}, {a.start + a.window}) must lie inside the episode "
                          f"(frames {prey['frame'].min()}-{prey['frame'].max()}) and leave some outside")
-    tr = _spaced(prey[inside], int(DEFAULTS["train_crops_per_fragment"]))
-    te = _spaced(prey[~inside], 40)
+    tr = _per_fish(prey[inside], int(DEFAULTS["train_crops_per_fragment"]))
+    te = _per_fish(prey[~inside], 40)
     y, yt = tr["track_id"].map(ids).to_numpy(), te["track_id"].map(ids).to_numpy()
     held = holdout_mask(y, tr["frame"].to_numpy(), float(DEFAULTS["holdout"]))
     for v in variants:

@@ -366,3 +366,15 @@ def test_appearance_probe_script_learns_and_names_bad_keys(bounce, tmp_path, cap
         mod.main([str(ep), "--variant", "epoch=3"])
     with pytest.raises(SystemExit, match="no \\*_gt.parquet"):
         mod.main([str(tmp_path)])
+
+
+def test_the_identity_config_group_states_the_library_defaults(tmp_path):
+    """conf/identity/default.yaml and ppgail.video.identity.DEFAULTS give the same options, so a
+    run and a direct call of identify_recording agree (n_prey comes from video.n_prey)."""
+    from omegaconf import OmegaConf
+
+    from ppgail.config import compose
+
+    node = OmegaConf.to_container(compose([], root=tmp_path).identity, resolve=True)
+    conf = {k: v for k, v in node.items() if k not in ("enabled", "input", "report", "n_prey")}
+    assert conf == {k: v for k, v in DEFAULTS.items() if k != "n_prey"}
