@@ -353,3 +353,23 @@ def test_a_line_drawn_on_the_floor_is_no_compartment():
     # the strip along the drawn line is arena too (a fish crossing it is not cut)
     c = 0.18 * (st.arena_px[2] - x0)
     assert roi.region(np.array([x0 + c / 2]), np.array([y0 + c / 2]))[0] == 1
+
+
+def test_a_line_on_a_shaded_floor_is_no_compartment_either():
+    """Vignetting and a gradient make the corner behind the renderer's line 10-15 % darker
+    (or brighter) than the arena's median floor: compared with that median, the corner was
+    taken for a barrier compartment or, a few px outside the arena's box, dropped, and with it
+    every prey that swam there (tuning looks 1000, 1003, 1018, 1029: count MAE up to 0.8).
+    Across the line the floor is the same, and the corner joins the arena."""
+    st = Style.from_cfg({"width": 480, "height": 480, "glare": False, "vignette": 0.35,
+                         "gradient": 0.2, "gradient_angle": 5 * np.pi / 4, "texture": 0.0})
+    r = AquariumRenderer(st)
+    bg = np.clip(r.bg, 0, 255).astype(np.uint8)
+    x0, y0, x1, _ = st.arena_px
+    corner = bg[int(y0) + 6: int(y0) + 20, int(x0) + 6: int(x0) + 20]
+    inner = bg[int(y0) + 40: -int(y0) - 40, int(x0) + 40: -int(x0) - 40]
+    assert abs(float(np.median(corner)) / float(np.median(inner)) - 1) > 0.06   # the shading is real
+    roi = find_tank(bg, body_length=st.prey_length_px)
+    rep = roi.report()
+    assert rep["compartments"] == [] and len(rep["joined_to_arena"]) == 1
+    assert roi.region(np.array([x0 + 8.0]), np.array([y0 + 8.0]))[0] == 1     # inside the corner

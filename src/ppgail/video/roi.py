@@ -153,6 +153,23 @@ def _polygon(region: np.ndarray, eps_frac: float = 0.004) -> np.ndarray:
     return poly if len(poly) >= 3 else c[:, 0, :].astype(np.float64)
 
 
+def _across(lab: np.ndarray, j: int, arena_j: int, to_arena: np.ndarray, box, reach: float):
+    """The strips of component ``j`` and of the arena facing each other across the structure
+    between them: each one's pixels within the gap plus ``reach`` px of the other
+    (``to_arena``: every pixel's distance to the arena; ``box``: ``j``'s x, y, w, h)."""
+    mine = lab == j
+    gap = float(to_arena[mine].min())
+    near = mine & (to_arena <= gap + reach)
+    pad = int(np.ceil(gap + reach)) + 1
+    x, y, w, h = (int(v) for v in box)
+    y0, x0 = max(0, y - pad), max(0, x - pad)
+    sub = lab[y0: y + h + pad, x0: x + w + pad]
+    to_j = cv2.distanceTransform((sub != j).astype(np.uint8), cv2.DIST_L2, 3)
+    theirs = np.zeros_like(mine)
+    theirs[y0: y + h + pad, x0: x + w + pad] = (sub == arena_j) & (to_j <= gap + reach)
+    return near, theirs
+
+
 def find_tank(background: np.ndarray, body_length: float | None = None, min_compartment: float = 0.002,
               edge_k: float = 8.0, same_floor: float = 0.06, spread: np.ndarray | None = None,
               spread_min: float = 25.0, wall_reach: float = 2.0) -> Roi:
@@ -177,8 +194,11 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
     ghost of a fish that stayed in place for many of the sampled frames (a slow predator),
     not a wall: it stays inside, or the fish that swim over it later would be masked out.
     A compartment whose floor is
-    as bright as the arena's (within ``same_floor`` of it: a line drawn on the floor, not a
-    barrier one looks through) is joined to the arena (``joined_to_arena`` in the report).
+    as bright as the arena's just across the structure between them (within
+    ``same_floor``; the medians of the two strips within one body length beyond the gap, so
+    that vignetting and a gradient cancel: a line drawn on the floor, not a barrier one looks
+    through) is joined to the arena
+    (``joined_to_arena`` in the report).
     """
     g = np.asarray(background)
     if g.ndim == 3:
@@ -220,7 +240,7 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
     arena, arena_poly = region(arena_j)
     labels[arena > 0] = 1
     ax, ay, aw, ah = st[arena_j, :4]
-    arena_level = float(np.median(g[lab == arena_j]))
+    to_arena = cv2.distanceTransform((lab != arena_j).astype(np.uint8), cv2.DIST_L2, 3)
     comps, merged = [], []
     for j in np.argsort(-areas) + 1:
         small = st[j, cv2.CC_STAT_AREA] < min_compartment * st[arena_j, cv2.CC_STAT_AREA]
@@ -229,13 +249,19 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
         x, y, w, h = st[j, :4]
         if x == 0 or y == 0 or x + w >= W or y + h >= H:
             continue                                    # beyond the walls (touches the frame border)
-        if x < ax or y < ay or x + w > ax + 1.25 * aw or y + h > ay + 1.25 * ah:
+        # near the arena's box; both boxes end at the dilated structure, a few px either way
+        if x < ax - r or y < ay - r or x + w > ax + 1.25 * aw or y + h > ay + 1.25 * ah:
             continue
-        level = float(np.median(g[lab == j]))     # its own floor, away from the edges
-        same = abs(level - arena_level) < same_floor * arena_level
-        if small and not same:
-            continue                 # too small for a compartment (a small one of the same floor:
-        m, poly = region(j, grow2, disc)   # a corner cut off by a line, at a small frame size)
+        # its floor against the arena's just across the line or barrier between them, so that
+        # vignetting and a gradient cancel (a corner can be 10-15 % darker than the arena's
+        # median on such looks)
+        mine, theirs = _across(lab, j, arena_j, to_arena, (x, y, w, h), L)
+        level, ref = float(np.median(g[mine])), float(np.median(g[theirs]))
+        same = abs(level - ref) < same_floor * ref
+        if small and (not same or st[j, cv2.CC_STAT_AREA] < L * L):
+            continue                 # too small for a compartment (a small one of the same floor
+        m, poly = region(j, grow2, disc)   # that a fish fits in: a corner cut off by a line, at a
+        #                                    small frame size; not a sliver along a wall's edge)
         m &= (labels == 0)
         if len(comps) >= 253 or not m.any():
             continue
