@@ -231,6 +231,48 @@ def test_a_fish_hidden_for_ten_frames_is_interpolated_inside_its_identity(bounce
     assert (short[short["role"] == "prey"].groupby("frame").size().loc[30:39] == 3).all()
 
 
+def test_a_prey_hidden_by_the_predator_keeps_its_identity_and_rides_with_it(bounce):
+    """Prey A swims beside the predator, is hidden by it for 50 frames (frames 30-79) and
+    comes out beside it again under a new track id, far from where it went in. Prey C was
+    lost at frame 49 right where A comes out: by free motion alone (a spread growing with the
+    gap) C is the likelier owner. The predator is the carrier: A keeps its identity, and its
+    hidden frames are filled along the predator's track (offset interpolated). With
+    ``predator_reach_bl: 0`` the fragment goes to C and the 50 frames stay empty."""
+    video, _, bl = bounce
+    T = 120
+    t = np.arange(T, dtype=float)
+    pred = np.stack([20 + 1.5 * t, 40 + 0.5 * t], 1) * bl / 10
+    w = np.clip((t - 29) / (80 - 29), 0, 1)[:, None]
+    a_true = pred + (1 - w) * np.array([0.0, 1.0 * bl]) + w * np.array([0.0, 1.2 * bl])
+    rows = [("r", f, 0, "predator", *pred[f], 1.0) for f in range(T)]
+    rows += [("r", f, 1, "prey", *a_true[f], 1.0) for f in range(30)]
+    rows += [("r", f, 10, "prey", *a_true[f], 1.0) for f in range(80, T)]
+    rows += [("r", f, 2, "prey", 5.0 * bl, 30.0 * bl + 0.1 * f, 1.0) for f in range(T)]
+    c_end = a_true[80] + np.array([0.5 * bl, 0.0])
+    rows += [("r", f, 3, "prey", *(c_end + np.array([0.0, 0.05 * bl * (f - 49)])), 1.0) for f in range(50)]
+    tracks = _table(rows)
+    motion = {"n_prey": 3, "min_crops_per_identity": 10**6}
+    out, rep = identify_recording(tracks, video, motion, 0, bl, T)
+    prey = out[out["role"] == "prey"]
+    def owner(tab, f, xy):
+        r = tab[tab["frame"] == f]
+        return int(r["track_id"].to_numpy()[np.argmin(np.hypot(r["x"] - xy[0], r["y"] - xy[1]))])
+
+    first = owner(prey, 0, a_true[0])
+    a_rows = prey[prey["track_id"] == first].sort_values("frame")
+    assert a_rows["frame"].tolist() == list(range(T))                   # one identity, no gap
+    assert rep["under_predator"]["gaps_filled"] == 1 and rep["under_predator"]["rows_added"] == 50
+    hid = a_rows[a_rows["frame"].between(30, 79)]
+    assert hid["confidence"].isna().all()
+    err = np.hypot(hid["x"].to_numpy() - a_true[30:80, 0], hid["y"].to_numpy() - a_true[30:80, 1])
+    assert err.max() < 0.05 * bl
+    off, rep0 = identify_recording(tracks, video, {**motion, "predator_reach_bl": 0}, 0, bl, T)
+    p0 = off[off["role"] == "prey"]
+    assert owner(p0, 100, a_true[100]) != owner(p0, 0, a_true[0])      # A's late fragment went to C
+    assert rep0["under_predator"]["rows_added"] == 0
+    assert (p0.groupby("frame").size().loc[50:79] == 1).all()
+
+
 def test_animals_entering_are_flagged_and_bad_input_is_named(bounce, tmp_path):
     video, gt, bl = bounce
     late = gt[~((gt["track_id"] == 4) & (gt["frame"] < 50))]       # prey 4 swims in at frame 50
@@ -277,6 +319,7 @@ def test_identify_stage_writes_tracks_and_report(make_cfg, bounce, tmp_path):
     md = res.summary.read_text()
     assert "prey identities: **4**" in md and "held-out accuracy" in md
     assert "gaps inside identities interpolated (up to 15 frames): 0 (0 rows" in md
+    assert "hidden by the predator, filled along its track (within 3.0 body lengths, up to 300 frames): 0" in md
     # the stage takes the body length from the detections (a little off the render's): ~1 row off
     assert evaluate_tracks(tracks, gt, threshold=bl)["mean"]["prey"]["idf1"] > 0.99
     o = overlay.run(cfg)

@@ -31,3 +31,5 @@ min_confidence: 0.6           # assignments below this posterior are listed (and
 edge_frames: 30               # identities starting/ending further than this from the ends are flagged
 max_listed: 200               # entries per list in the report
 fill_gap: 15                  # interpolate gaps of up to this many frames inside an identity (occlusions, crossings); 0 = off
+predator_reach_bl: 3.0        # a prey that vanishes and reappears within this many body lengths of the predator's centre was hidden by it: matched and filled along the predator's track (0 = off; session 34)
+predator_gap: 300             # ... for hidden spells of up to this many frames

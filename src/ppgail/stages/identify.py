@@ -80,6 +80,9 @@ def write_report(report: dict, path: Path) -> tuple[Path, Path]:
                   f"- coverage per identity: min {min(cov):.3f}, mean {np.mean(cov):.3f}" if cov else "- no identities",
                   f"- low-confidence fragments: {r['low_confidence']['fragments']} ({r['low_confidence']['rows']} rows); "
                   f"unassigned: {r['unassigned']['fragments']} ({r['unassigned']['rows']} rows)",
+                  f"- hidden by the predator, filled along its track (within {r['under_predator']['reach_bl']} "
+                  f"body lengths, up to {r['under_predator']['max_gap']} frames): {r['under_predator']['gaps_filled']} "
+                  f"({r['under_predator']['rows_added']} rows, confidence NaN)",
                   f"- gaps inside identities interpolated (up to {r['gap_filling']['max_gap']} frames): "
                   f"{r['gap_filling']['gaps_filled']} ({r['gap_filling']['rows_added']} rows, confidence NaN)",
                   f"- entering/leaving flagged: {r['entering_leaving']['flag']}",

@@ -21,7 +21,11 @@ its video and
    overlapping in time never share an identity. Without enough global fragments the
    appearance term is left out (motion-only, marked in the report).
 
-5. fills the gaps inside each identity of up to ``fill_gap`` frames by linear interpolation
+5. fills the gaps inside each identity that begin and end beside the predator along the
+   predator's track (the prey was under it or hidden by it; up to ``predator_gap`` frames,
+   ``predator_reach_bl``); the assignment already expects such a prey to come out beside
+   the predator, however long it was hidden. Then it
+   fills the other gaps inside each identity of up to ``fill_gap`` frames by linear interpolation
    (``confidence`` NaN: not detected), as idtracker.ai interpolates its crossings: a prey
    swimming under the predator or in a tight crossing is not seen, but the identity knows
    where it went in and where it came out.
@@ -67,7 +71,7 @@ DEFAULTS: dict[str, Any] = {
     "accumulate_certainty": 0.8, "evidence_crops": 4, "appearance_weight": 1.0,
     "motion_sigma_bl": 0.5, "motion_sigma_growth": 0.3, "max_extrapolation": 10,
     "new_identity_cost": 12.0, "same_track_bonus": 2.0, "group_window": 3, "min_confidence": 0.6, "edge_frames": 30,
-    "max_listed": 200, "fill_gap": 15,
+    "max_listed": 200, "fill_gap": 15, "predator_reach_bl": 3.0, "predator_gap": 300,
 }
 
 
@@ -85,8 +89,11 @@ def options(node: dict | None) -> dict[str, Any]:
             raise IdentityError(f"identity.{k} must be > 0, got {o[k]!r}")
     if not 0 <= float(o["holdout"]) < 1:
         raise IdentityError(f"identity.holdout must be in [0, 1), got {o['holdout']!r}")
-    if int(o["fill_gap"]) < 0:
-        raise IdentityError(f"identity.fill_gap must be >= 0 (frames), got {o['fill_gap']!r}")
+    for k in ("fill_gap", "predator_gap"):
+        if int(o[k]) < 0:
+            raise IdentityError(f"identity.{k} must be >= 0 (frames), got {o[k]!r}")
+    if not float(o["predator_reach_bl"]) >= 0:
+        raise IdentityError(f"identity.predator_reach_bl must be >= 0 (body lengths), got {o['predator_reach_bl']!r}")
     if o["n_prey"] is not None and int(o["n_prey"]) < 1:
         raise IdentityError(f"identity.n_prey must be >= 1 or null, got {o['n_prey']!r}")
     return o
@@ -142,9 +149,11 @@ def identify_recording(tracks: pd.DataFrame, video, opts: dict, seed: int, body_
     finally:
         torch.set_num_threads(threads)
     anchor = _anchor(frag, gfs, n)
-    ident, conf = assign_fragments(T, anchor, app, o, body_length, n)
+    carrier = Carrier.of(pred)
+    ident, conf = assign_fragments(T, anchor, app, o, body_length, n, carrier)
     out, listing = _output(frag, T, ident, conf, pred, o)
     rep.update(listing)
+    out, rep["under_predator"] = _ride_with_predator(out, carrier, o, body_length)
     out, rep["gap_filling"] = _fill_identity_gaps(out, int(o["fill_gap"]))
     rep["identities"] = _coverage(out, n, tracks, o, rep)
     rep["seconds"] = round(time.perf_counter() - t0, 3)
@@ -257,8 +266,39 @@ def _anchor(frag, gfs, n) -> tuple[int, list[int]]:
     return f, [int(i) for i in length.loc[here].sort_values(ascending=False).index[:n]]
 
 
-def assign_fragments(T: pd.DataFrame, anchor, app, o, bl, n):
-    """Identity (0..n-1, -1 none) and confidence per fragment (positions in ``T``)."""
+class Carrier:
+    """The predator's track as positions at any frame (linear between its rows, NaN outside
+    them or across a gap of more than ``max_gap`` frames): where a prey that vanished beside
+    it has gone (under it, or hidden by it)."""
+
+    def __init__(self, frames: np.ndarray, xy: np.ndarray, max_gap: int = 5):
+        self.f, self.xy, self.max_gap = frames, xy, max_gap
+
+    @classmethod
+    def of(cls, pred: pd.DataFrame) -> Carrier | None:
+        if pred is None or pred.empty:
+            return None
+        p = pred.sort_values("frame").drop_duplicates("frame")
+        return cls(p["frame"].to_numpy(np.int64), p[["x", "y"]].to_numpy(float))
+
+    def at(self, frames) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(frames, float))
+        n = len(self.f)
+        i1 = np.minimum(np.searchsorted(self.f, t), n - 1)           # first row at or after t
+        i0 = np.where(self.f[i1] == t, i1, np.maximum(i1 - 1, 0))
+        ok = (self.f[i0] <= t) & (self.f[i1] >= t) & (self.f[i1] - self.f[i0] <= self.max_gap)
+        w = np.where(i1 > i0, (t - self.f[i0]) / np.maximum(self.f[i1] - self.f[i0], 1), 0.0)
+        xy = self.xy[i0] + w[:, None] * (self.xy[i1] - self.xy[i0])
+        return np.where(ok[:, None], xy, np.nan)
+
+
+def assign_fragments(T: pd.DataFrame, anchor, app, o, bl, n, carrier: Carrier | None = None):
+    """Identity (0..n-1, -1 none) and confidence per fragment (positions in ``T``).
+
+    With the predator's track (``carrier``), an identity whose last fragment ended within
+    ``predator_reach_bl`` body lengths of the predator may have ridden under it: its motion
+    cost is also computed for the prediction "still beside the predator, at the same offset"
+    (spread: the reach, not growing with the gap), and the lower cost counts."""
     F = len(T)
     ident = np.full(F, -1)
     conf = np.zeros(F)
@@ -271,8 +311,14 @@ def assign_fragments(T: pd.DataFrame, anchor, app, o, bl, n):
     s, e = T["start"].to_numpy(), T["end"].to_numpy()
     a = {"s": s, "e": e, "p0": T[["x0", "y0"]].to_numpy(float), "p1": T[["x1", "y1"]].to_numpy(float),
          "v0": T[["vx0", "vy0"]].to_numpy(float), "v1": T[["vx1", "vy1"]].to_numpy(float), "n": T["n"].to_numpy(),
-         "tid": T["track_id"].to_numpy()}
-    rev = {"s": -e, "e": -s, "p0": a["p1"], "p1": a["p0"], "v0": -a["v1"], "v1": -a["v0"], "n": a["n"], "tid": a["tid"]}
+         "tid": T["track_id"].to_numpy(), "sign": 1}
+    rev = {"s": -e, "e": -s, "p0": a["p1"], "p1": a["p0"], "v0": -a["v1"], "v1": -a["v0"], "n": a["n"],
+           "tid": a["tid"], "sign": -1}
+    reach = float(o["predator_reach_bl"]) * bl
+    for arr in (a, rev):      # the predator at each fragment's two ends (NaN: none, or reach 0)
+        for end, key in (("s", "c0"), ("e", "c1")):
+            arr[key] = (carrier.at(arr["sign"] * arr[end]) if carrier is not None and reach > 0
+                        else np.full((F, 2), np.nan))
     fwd = [i for i in np.lexsort((-a["n"], s)) if ident[i] < 0 and s[i] > t_anchor]
     bwd = [i for i in np.lexsort((-a["n"], -e)) if ident[i] < 0 and s[i] <= t_anchor]
     for order, arr in ((fwd, a), (bwd, rev)):
@@ -283,6 +329,9 @@ def assign_fragments(T: pd.DataFrame, anchor, app, o, bl, n):
 def _sweep(order, a, ident, conf, busy, app, o, bl, n):
     s, e = a["s"], a["e"]
     sig0, sig1 = float(o["motion_sigma_bl"]) * bl, float(o["motion_sigma_growth"]) * bl
+    reach = float(o["predator_reach_bl"]) * bl
+    off1 = a["p1"] - a["c1"]                        # offset from the predator where j ended
+    rode = np.hypot(*off1.T) <= reach               # NaN (no predator there) compares False
     pending = list(order)
     while pending:
         group = [pending[0]]
@@ -307,6 +356,11 @@ def _sweep(order, a, ident, conf, busy, app, o, bl, n):
                     sig = sig0 + sig1 * gap
                     d2 = float(((p - a["p0"][f]) ** 2).sum())
                     m = 0.5 * d2 / sig**2 + 2 * np.log(sig / bl)
+                    if rode[j] and gap > 1 and np.isfinite(a["c0"][f]).all():
+                        # hidden by the predator: it comes out beside it, the offset kept
+                        d2c = float(((a["c0"][f] + off1[j] - a["p0"][f]) ** 2).sum())
+                        sc = sig0 + reach
+                        m = min(m, 0.5 * d2c / sc**2 + 2 * np.log(sc / bl))
                     if a["tid"][j] == a["tid"][f] and gap <= int(o["group_window"]):
                         m -= float(o["same_track_bonus"])    # the tracker linked them
                 else:
@@ -347,6 +401,41 @@ def _output(frag, T, ident, conf, pred, o):
         "unassigned": {"fragments": len(un), "rows": int(sum(u["rows"] for u in un)), "list": un[:mx]},
         "low_confidence": {"threshold": float(o["min_confidence"]), "fragments": len(low),
                            "rows": int(sum(u["rows"] for u in low)), "list": low[:mx]}}
+
+
+def _ride_with_predator(out: pd.DataFrame, carrier: Carrier | None, o: dict, bl: float):
+    """Step 5a: a gap of 2 to ``predator_gap`` frames inside a prey identity that begins and
+    ends within ``predator_reach_bl`` body lengths of the predator is filled along the
+    predator's track, the prey's offset from it interpolated between the two ends (the prey
+    was under the predator or hidden by it; ``confidence`` NaN). Gaps at the ends of the
+    video are left open: a prey may also have been eaten."""
+    reach, max_gap = float(o["predator_reach_bl"]) * bl, int(o["predator_gap"])
+    rep = {"reach_bl": float(o["predator_reach_bl"]), "max_gap": max_gap, "gaps_filled": 0, "rows_added": 0}
+    if carrier is None or reach <= 0 or max_gap < 2:
+        return out, rep
+    is_prey = out["role"].astype(str) == "prey"
+    new = []
+    for k, g in out[is_prey].sort_values("frame", kind="stable").groupby("track_id"):
+        f, xy = g["frame"].to_numpy(), g[["x", "y"]].to_numpy(float)
+        for i in np.flatnonzero((np.diff(f) > 1) & (np.diff(f) <= max_gap + 1)):
+            fa, fb = int(f[i]), int(f[i + 1])
+            span = np.arange(fa, fb + 1)
+            c = carrier.at(span)
+            if not np.isfinite(c).all():
+                continue                                   # the predator itself was lost meanwhile
+            oa, ob = xy[i] - c[0], xy[i + 1] - c[-1]
+            if np.hypot(*oa) > reach or np.hypot(*ob) > reach:
+                continue
+            w = ((span[1:-1] - fa) / (fb - fa))[:, None]
+            p = c[1:-1] + (1 - w) * oa + w * ob
+            r = g.iloc[i]
+            new.append(pd.DataFrame({"recording": r["recording"], "frame": span[1:-1], "track_id": k,
+                                     "role": r["role"], "x": p[:, 0], "y": p[:, 1], "confidence": np.nan}))
+            rep["gaps_filled"] += 1
+            rep["rows_added"] += len(p)
+    if new:
+        out = pd.concat([out, *new], ignore_index=True).sort_values(["frame", "track_id"], kind="stable")
+    return out.reset_index(drop=True), rep
 
 
 def _fill_identity_gaps(out: pd.DataFrame, max_gap: int) -> tuple[pd.DataFrame, dict]:
