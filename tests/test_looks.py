@@ -321,6 +321,28 @@ def test_a_pale_individual_in_specks_is_one_fish_and_a_lone_speck_is_none():
     assert len(detect(frame(pale=[(60, 60)], body=175), merge_fragments=False)["cx"]) == 0
 
 
+def test_a_pale_fish_that_clears_the_threshold_in_a_few_pixels_is_grown_from_them():
+    """A pale individual whose darkest pixels clear the threshold in only 2-6 px, fewer than
+    a piece (``piece_min_frac`` x a prey area): those specks used to be dropped before the
+    faint-fish growth, and the fish was lost for as long as it stayed that pale (tuning look
+    1005: a fish at 95 grey levels against a threshold of 86.5, 53 frames). They now seed the
+    hysteresis; a speck with no fish-sized body around it is still nothing."""
+    from ppgail.video.detectors.calibrate import Calibration
+    from ppgail.video.detectors.threshold import ThresholdDetector
+
+    L, W = 16.0, 4.0
+    img = np.full((120, 200), 200, np.uint8)
+    cv2.ellipse(img, ((60, 60), (L, W), 0), 175, -1)           # the pale body: ink 25
+    img[60, 59:62] = 150                                          # its darkest 3 px: ink 50
+    img[30, 150:152] = 150                                        # a lone 2-px speck in the open
+    area = float(np.pi / 4 * L * W)
+    cal = Calibration(threshold=40, prey_area=area, prey_length=L + 1, prey_width=W + 1, predator_area=None,
+                      predator_width=None, contrast=120)     # hysteresis level 20; a piece >= 5 px
+    d = ThresholdDetector(np.full((120, 200), 200, np.uint8), cal, {}).detect(img)
+    assert len(d["cx"]) == 1 and d["cx"][0] == pytest.approx(60, abs=1) and d["cy"][0] == pytest.approx(60, abs=1)
+    assert d["area"][0] > 0.5 * area
+
+
 def test_detect_stage_reports_what_it_decided(tmp_path, make_cfg):
     """reports/detect.json says the polarity (with both scores), threshold, shadow rejection
     and the tank ROI the threshold detector found, per recording."""

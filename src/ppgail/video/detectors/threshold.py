@@ -30,8 +30,9 @@ For top-down footage of fish on a tank floor (thesis §3.1), dark-on-light or li
    other's axis within 0.75 prey lengths (a body cut by a lighter marking) are one prey, and
    so are two halves under one prey area each within 0.6 prey lengths along the body (a large
    individual that step 5 split in two). Specks below the noise floor are grown by hysteresis
-   into faint fish where they can be (a pale individual, ``ppgail.video.detectors.pieces``);
-   the rest may join a neighbour along its axis and are dropped otherwise.
+   into faint fish where they can be (a pale individual, ``ppgail.video.detectors.pieces``),
+   down to a single pixel above the threshold; those of at least ``piece_min_frac`` prey areas
+   that grow no fish may join a neighbour along its axis, and the rest are dropped.
 
 Sizes (prey area, length and width, predator area and width) are calibrated from the
 sampled frames unless given in the config.
@@ -93,10 +94,11 @@ class ThresholdDetector:
         pred_min = None
         if cal.predator_area is not None and self.kernel is not None:
             pred_min = max(float(o.get("predator_min_ratio", 4.0)) * cal.prey_area, 0.45 * cal.predator_area)
-        pred_cands, blobs, pieces = [], [], []  # blobs, pieces: (bool crop mask, x, y)
+        pred_cands, blobs, pieces, seeds = [], [], [], []  # (bool crop mask, x, y)
+        grow = bool(o.get("merge_fragments", True))
         for c in contours:
             x, y, w, h = cv2.boundingRect(c)
-            if w * h < floor:
+            if not grow and w * h < floor:
                 continue
             sub = np.zeros((h, w), np.uint8)
             cv2.drawContours(sub, [c], -1, 1, -1, offset=(-x, -y))
@@ -105,6 +107,8 @@ class ThresholdDetector:
             if a < self.min_area:
                 if a >= floor:      # too small to be a fish alone; maybe a piece of one (step 6)
                     pieces.append((sub, x, y))
+                elif a > 0 and grow:   # below a piece: only a seed a faint fish may grow from
+                    seeds.append((sub, x, y))
                 continue
             if pred_min is not None and a >= pred_min:
                 found = split_predator(sub, x, y, d, blobs, cal, o, self.kernel, self.min_area)
@@ -114,12 +118,14 @@ class ThresholdDetector:
             blobs.append((sub, x, y))
         for sub, x, y in blobs:
             add_prey(out, sub, x, y, d[y:y + sub.shape[0], x:x + sub.shape[1]], cal, o, self._prev)
-        if pieces:
+        if pieces or seeds:
             low = max(float(o.get("faint_fraction", 0.5)) * cal.threshold, 1.5 * (cal.shadow_level or 0.0))
-            faint, pieces = grow_faint(d, mask, pieces, low, cal.prey_area, cal.prey_length, self.min_area,
-                                       float(o.get("min_elongation", 1.3)))
+            faint, rest = grow_faint(d, mask, pieces + seeds, low, cal.prey_area, cal.prey_length, self.min_area,
+                                     float(o.get("min_elongation", 1.3)))
             for c, ang, ln, a, box in faint:
                 add_detection(out, 0, c, ang, ln, a, 0.5, box)
+            was_piece = {id(q[0]) for q in pieces}
+            pieces = [p for p in rest if id(p[0]) in was_piece]     # a seed that grew nothing is noise
         for sub, x, y in pieces:
             ys, xs = np.nonzero(sub)
             c, ang, ln, _ = shape_of(np.stack([xs + x, ys + y], 1).astype(float), d[y + ys, x + xs].astype(float))
