@@ -395,3 +395,31 @@ def test_a_line_on_a_shaded_floor_is_no_compartment_either():
     rep = roi.report()
     assert rep["compartments"] == [] and len(rep["joined_to_arena"]) == 1
     assert roi.region(np.array([x0 + 8.0]), np.array([y0 + 8.0]))[0] == 1     # inside the corner
+
+
+def test_a_few_fish_among_many_noise_specks_still_set_the_threshold():
+    """Eight fish in 12 sampled frames give ~100 blobs; noise specks and glare give 1500. The
+    fish were under the 10 % share the fish/noise split needed, so every blob counted as a
+    fish and the threshold fell to the noise (tuning look 1001 at 8 prey: 14 against a fish
+    peak of ~140, 22 detections per frame). A small group far apart is now a split; a small
+    group that is not far apart is still none."""
+    from ppgail.video.detectors.calibrate import fish_threshold, two_groups
+
+    rng = np.random.default_rng(0)
+    noise = rng.lognormal(np.log(10.0), 0.15, 1500)
+    fish = rng.lognormal(np.log(140.0), 0.2, 100)
+    split = two_groups(np.r_[noise, fish])
+    assert split is not None and 20 < split < 100
+    assert two_groups(np.r_[noise, rng.lognormal(np.log(18.0), 0.1, 100)]) is None   # 1.8x apart, 6 %
+    assert two_groups(np.r_[noise, fish[:5]]) is None                                  # five blobs are no group
+    # the threshold from frames: 8 fish of peak 140 (100 px) among specks of 10 (4 px) each frame
+    frames = []
+    for _ in range(12):
+        d = np.zeros((400, 400), np.uint8)
+        for x, y in rng.integers(10, 390, (130, 2)):
+            d[y:y + 2, x:x + 2] = 10
+        for x, y in rng.integers(20, 370, (8, 2)):
+            cv2.ellipse(d, ((int(x), int(y)), (20, 6), 0), 140, -1)
+        frames.append(d)
+    res = fish_threshold(frames, 8.0, 0.5, 0.05 * 400 * 400)
+    assert res["threshold"] == pytest.approx(70.0) and res["shadow_level"] == pytest.approx(10.0)

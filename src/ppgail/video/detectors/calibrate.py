@@ -66,9 +66,13 @@ def polarity_score(diffs: list[np.ndarray], floor: float, max_area: float) -> fl
     return float((p - floor).sum() / max(len(diffs), 1))
 
 
-def two_groups(peaks: np.ndarray, min_ratio: float = 1.6, min_share: float = 0.1) -> float | None:
+def two_groups(peaks: np.ndarray, min_ratio: float = 1.6, min_share: float = 0.1,
+               few: int = 8, far_ratio: float = 4.0) -> float | None:
     """The split value between a low (shadow/noise) and a high (fish) group of blob peaks, or
-    ``None`` when the peaks do not form two clearly separate groups (Otsu on log peaks)."""
+    ``None`` when the peaks do not form two clearly separate groups (Otsu on log peaks): each
+    group must hold ``min_share`` of the blobs with medians ``min_ratio`` apart, or, when one
+    group is smaller (a few fish among many noise specks), at least ``few`` blobs with medians
+    ``far_ratio`` apart (tuning look 1001 at 8 prey: 125 fish blobs, 7.5 %, 12.7x apart)."""
     if len(peaks) < 8:
         return None
     lp = np.sort(np.log(np.maximum(peaks, 1e-3)))
@@ -79,7 +83,8 @@ def two_groups(peaks: np.ndarray, min_ratio: float = 1.6, min_share: float = 0.1
     between = k * (n - k) * (m1 - m0) ** 2
     i = int(np.argmax(between))
     lo, hi = lp[: i + 1], lp[i + 1:]
-    if min(len(lo), len(hi)) < min_share * n or np.exp(np.median(hi) - np.median(lo)) < min_ratio:
+    small, ratio = min(len(lo), len(hi)), float(np.exp(np.median(hi) - np.median(lo)))
+    if not ((small >= min_share * n and ratio >= min_ratio) or (small >= few and ratio >= far_ratio)):
         return None
     return float(np.exp(0.5 * (lo[-1] + hi[0])))
 
