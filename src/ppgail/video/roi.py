@@ -256,6 +256,8 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
         # vignetting and a gradient cancel (a corner can be 10-15 % darker than the arena's
         # median on such looks)
         mine, theirs = _across(lab, j, arena_j, to_arena, (x, y, w, h), L)
+        if not (mine.any() and theirs.any()):   # no arena within reach: the whole regions
+            mine, theirs = lab == j, lab == arena_j
         level, ref = float(np.median(g[mine])), float(np.median(g[theirs]))
         same = abs(level - ref) < same_floor * ref
         if small and (not same or st[j, cv2.CC_STAT_AREA] < L * L):
