@@ -283,12 +283,11 @@ class Carrier:
 
     def at(self, frames) -> np.ndarray:
         t = np.atleast_1d(np.asarray(frames, float))
-        n = len(self.f)
-        i1 = np.minimum(np.searchsorted(self.f, t), n - 1)           # first row at or after t
-        i0 = np.where(self.f[i1] == t, i1, np.maximum(i1 - 1, 0))
-        ok = (self.f[i0] <= t) & (self.f[i1] >= t) & (self.f[i1] - self.f[i0] <= self.max_gap)
-        w = np.where(i1 > i0, (t - self.f[i0]) / np.maximum(self.f[i1] - self.f[i0], 1), 0.0)
-        xy = self.xy[i0] + w[:, None] * (self.xy[i1] - self.xy[i0])
+        f = self.f
+        i = np.clip(np.searchsorted(f, t, side="right"), 1, max(len(f) - 1, 1))   # the row after t
+        inside = (t > f[0]) & (t < f[-1]) & (f[np.minimum(i, len(f) - 1)] - f[i - 1] <= self.max_gap)
+        ok = np.isin(t, f) | inside
+        xy = np.stack([np.interp(t, f, self.xy[:, k]) for k in (0, 1)], 1)
         return np.where(ok[:, None], xy, np.nan)
 
 

@@ -252,6 +252,8 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
         # near the arena's box; both boxes end at the dilated structure, a few px either way
         if x < ax - r or y < ay - r or x + w > ax + 1.25 * aw or y + h > ay + 1.25 * ah:
             continue
+        if small and st[j, cv2.CC_STAT_AREA] < L * L:
+            continue                 # no fish fits in it (a sliver along a wall's edge)
         # its floor against the arena's just across the line or barrier between them, so that
         # vignetting and a gradient cancel (a corner can be 10-15 % darker than the arena's
         # median on such looks)
@@ -260,10 +262,9 @@ def find_tank(background: np.ndarray, body_length: float | None = None, min_comp
             mine, theirs = lab == j, lab == arena_j
         level, ref = float(np.median(g[mine])), float(np.median(g[theirs]))
         same = abs(level - ref) < same_floor * ref
-        if small and (not same or st[j, cv2.CC_STAT_AREA] < L * L):
-            continue                 # too small for a compartment (a small one of the same floor
-        m, poly = region(j, grow2, disc)   # that a fish fits in: a corner cut off by a line, at a
-        #                                    small frame size; not a sliver along a wall's edge)
+        if small and not same:
+            continue                 # too small for a compartment (a small one of the same floor:
+        m, poly = region(j, grow2, disc)   # a corner cut off by a line, at a small frame size)
         m &= (labels == 0)
         if len(comps) >= 253 or not m.any():
             continue

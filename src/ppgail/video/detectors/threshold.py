@@ -90,12 +90,12 @@ class ThresholdDetector:
         _, mask = cv2.threshold(d, cal.threshold, 1, cv2.THRESH_BINARY)
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         out = {k: [] for k in ("cls", "box", "cx", "cy", "conf", "angle", "length", "area", "piece")}
-        floor = float(o.get("piece_min_frac", 0.1)) * cal.prey_area if o.get("merge_fragments", True) else self.min_area
+        grow = bool(o.get("merge_fragments", True))
+        floor = float(o.get("piece_min_frac", 0.1)) * cal.prey_area if grow else self.min_area
         pred_min = None
         if cal.predator_area is not None and self.kernel is not None:
             pred_min = max(float(o.get("predator_min_ratio", 4.0)) * cal.prey_area, 0.45 * cal.predator_area)
         pred_cands, blobs, pieces, seeds = [], [], [], []  # (bool crop mask, x, y)
-        grow = bool(o.get("merge_fragments", True))
         for c in contours:
             x, y, w, h = cv2.boundingRect(c)
             if not grow and w * h < floor:
@@ -124,8 +124,7 @@ class ThresholdDetector:
                                      float(o.get("min_elongation", 1.3)))
             for c, ang, ln, a, box in faint:
                 add_detection(out, 0, c, ang, ln, a, 0.5, box)
-            was_piece = {id(q[0]) for q in pieces}
-            pieces = [p for p in rest if id(p[0]) in was_piece]     # a seed that grew nothing is noise
+            pieces = [p for p in rest if int(p[0].sum()) >= floor]   # a seed that grew nothing is noise
         for sub, x, y in pieces:
             ys, xs = np.nonzero(sub)
             c, ang, ln, _ = shape_of(np.stack([xs + x, ys + y], 1).astype(float), d[y + ys, x + xs].astype(float))
