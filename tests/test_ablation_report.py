@@ -86,3 +86,42 @@ def test_no_evaluated_run_is_an_error_that_says_what_to_run(tmp_path):
         ablation.summary(df)
     with pytest.raises(SystemExit, match="no GAIL run with long-horizon metrics"):
         ablation.main(["--store", uri, "--out", str(tmp_path / "x.png")])
+
+
+def _evaluated(d, pursuit, goal_met):
+    """A minimal evaluate output directory: the tables ppgail.analysis.long_horizon writes."""
+    import pandas as pd
+
+    d.mkdir(parents=True)
+    srcs = ["expert", "bc", "bc_start", "gail_best", "gail_last", "random"]
+    pd.DataFrame({"source": srcs, "pursuit_alignment_mean": [0.65, 0.6, 0.62, pursuit, pursuit, 0.05],
+                  "contact_rate": [0.05] * 6}).to_csv(d / "long_horizon_summary.csv", index=False)
+    pd.DataFrame({"source": srcs, "metric": "polarization", "mean": 0.6, "std": 0.2, "in_band": 0.7,
+                  "se": 0.01}).to_csv(d / "long_horizon.csv", index=False)
+    g = [{"source": s, "criterion": "goal", "value": None, "expert": None, "limit": 1, "ratio": 0.9,
+          "met": m, "base_met": True, "verdict": "same"}
+         for s, m in (("bc", True), ("bc_start", True), ("gail_best", goal_met), ("gail_last", goal_met))]
+    pd.DataFrame(g).to_csv(d / "long_horizon_goal.csv", index=False)
+    return d
+
+
+def test_runs_evaluated_without_mlflow_are_read_from_their_directories(tmp_path):
+    a = _evaluated(tmp_path / "es34", 0.5, False)
+    b = _evaluated(tmp_path / "es35", 0.7, True)
+    df = ablation.collect_dirs([f"es/chase_noise@34={a}", f"es/chase_noise@35={b}"])
+    assert set(df.config) == {"es/chase_noise"} and set(df.seed) == {34, 35}
+    tab = ablation.summary(df)
+    assert tab.loc[("es/chase_noise last", "mean"), "pursuit_alignment_mean"] == pytest.approx(0.6)
+    assert tab.loc[("es/chase_noise last", "mean"), "goal_met"] == pytest.approx(0.5)  # a share of seeds
+    assert tab.loc[("bc_start", "34"), "pursuit_alignment_mean"] == pytest.approx(0.62)  # a reference row
+    assert tab.loc[("expert", "35"), "polarization_mean"] == pytest.approx(0.6)
+    assert "whole goal met" in ablation.markdown(tab)
+    out = tmp_path / "abl.png"
+    ablation.main(["--evaluated", f"es/chase_noise@34={a}", "--out", str(out)])
+    assert out.stat().st_size > 10_000
+    with pytest.raises(ValueError, match="expected CONFIG@SEED=DIR"):
+        ablation.collect_dirs([f"es/chase_noise={a}"])
+    with pytest.raises(SystemExit, match="nowhere: no long_horizon.csv"):
+        ablation.main(["--evaluated", f"es@1={tmp_path / 'nowhere'}", "--out", str(out)])
+    with pytest.raises(SystemExit):  # neither --store nor --evaluated
+        ablation.main(["--out", str(out)])

@@ -179,6 +179,14 @@ def test_long_horizon_with_bc_and_bad_radius(root, trained):
     assert out.metrics["final/long/bc/nearest_prey_distance_mean_band_ratio"] == pytest.approx(
         float(twin[("bc", "nearest_prey_distance_mean")]))
     assert (root / "lh" / "long_paired.png").stat().st_size > 0
+    # read back from the directory (runs evaluated with tracker=none), the logged metrics return
+    back = long_horizon.read_metrics(root / "lh")
+    logged = {k: v for k, v in out.metrics.items() if k.startswith(("final/long/", "final/goal/", "final/sustained/"))
+              and k not in ("final/long/horizon", "final/long/threat_radius", "final/long/contact_distance")}
+    assert set(back) == set(logged)
+    assert all(back[k] == pytest.approx(v, rel=1e-4, abs=1e-9, nan_ok=True) for k, v in logged.items())
+    with pytest.raises(FileNotFoundError, match="no long_horizon.csv"):
+        long_horizon.read_metrics(root)
     # snapshots are judged as the sources: one with last.pt's weights scores as gail_last,
     # one with BC's as bc (the same starts, noise draws, bands and splits); last.pt closes
     goals = pd.read_csv(root / "lh" / "long_horizon_goal.csv")

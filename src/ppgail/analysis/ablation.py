@@ -7,11 +7,20 @@ as ``final/long/<source>/<metric>`` (``ppgail.analysis.long_horizon``; sources `
 ``gail_best``, ``gail_last``, ``bc``, ``random``). This module collects those metrics from one
 or more stores into one long table (one row per run x source x metric), labels each run by
 its configuration (trainer, lever, critic input) and seed, and draws one panel per metric:
-every configuration's value per seed (points) and mean (bar), the expert and BC (means over
-the seeds present) as reference lines; the table gives each seed next to its own expert. Runs without long-horizon metrics are listed and skipped, never silently dropped.
+every configuration's value per seed (points) and mean (bar), the expert, BC and BC with the set
+noise (``bc_start``; means over the seeds present) as reference lines; the table gives each seed
+next to its own expert, and the last column says whether the source met the whole chase goal
+(``final/goal/<source>/goal_met``, :mod:`ppgail.analysis.goal`; a mean row gives the share of
+seeds). Runs without long-horizon metrics are listed and skipped, never silently dropped.
 
     python -m ppgail.analysis.ablation --store sqlite:///outputs/mlflow.db \
         --out docs/img/chase_ablation.png --table docs/chase_ablation.md
+
+Runs evaluated without MLflow (``tracker=none``, e.g. on a cluster) are read from their
+evaluate output directories instead, labelled on the command line (``CONFIG@SEED=DIR``):
+
+    python -m ppgail.analysis.ablation --out chase_ablation.png \
+        --evaluated ppo/chase_noise@34=<evaluate dir> --evaluated es/chase_noise@34=<...>
 """
 
 from __future__ import annotations
@@ -32,9 +41,17 @@ METRICS = (
     ("prey_nn_distance_mean", "prey nearest-neighbour distance"),   # the school's spacing
     ("prey/feat_sinkhorn_mean", "prey feat. Sinkhorn"),
     ("predator/feat_sinkhorn_mean", "predator feat. Sinkhorn"),
+    ("goal_met", "whole goal met"),                                 # final/goal/<source>/goal_met
 )
 POLICY_SOURCES = ("gail_best", "gail_last")
-REFERENCES = ("expert", "bc", "random")
+REFERENCES = ("expert", "bc", "bc_start", "random")
+
+
+def metric_value(m: dict, source: str, key: str) -> float | None:
+    """The value of ``key`` (:data:`METRICS`) for ``source`` among a run's metrics ``m``."""
+    if key == "goal_met":
+        return m.get(f"final/goal/{source}/goal_met")
+    return m.get(f"final/long/{source}/{key}")
 
 
 def run_label(tags: dict, params: dict) -> str:
@@ -99,17 +116,43 @@ def collect(stores: list[str], sweep: str | None = None,
         if not have:
             skipped.append(r.info.run_name or r.info.run_id)
             continue
-        for src in POLICY_SOURCES + REFERENCES:
-            for key, _ in METRICS:
-                v = m.get(f"final/long/{src}/{key}")
-                if v is not None:
-                    rows.append({"store": uri, "run": r.info.run_name or r.info.run_id,
-                                 "config": (run_label(tags, params) if label == "config"
-                                            else name_label(r.info.run_name or r.info.run_id)),
-                                 "seed": int(float(params.get("seed", -1))),
-                                 "source": src, "metric": key, "value": float(v)})
-    cols = ["store", "run", "config", "seed", "source", "metric", "value"]
-    return pd.DataFrame(rows, columns=cols), skipped
+        name = r.info.run_name or r.info.run_id
+        rows += metric_rows(m, uri, name, run_label(tags, params) if label == "config" else name_label(name),
+                            int(float(params.get("seed", -1))))
+    return pd.DataFrame(rows, columns=COLUMNS), skipped
+
+
+COLUMNS = ["store", "run", "config", "seed", "source", "metric", "value"]
+
+
+def metric_rows(m: dict, store: str, run: str, config: str, seed: int) -> list[dict]:
+    """The long table's rows (:data:`COLUMNS`) of one run's metrics ``m``."""
+    rows = []
+    for src in POLICY_SOURCES + REFERENCES:
+        for key, _ in METRICS:
+            v = metric_value(m, src, key)
+            if v is not None:
+                rows.append({"store": store, "run": run, "config": config, "seed": seed,
+                             "source": src, "metric": key, "value": float(v)})
+    return rows
+
+
+def collect_dirs(specs: list[str]) -> pd.DataFrame:
+    """The long table of evaluate output directories, each given as ``CONFIG@SEED=DIR``
+    (``ppo/chase_noise@34=outputs/eval/ppo34``): the configuration label and seed come from
+    the argument, the metrics from the directory's tables
+    (:func:`ppgail.analysis.long_horizon.read_metrics`). Errors name the argument."""
+    from ppgail.analysis.long_horizon import read_metrics
+
+    rows = []
+    for spec in specs:
+        head, sep, directory = spec.partition("=")
+        config, at, seed = head.rpartition("@")
+        if not sep or not at or not config or not directory or not seed.lstrip("-").isdigit():
+            raise ValueError(f"--evaluated {spec!r}: expected CONFIG@SEED=DIR, e.g. "
+                             f"ppo/chase_noise@34=outputs/eval/ppo34")
+        rows += metric_rows(read_metrics(directory), "dir", f"{config}-s{seed}", config, int(seed))
+    return pd.DataFrame(rows, columns=COLUMNS)
 
 
 def disambiguate(df: pd.DataFrame) -> pd.DataFrame:
@@ -183,7 +226,7 @@ def figure(df: pd.DataFrame):
                         errorbar=None, alpha=0.45, palette={"best": "#9ecae1", "last": "#1f77b4"})
             sns.stripplot(data=sub, x="config", y="value", hue="source", order=order, ax=ax,
                           dodge=True, palette={"best": "#3182bd", "last": "#08306b"}, legend=False, size=5)
-        for ref in ("expert", "bc"):
+        for ref in ("expert", "bc", "bc_start"):
             v = df[(df["source"] == ref) & (df["metric"] == key)].drop_duplicates("seed")["value"]
             if len(v):
                 ax.axhline(float(v.mean()), color=source_color(ref), ls="--", lw=1.5, label=ref)
@@ -206,7 +249,9 @@ def figure(df: pd.DataFrame):
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--store", action="append", required=True, help="MLflow tracking URI (repeatable)")
+    p.add_argument("--store", action="append", default=[], help="MLflow tracking URI (repeatable)")
+    p.add_argument("--evaluated", action="append", default=[], metavar="CONFIG@SEED=DIR",
+                   help="an evaluate output directory of a run evaluated without MLflow (repeatable)")
     p.add_argument("--sweep", default=None, help="only runs tagged with this sweep name")
     p.add_argument("--runs", default=None, help="only runs whose name matches this regular expression")
     p.add_argument("--label", choices=("config", "run"), default="config",
@@ -217,9 +262,16 @@ def main(argv: list[str] | None = None) -> None:
     a = p.parse_args(argv)
     from ppgail.analysis.style import save_figure
 
-    df, skipped = collect(a.store, a.sweep, a.runs, a.label)
+    if not a.store and not a.evaluated:
+        p.error("give at least one --store or --evaluated")
+    df, skipped = collect(a.store, a.sweep, a.runs, a.label) if a.store else (pd.DataFrame(columns=COLUMNS), [])
     if skipped:
         print(f"[ablation] no long-horizon metrics (evaluate not run) in: {', '.join(sorted(skipped))}")
+    if a.evaluated:
+        try:
+            df = pd.concat([d for d in (df, collect_dirs(a.evaluated)) if not d.empty], ignore_index=True)
+        except (ValueError, FileNotFoundError) as err:
+            raise SystemExit(f"[ablation] {err}") from err
     if df.empty:
         raise SystemExit(f"[ablation] no GAIL run with long-horizon metrics in {a.store}")
     md = markdown(summary(df))

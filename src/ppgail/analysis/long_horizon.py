@@ -62,6 +62,61 @@ class HorizonError(ValueError):
     """The expert reference cannot provide the requested horizon."""
 
 
+
+TABLES = ("long_horizon.csv", "long_horizon_summary.csv", "long_horizon_features.csv",
+          "long_horizon_paired.csv", "long_horizon_chase.csv", "long_horizon_goal.csv",
+          "long_horizon_sustained.csv")
+
+
+def table_metrics(tables: dict[str, pd.DataFrame]) -> dict[str, float]:
+    """The metrics :func:`report` logs (``final/long/<source>/...``, ``final/goal/...``,
+    ``final/sustained/...``) from its tables, keyed by the file each is written to
+    (:data:`TABLES`; a missing or empty table adds nothing). One function for both ways in:
+    the evaluate stage logging into MLflow, and :func:`read_metrics` reading an evaluate
+    output directory back (``ppgail.analysis.ablation --evaluated``)."""
+    def t(name):
+        df = tables.get(name)
+        return df if df is not None else pd.DataFrame()
+
+    m = {}
+    for r in t("long_horizon.csv").itertuples():
+        for f in ("mean", "std", "in_band", "se"):
+            m[f"final/long/{r.source}/{r.metric}_{f}"] = float(getattr(r, f))
+    for r in t("long_horizon_summary.csv").to_dict("records"):
+        m.update({f"final/long/{r['source']}/{k}": float(v) for k, v in r.items() if k != "source"})
+    for r in t("long_horizon_features.csv").itertuples():
+        for f in ("mean", "std", "in_band"):
+            m[f"final/long/{r.source}/{r.role}/{r.distance}_{f}"] = float(getattr(r, f))
+    for r in t("long_horizon_paired.csv").itertuples():
+        for f in ("gain", "gain_lo", "gain_hi", "delta"):
+            m[f"final/long/{r.source}/{r.metric}_{f}"] = float(getattr(r, f))
+    for r in t("long_horizon_chase.csv").itertuples():
+        m[f"final/long/{r.source}/{r.metric}_band_ratio"] = float(r.ratio)
+    for r in t("long_horizon_goal.csv").itertuples():
+        m[f"final/goal/{r.source}/{r.criterion}_met"] = float(r.met)
+        m[f"final/goal/{r.source}/{r.criterion}_ratio"] = float(r.ratio)
+    sus = t("long_horizon_sustained.csv")
+    if not sus.empty:
+        m["final/sustained/points"] = float(sus.generation.nunique())
+        m.update({f"final/sustained/{c}_share": v for c, v in goal.sustained_shares(sus).items()})
+    return m
+
+
+def read_metrics(directory) -> dict[str, float]:
+    """:func:`table_metrics` of the tables an evaluate stage wrote to ``directory``
+    (``paths.evaluate``), for runs evaluated without MLflow (``tracker=none``): the finite
+    values, as :class:`ppgail.analysis.report.Outputs` logs them. An error names the directory
+    when it holds no ``long_horizon.csv``."""
+    from pathlib import Path
+
+    d = Path(directory)
+    if not (d / "long_horizon.csv").is_file():
+        raise FileNotFoundError(f"{d}: no long_horizon.csv (run the evaluate stage with its "
+                                f"long_horizon section and paths.evaluate={d})")
+    m = table_metrics({n: pd.read_csv(d / n) for n in TABLES if (d / n).is_file()})
+    return {k: v for k, v in m.items() if math.isfinite(v)}  # as logged (Outputs.log)
+
+
 def role_swaps(sources: dict, gail: str = "gail_last") -> dict:
     """The two mixed sources of ``evaluate.role_swap``: ``bc_predator_gail_prey`` (the GAIL
     prey against the BC predator) and ``gail_predator_bc_prey``, from ``sources[gail]`` and
@@ -475,25 +530,10 @@ def report(ctx, out) -> None:
         out.skipped["paired"] = "no bc_start or bc source to pair against (evaluate.paired_base)"
     m = {"final/long/horizon": float(steps), "final/long/threat_radius": radius,
          "final/long/contact_distance": contact}
-    for r in tab.itertuples():
-        for f in ("mean", "std", "in_band", "se"):
-            m[f"final/long/{r.source}/{r.metric}_{f}"] = float(getattr(r, f))
-    for r in summ.to_dict("records"):
-        m.update({f"final/long/{r['source']}/{k}": float(v) for k, v in r.items() if k != "source"})
-    for r in feat.itertuples():
-        for f in ("mean", "std", "in_band"):
-            m[f"final/long/{r.source}/{r.role}/{r.distance}_{f}"] = float(getattr(r, f))
-    for r in pair.itertuples():
-        for f in ("gain", "gain_lo", "gain_hi", "delta"):
-            m[f"final/long/{r.source}/{r.metric}_{f}"] = float(getattr(r, f))
-    for r in chase.itertuples():
-        m[f"final/long/{r.source}/{r.metric}_band_ratio"] = float(r.ratio)
-    for r in goals.itertuples():
-        m[f"final/goal/{r.source}/{r.criterion}_met"] = float(r.met)
-        m[f"final/goal/{r.source}/{r.criterion}_ratio"] = float(r.ratio)
-    if not sus.empty:
-        m["final/sustained/points"] = float(sus.generation.nunique())
-        m.update({f"final/sustained/{c}_share": v for c, v in goal.sustained_shares(sus).items()})
+    m.update(table_metrics({"long_horizon.csv": tab, "long_horizon_summary.csv": summ,
+                            "long_horizon_features.csv": feat, "long_horizon_paired.csv": pair,
+                            "long_horizon_chase.csv": chase, "long_horizon_goal.csv": goals,
+                            "long_horizon_sustained.csv": sus}))
     out.log(m)
     metrics = [k for k in metric_names(npred) + PLOT_SERIES if k in series["expert"]]
     links = []
