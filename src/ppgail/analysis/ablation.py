@@ -4,7 +4,7 @@ long-horizon metric per configuration, read back from MLflow.
 Each GAIL job of a sweep (``python train.py -m experiment=chase_ablation``) is its own MLflow
 run; ``python -m ppgail.stages.evaluate run_id=...`` logs its long-horizon comparison into it
 as ``final/long/<source>/<metric>`` (``ppgail.analysis.long_horizon``; sources ``expert``,
-``gail_best``, ``gail_last``, ``bc``, ``random``). This module collects those metrics from one
+``gail_best``, ``gail_last``, ``bc``, ``bc_start``, ``random``). This module collects those metrics from one
 or more stores into one long table (one row per run x source x metric), labels each run by
 its configuration (trainer, lever, critic input) and seed, and draws one panel per metric:
 every configuration's value per seed (points) and mean (bar), the expert, BC and BC with the set

@@ -43,6 +43,7 @@ paired bootstrap over the initial states allows (``long_horizon_paired.csv``,
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -60,7 +61,6 @@ PLOT_SERIES = ("pursuit_alignment", "threatened_escape_alignment", "threatened_c
 
 class HorizonError(ValueError):
     """The expert reference cannot provide the requested horizon."""
-
 
 
 TABLES = ("long_horizon.csv", "long_horizon_summary.csv", "long_horizon_features.csv",
@@ -107,8 +107,6 @@ def read_metrics(directory) -> dict[str, float]:
     (``paths.evaluate``), for runs evaluated without MLflow (``tracker=none``): the finite
     values, as :class:`ppgail.analysis.report.Outputs` logs them. An error names the directory
     when it holds no ``long_horizon.csv``."""
-    from pathlib import Path
-
     d = Path(directory)
     if not (d / "long_horizon.csv").is_file():
         raise FileNotFoundError(f"{d}: no long_horizon.csv (run the evaluate stage with its "
