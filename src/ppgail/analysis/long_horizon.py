@@ -504,9 +504,10 @@ def report(ctx, out) -> None:
     chase = held_out_chase(ctx, states, npred, radius, contact)
     tol, goal_bands, _ = goal.settings(cfg)
     goals = goal.against(goal.goal_table(chase, feat, tol, goal_bands, sorted(stdz.mean)), base)
-    for df, name in ((tab, "long_horizon.csv"), (summ, "long_horizon_summary.csv"),
-                     (feat, "long_horizon_features.csv"), (marg, "long_horizon_marginals.csv"),
-                     (chase, "long_horizon_chase.csv"), (goals, "long_horizon_goal.csv")):
+    tables = {"long_horizon.csv": tab, "long_horizon_summary.csv": summ,
+              "long_horizon_features.csv": feat, "long_horizon_marginals.csv": marg,
+              "long_horizon_chase.csv": chase, "long_horizon_goal.csv": goals}   # name -> written
+    for name, df in tables.items():
         out.csv(df, name)
     sus = pd.DataFrame()
     if ctx.snapshots and "gail_last" in states:
@@ -514,7 +515,7 @@ def report(ctx, out) -> None:
                                   chase_summariser(npred, radius, contact), tol, goal_bands)
         final = goals[goals.source == "gail_last"][goal.COLUMNS].drop(columns="source")
         per[int(ctx.final_generation)] = final  # last.pt: the final point
-        sus = goal.sustained_table(per)
+        sus = tables["long_horizon_sustained.csv"] = goal.sustained_table(per)
         out.csv(sus, "long_horizon_sustained.csv")
         out.fig(goal.sustained_plot(sus), "long_sustained.png")
     elif ctx.snapshots:
@@ -523,15 +524,13 @@ def report(ctx, out) -> None:
     if base:
         pair = paired.paired_table(series, base, resamples=int(ev.get("paired_resamples", 2000)),
                                    rng=numpy_rng(int(cfg.seed), "evaluate/long_horizon/paired"))
+        tables["long_horizon_paired.csv"] = pair
         out.csv(pair, "long_horizon_paired.csv")
     else:
         out.skipped["paired"] = "no bc_start or bc source to pair against (evaluate.paired_base)"
     m = {"final/long/horizon": float(steps), "final/long/threat_radius": radius,
          "final/long/contact_distance": contact}
-    m.update(table_metrics({"long_horizon.csv": tab, "long_horizon_summary.csv": summ,
-                            "long_horizon_features.csv": feat, "long_horizon_paired.csv": pair,
-                            "long_horizon_chase.csv": chase, "long_horizon_goal.csv": goals,
-                            "long_horizon_sustained.csv": sus}))
+    m.update(table_metrics(tables))
     out.log(m)
     metrics = [k for k in metric_names(npred) + PLOT_SERIES if k in series["expert"]]
     links = []
